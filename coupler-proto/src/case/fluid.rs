@@ -1,0 +1,13 @@
+//! `[fluid]`: placeholder, filled by the issue that builds this part.
+
+use super::{Problems, Validate};
+use serde::{Deserialize, Serialize};
+
+/// The `[fluid]` table of a case.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FluidSection {}
+
+impl Validate for FluidSection {
+    fn validate(&self, _prefix: &str, _problems: &mut Problems) {}
+}

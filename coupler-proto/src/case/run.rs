@@ -1,0 +1,56 @@
+//! `[run]`: run length, output cadence and health checks common to all programs.
+
+use super::{Problems, Validate, key};
+use serde::{Deserialize, Serialize};
+
+/// Run length and output cadence.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunSection {
+    /// Number of (fluid, or solid outer) time steps.
+    pub steps: u64,
+    /// Write fields every this many steps (0: only at the end).
+    pub output_every: u64,
+    /// Output folder, relative to the case directory.
+    pub output_dir: String,
+    /// Check for NaN / divergence / dt collapse every this many steps.
+    pub check_every: u64,
+    /// Log progress every this many steps.
+    pub log_every: u64,
+}
+
+impl Default for RunSection {
+    fn default() -> Self {
+        RunSection {
+            steps: 100,
+            output_every: 0,
+            output_dir: "output".into(),
+            check_every: 10,
+            log_every: 10,
+        }
+    }
+}
+
+impl Validate for RunSection {
+    fn validate(&self, prefix: &str, p: &mut Problems) {
+        p.check(self.steps > 0, key(prefix, "steps"), self.steps, "at least 1");
+        p.check(
+            self.check_every > 0,
+            key(prefix, "check_every"),
+            self.check_every,
+            "at least 1",
+        );
+        p.check(
+            self.log_every > 0,
+            key(prefix, "log_every"),
+            self.log_every,
+            "at least 1",
+        );
+        p.check(
+            !self.output_dir.is_empty(),
+            key(prefix, "output_dir"),
+            &self.output_dir,
+            "a non-empty relative path",
+        );
+    }
+}

@@ -1,0 +1,13 @@
+//! `[solid]`: placeholder, filled by the issue that builds this part.
+
+use super::{Problems, Validate};
+use serde::{Deserialize, Serialize};
+
+/// The `[solid]` table of a case.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SolidSection {}
+
+impl Validate for SolidSection {
+    fn validate(&self, _prefix: &str, _problems: &mut Problems) {}
+}

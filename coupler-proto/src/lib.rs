@@ -1,0 +1,13 @@
+//! The contract between the three programs of a coupled run.
+//!
+//! - [`case`]: the schema of `case.toml` and its validation. Each program reads the sections it
+//!   needs; every problem is reported with the key, the value and what was expected.
+//! - [`messages`]: the `#[repr(C)]` plain-old-data types exchanged every fluid step.
+//! - [`coupling`]: the trait the solvers talk to (markers out, tractions in), so that the solvers
+//!   never see the transport.
+
+#![warn(missing_docs)]
+
+pub mod case;
+pub mod coupling;
+pub mod messages;

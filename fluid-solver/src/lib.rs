@@ -1,0 +1,5 @@
+//! Incompressible Navier-Stokes on a staggered grid, CaNS's method (SPEC §1).
+#![warn(missing_docs)]
+
+pub mod field;
+pub mod grid;

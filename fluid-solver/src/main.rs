@@ -1,0 +1,4 @@
+//! The `fluid-solver` binary.
+fn main() {
+    println!("fluid-solver: not built yet");
+}

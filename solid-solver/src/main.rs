@@ -1,0 +1,4 @@
+//! The `solid-solver` binary.
+fn main() {
+    println!("solid-solver: not built yet");
+}
