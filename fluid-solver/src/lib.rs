@@ -2,4 +2,5 @@
 #![warn(missing_docs)]
 
 pub mod field;
+pub mod forcing;
 pub mod grid;

@@ -10,6 +10,7 @@
 
 pub mod coupling;
 pub mod fluid;
+pub mod ibm;
 pub mod run;
 pub mod solid;
 
