@@ -1,4 +1,210 @@
-//! The `fluid-solver` binary.
-fn main() {
-    println!("fluid-solver: not built yet");
+//! The `fluid-solver` binary: runs, checks and prints fluid-only cases, validates and benches.
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use coupler_proto::case::Case;
+use fluid_solver::forcing::NoForcing;
+use fluid_solver::output::VtkSeries;
+use fluid_solver::{bench, case, validate};
+use std::path::PathBuf;
+use tracing::info;
+
+#[derive(Parser)]
+#[command(
+    name = "fluid-solver",
+    about = "Incompressible flow, CaNS's method",
+    version
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Runs a fluid-only case: CASE_DIR/case.toml, output into CASE_DIR/<run.output_dir>.
+    Run {
+        /// The case directory (or case file).
+        case: PathBuf,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Validates a case file and exits (non-zero on a bad file).
+    Check {
+        /// The case directory (or case file).
+        case: PathBuf,
+    },
+    /// Prints the case with every default filled in.
+    PrintConfig {
+        /// The case directory (or case file).
+        case: PathBuf,
+    },
+    /// Runs a resolution series against an analytic solution.
+    Validate {
+        /// taylor-green or poiseuille.
+        which: String,
+    },
+    /// Times the channel configuration.
+    Bench {
+        /// Grid NXxNYxNZ, e.g. 128x128x128.
+        #[arg(long, default_value = "64x64x64")]
+        grid: String,
+        /// Timed steps.
+        #[arg(long, default_value_t = 20)]
+        steps: u64,
+        /// Threads (0: one per core).
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+    },
+}
+
+fn load(dir: &PathBuf) -> Result<Case> {
+    let case = Case::load(dir)?;
+    if case.fluid.is_none() {
+        bail!("{}: the case has no [fluid] table", dir.display());
+    }
+    Ok(case)
+}
+
+fn run(dir: PathBuf, quiet: bool) -> Result<()> {
+    let case = load(&dir)?;
+    let f = case.fluid.as_ref().unwrap();
+    info!(case = %dir.display(), description = %case.description, "resolved case:\n{}", case.to_toml_string());
+    let mut solver = case::solver_from_case(&case)?;
+    let case_dir = if dir.is_dir() {
+        dir.clone()
+    } else {
+        dir.parent().map(|p| p.to_path_buf()).unwrap_or_default()
+    };
+    let out_dir = case_dir.join(&case.run.output_dir);
+    let mut series = VtkSeries::new(&out_dir, "fluid")
+        .with_context(|| format!("cannot create {}", out_dir.display()))?;
+    let run = &case.run;
+    let write = |s: &fluid_solver::Solver, series: &mut VtkSeries| -> Result<()> {
+        series
+            .write(s.grid(), s.velocity(), s.pressure(), s.time(), s.steps())
+            .with_context(|| format!("writing VTK output in {}", out_dir.display()))?;
+        Ok(())
+    };
+    if run.output_every > 0 {
+        write(&solver, &mut series)?;
+    }
+    let bar = if quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(run.steps)
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} steps, eta {eta} {msg}")
+            .unwrap(),
+    );
+    let t0 = std::time::Instant::now();
+    for n in 1..=run.steps {
+        let r = solver.step(&mut NoForcing)?;
+        bar.inc(1);
+        if n % run.log_every == 0 || n == run.steps {
+            let div = solver.divergence();
+            bar.set_message(format!("t={:.4} dt={:.3e} div={:.1e}", r.time, r.dt, div));
+            bar.suspend(|| {
+                info!(
+                    step = r.step,
+                    t = r.time,
+                    dt = r.dt,
+                    cfl = r.cfl,
+                    div_max = div,
+                    drive = r.drive_force[0],
+                    "progress"
+                )
+            });
+        }
+        if run.output_every > 0 && n % run.output_every == 0 {
+            write(&solver, &mut series)?;
+        }
+    }
+    if run.output_every == 0 {
+        write(&solver, &mut series)?;
+    }
+    bar.finish_and_clear();
+    let cells = f.grid.n.iter().product::<usize>() as f64;
+    info!(
+        steps = run.steps,
+        wall_s = t0.elapsed().as_secs_f64(),
+        ns_per_cell_step = t0.elapsed().as_secs_f64() * 1e9 / cells / run.steps as f64,
+        output = %series.pvd_path().display(),
+        "done"
+    );
+    Ok(())
+}
+
+fn parse_grid(s: &str) -> Result<[usize; 3]> {
+    let v: Vec<usize> = s
+        .split('x')
+        .map(|p| p.parse::<usize>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--grid = {s:?}: expected NXxNYxNZ, e.g. 128x128x128"))?;
+    if v.len() != 3 || v.contains(&0) {
+        bail!("--grid = {s:?}: expected three positive counts NXxNYxNZ, e.g. 128x128x128");
+    }
+    Ok([v[0], v[1], v[2]])
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    match cli.cmd {
+        Cmd::Run { case, quiet } => run(case, quiet),
+        Cmd::Check { case } => {
+            load(&case)?;
+            println!("{}: ok", case.display());
+            Ok(())
+        }
+        Cmd::PrintConfig { case } => {
+            print!("{}", load(&case)?.to_toml_string());
+            Ok(())
+        }
+        Cmd::Validate { which } => {
+            let mut print = |s: String| println!("{s}");
+            let (line, pass) = match which.as_str() {
+                "taylor-green" => validate::validate_taylor_green(&mut print),
+                "poiseuille" => validate::validate_poiseuille(&mut print),
+                other => bail!("validate {other:?}: expected taylor-green or poiseuille"),
+            };
+            println!("{line}");
+            if !pass {
+                bail!("validation failed");
+            }
+            Ok(())
+        }
+        Cmd::Bench {
+            grid,
+            steps,
+            threads,
+        } => {
+            let n = parse_grid(&grid)?;
+            if steps == 0 {
+                bail!("--steps = 0: expected at least 1");
+            }
+            let r = bench::run(n, steps, threads);
+            println!(
+                "grid={}x{}x{} steps={} median_step_s={:.4e}",
+                n[0],
+                n[1],
+                n[2],
+                steps,
+                r.ns_per_cell_step * 1e-9 * (n[0] * n[1] * n[2]) as f64
+            );
+            println!(
+                "ns_per_cell_step={:.1} threads={} bytes_per_cell={:.1}",
+                r.ns_per_cell_step, r.threads, r.bytes_per_cell
+            );
+            Ok(())
+        }
+    }
 }

@@ -1,0 +1,88 @@
+//! `fluid-solver bench`: the channel configuration (periodic x and y, wall at z = 0,
+//! free-slip at z = 1, constant bulk velocity, no output), timed per step.
+
+use crate::boundary::FaceBc;
+use crate::case::solver_from_section;
+use crate::forcing::NoForcing;
+use coupler_proto::case::fluid::{AxisName, BcSpec, DriveSpec, FluidSection, GridSpec, InitSpec};
+use std::time::Instant;
+
+/// The bench's case on `n` cells with `threads` workers.
+pub fn channel_section(n: [usize; 3], threads: usize) -> FluidSection {
+    FluidSection {
+        grid: GridSpec {
+            n,
+            l: [1.0, 0.5, 1.0],
+        },
+        re: Some(500.0),
+        nu: None,
+        bc: BcSpec {
+            z_lo: FaceBc::Wall { velocity: [0.0; 3] },
+            z_hi: FaceBc::FreeSlip,
+            ..BcSpec::periodic()
+        },
+        drive: DriveSpec::BulkVelocity {
+            axis: AxisName::X,
+            velocity: 1.0,
+        },
+        init: InitSpec::Laminar {
+            axis: AxisName::X,
+            wall_axis: AxisName::Z,
+            velocity: 1.0,
+            noise: 0.05,
+        },
+        threads,
+        ..FluidSection::default()
+    }
+}
+
+/// Resident-set figures of this process in bytes: (current, peak), from /proc (0 elsewhere).
+pub fn memory() -> (u64, u64) {
+    let s = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let get = |k: &str| {
+        s.lines()
+            .find(|l| l.starts_with(k))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|v| v.parse::<u64>().ok())
+            .unwrap_or(0)
+            * 1024
+    };
+    (get("VmRSS:"), get("VmHWM:"))
+}
+
+/// Result of a bench run.
+#[derive(Debug, Clone)]
+pub struct BenchResult {
+    /// Median ns per cell per step.
+    pub ns_per_cell_step: f64,
+    /// Threads used.
+    pub threads: usize,
+    /// Peak resident memory growth over the run divided by the cells.
+    pub bytes_per_cell: f64,
+    /// Per-step seconds.
+    pub step_seconds: Vec<f64>,
+}
+
+/// Times `steps` steps (after one warm-up step) of the channel on `n` cells.
+pub fn run(n: [usize; 3], steps: u64, threads: usize) -> BenchResult {
+    let (rss0, _) = memory();
+    let mut s = solver_from_section(&channel_section(n, threads), 1_000_000).unwrap();
+    s.step(&mut NoForcing).unwrap();
+    let mut times = Vec::with_capacity(steps as usize);
+    for _ in 0..steps {
+        let t0 = Instant::now();
+        s.step(&mut NoForcing).unwrap();
+        times.push(t0.elapsed().as_secs_f64());
+    }
+    let (_, peak) = memory();
+    let mut sorted = times.clone();
+    sorted.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let median = sorted[sorted.len() / 2];
+    let cells = s.grid().cells() as f64;
+    BenchResult {
+        ns_per_cell_step: median * 1e9 / cells,
+        threads: s.threads(),
+        bytes_per_cell: peak.saturating_sub(rss0) as f64 / cells,
+        step_seconds: times,
+    }
+}

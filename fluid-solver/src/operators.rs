@@ -1,0 +1,137 @@
+//! The divergence, the projection and the pressure update (SPEC §1), as per-slab kernels.
+
+use crate::field::{Field, Velocity};
+use crate::grid::Grid;
+use rayon::prelude::*;
+
+/// `out[k][j][i] = factor * div u` at the interior cells (no ghosts in `out`):
+/// `div u = (u_i - u_{i-1}) / dx + (v_j - v_{j-1}) / dy + (w_k - w_{k-1}) / dz`.
+pub fn divergence_into(grid: &Grid, vel: &Velocity, factor: f64, out: &mut [f64]) {
+    let [nx, ny, _] = grid.n;
+    let st = grid.strides();
+    let (sy, sz) = (st[1], st[2]);
+    let [fx, fy, fz] = grid.inv_d.map(|d| d * factor);
+    let (u, v, w) = (&vel.0[0].data[..], &vel.0[1].data[..], &vel.0[2].data[..]);
+    out.par_chunks_mut(nx * ny).enumerate().for_each(|(k, o)| {
+        for j in 0..ny {
+            let m0 = grid.idx(0, j as isize, k as isize);
+            let row = &mut o[j * nx..(j + 1) * nx];
+            for (i, r) in row.iter_mut().enumerate() {
+                let m = m0 + i;
+                *r = (u[m] - u[m - 1]) * fx + (v[m] - v[m - sy]) * fy + (w[m] - w[m - sz]) * fz;
+            }
+        }
+    });
+}
+
+/// max over interior cells of |div u|.
+pub fn divergence_max(grid: &Grid, vel: &Velocity) -> f64 {
+    let [nx, ny, nz] = grid.n;
+    let st = grid.strides();
+    let (sy, sz) = (st[1], st[2]);
+    let [fx, fy, fz] = grid.inv_d;
+    let (u, v, w) = (&vel.0[0].data[..], &vel.0[1].data[..], &vel.0[2].data[..]);
+    (0..nz)
+        .into_par_iter()
+        .map(|k| {
+            let mut mx = 0.0f64;
+            for j in 0..ny {
+                let m0 = grid.idx(0, j as isize, k as isize);
+                for m in m0..m0 + nx {
+                    let d =
+                        (u[m] - u[m - 1]) * fx + (v[m] - v[m - sy]) * fy + (w[m] - w[m - sz]) * fz;
+                    // NaN propagates: a NaN divergence must fail the check.
+                    mx = if d.abs() > mx || d.is_nan() {
+                        d.abs()
+                    } else {
+                        mx
+                    };
+                }
+            }
+            mx
+        })
+        .reduce(
+            || 0.0,
+            |a, b| {
+                if a.is_nan() || b.is_nan() {
+                    f64::NAN
+                } else {
+                    a.max(b)
+                }
+            },
+        )
+}
+
+/// The projection and the pressure update, fused:
+/// `u += shift - gamma_r dt grad phi` on the interior faces `0..n` and `p += phi`.
+/// `phi` must have its ghosts filled. `shift` is the uniform bulk-velocity correction.
+pub fn correct(
+    grid: &Grid,
+    vel: &mut Velocity,
+    p: &mut Field,
+    phi: &Field,
+    gamma_dt: f64,
+    shift: [f64; 3],
+) {
+    let [nx, ny, nz] = grid.n;
+    let st = grid.strides();
+    let (sy, sz) = (st[1], st[2]);
+    let slab = sz;
+    let [gx, gy, gz] = grid.inv_d.map(|d| d * gamma_dt);
+    let ph = &phi.data[..];
+    let [u, v, w] = &mut vel.0;
+    (
+        u.data[slab..(nz + 1) * slab].par_chunks_mut(slab),
+        v.data[slab..(nz + 1) * slab].par_chunks_mut(slab),
+        w.data[slab..(nz + 1) * slab].par_chunks_mut(slab),
+        p.data[slab..(nz + 1) * slab].par_chunks_mut(slab),
+    )
+        .into_par_iter()
+        .enumerate()
+        .for_each(|(k, (us, vs, ws, ps))| {
+            let k0 = (k + 1) * slab;
+            for j in 0..ny {
+                let l0 = grid.idx(0, j as isize, -1);
+                for l in l0..l0 + nx {
+                    let m = k0 + l;
+                    let c = ph[m];
+                    us[l] += shift[0] - gx * (ph[m + 1] - c);
+                    vs[l] += shift[1] - gy * (ph[m + sy] - c);
+                    ws[l] += shift[2] - gz * (ph[m + sz] - c);
+                    ps[l] += c;
+                }
+            }
+        });
+}
+
+/// At a lower outflow face along `axis` the normal velocity (index -1) is part of the
+/// projection: `u_{-1} -= gamma_r dt (phi_0 - phi_{-1}) / dx`.
+pub fn correct_lower_face(grid: &Grid, f: &mut Field, phi: &Field, axis: usize, gamma_dt: f64) {
+    let n = grid.n;
+    let g = gamma_dt * grid.inv_d[axis];
+    let st = grid.strides()[axis];
+    for k in 0..n[2] as isize {
+        for j in 0..n[1] as isize {
+            for i in 0..n[0] as isize {
+                let ijk = [i, j, k];
+                if ijk[axis] != 0 {
+                    continue;
+                }
+                let mut lo = ijk;
+                lo[axis] = -1;
+                let m = grid.idx(lo[0], lo[1], lo[2]);
+                f.data[m] -= g * (phi.data[m + st] - phi.data[m]);
+            }
+        }
+    }
+}
+
+/// The 7-point Laplacian of a centre field at (i, j, k) (ghosts filled).
+#[inline]
+pub fn laplacian_at(grid: &Grid, f: &Field, i: isize, j: isize, k: isize) -> f64 {
+    let i2 = grid.inv_d.map(|v| v * v);
+    let c = f.at(grid, i, j, k);
+    (f.at(grid, i + 1, j, k) - 2.0 * c + f.at(grid, i - 1, j, k)) * i2[0]
+        + (f.at(grid, i, j + 1, k) - 2.0 * c + f.at(grid, i, j - 1, k)) * i2[1]
+        + (f.at(grid, i, j, k + 1) - 2.0 * c + f.at(grid, i, j, k - 1)) * i2[2]
+}
