@@ -47,12 +47,18 @@ pub fn predict(
     let (vx, vy, vz) = (c.nu * idx * idx, c.nu * idy * idy, c.nu * idz * idz);
     let (gx, gy, gz) = (c.gamma_dt * idx, c.gamma_dt * idy, c.gamma_dt * idz);
     let f = c.force.map(|f| f * c.gamma_dt);
+    // visc is permuted per component: own axis first, then t1, t2 (see `row_impl`).
+    let base = RowCoefs {
+        dt_alpha: c.dt_alpha,
+        dt_beta: c.dt_beta,
+        visc: [vx, vy, vz],
+        g: 0.0,
+        f: 0.0,
+    };
     let (u, v, w) = (&vel.0[0].data[..], &vel.0[1].data[..], &vel.0[2].data[..]);
     let nz = grid.n[2];
     let [r0, r1, r2] = &mut rhs.0;
     let [s0, s1, s2] = &mut ustar.0;
-    let chunks = |d: &mut Vec<f64>| -> *mut Vec<f64> { d as *mut _ };
-    let _ = chunks;
     (
         s0.data[slab..(nz + 1) * slab].par_chunks_mut(slab),
         s1.data[slab..(nz + 1) * slab].par_chunks_mut(slab),
@@ -67,82 +73,197 @@ pub fn predict(
             let k0 = (k + 1) * slab;
             for j in 0..ny {
                 let l0 = grid.idx(0, j as isize, -1);
-                let g0 = k0 + l0;
-                for i in 0..nx {
-                    let l = l0 + i;
-                    let m = (g0 + i) as isize;
-                    let at = |a: &[f64], o: isize| a[(m + o) as usize];
-                    let uc = at(u, 0);
-                    let vc = at(v, 0);
-                    let wc = at(w, 0);
-                    let pc = at(p, 0);
-                    // u at (i+1/2, j, k)
-                    {
-                        let ue = at(u, 1);
-                        let uw = at(u, -1);
-                        let un = at(u, sy);
-                        let us = at(u, -sy);
-                        let ut = at(u, sz);
-                        let ub = at(u, -sz);
-                        let uuip = (ue + uc) * (ue + uc);
-                        let uuim = (uw + uc) * (uw + uc);
-                        let uvjp = (un + uc) * (at(v, 1) + vc);
-                        let uvjm = (us + uc) * (at(v, 1 - sy) + at(v, -sy));
-                        let uwkp = (ut + uc) * (at(w, 1) + wc);
-                        let uwkm = (ub + uc) * (at(w, 1 - sz) + at(w, -sz));
-                        let r = -(uuip - uuim) * qx - (uvjp - uvjm) * qy - (uwkp - uwkm) * qz
-                            + (ue - 2.0 * uc + uw) * vx
-                            + (un - 2.0 * uc + us) * vy
-                            + (ut - 2.0 * uc + ub) * vz;
-                        su[l] =
-                            uc + c.dt_alpha * r + c.dt_beta * ru[l] - gx * (at(p, 1) - pc) + f[0];
-                        ru[l] = r;
-                    }
-                    // v at (i, j+1/2, k)
-                    {
-                        let ve = at(v, 1);
-                        let vw = at(v, -1);
-                        let vn = at(v, sy);
-                        let vs = at(v, -sy);
-                        let vt = at(v, sz);
-                        let vb = at(v, -sz);
-                        let uvip = (ve + vc) * (at(u, sy) + uc);
-                        let uvim = (vw + vc) * (at(u, sy - 1) + at(u, -1));
-                        let vvjp = (vn + vc) * (vn + vc);
-                        let vvjm = (vs + vc) * (vs + vc);
-                        let wvkp = (vt + vc) * (at(w, sy) + wc);
-                        let wvkm = (vb + vc) * (at(w, sy - sz) + at(w, -sz));
-                        let r = -(uvip - uvim) * qx - (vvjp - vvjm) * qy - (wvkp - wvkm) * qz
-                            + (ve - 2.0 * vc + vw) * vx
-                            + (vn - 2.0 * vc + vs) * vy
-                            + (vt - 2.0 * vc + vb) * vz;
-                        sv[l] =
-                            vc + c.dt_alpha * r + c.dt_beta * rv[l] - gy * (at(p, sy) - pc) + f[1];
-                        rv[l] = r;
-                    }
-                    // w at (i, j, k+1/2)
-                    {
-                        let we = at(w, 1);
-                        let ww = at(w, -1);
-                        let wn = at(w, sy);
-                        let ws = at(w, -sy);
-                        let wt = at(w, sz);
-                        let wb = at(w, -sz);
-                        let uwip = (we + wc) * (at(u, sz) + uc);
-                        let uwim = (ww + wc) * (at(u, sz - 1) + at(u, -1));
-                        let vwjp = (wn + wc) * (at(v, sz) + vc);
-                        let vwjm = (ws + wc) * (at(v, sz - sy) + at(v, -sy));
-                        let wwkp = (wt + wc) * (wt + wc);
-                        let wwkm = (wb + wc) * (wb + wc);
-                        let r = -(uwip - uwim) * qx - (vwjp - vwjm) * qy - (wwkp - wwkm) * qz
-                            + (we - 2.0 * wc + ww) * vx
-                            + (wn - 2.0 * wc + ws) * vy
-                            + (wt - 2.0 * wc + wb) * vz;
-                        sw[l] =
-                            wc + c.dt_alpha * r + c.dt_beta * rw[l] - gz * (at(p, sz) - pc) + f[2];
-                        rw[l] = r;
-                    }
+                let g0 = (k0 + l0) as isize;
+                // Fixed-length row views: indexing them with i < nx needs no bounds check.
+                macro_rules! r {
+                    ($a:expr, $o:expr) => {
+                        &$a[(g0 + $o) as usize..][..nx]
+                    };
                 }
+                let ku = RowCoefs {
+                    g: gx,
+                    f: f[0],
+                    ..base
+                };
+                let kv = RowCoefs {
+                    g: gy,
+                    f: f[1],
+                    visc: [vy, vx, vz],
+                    ..base
+                };
+                let kw = RowCoefs {
+                    g: gz,
+                    f: f[2],
+                    visc: [vz, vx, vy],
+                    ..base
+                };
+                // Component a's own stencil: centre, -/+ x, -/+ y, -/+ z; the two transverse
+                // components at the four corners of the two fluxes; the pressure pair.
+                let ru_rows = [
+                    r!(u, 0),
+                    r!(u, -1),
+                    r!(u, 1),
+                    r!(u, -sy),
+                    r!(u, sy),
+                    r!(u, -sz),
+                    r!(u, sz),
+                    r!(v, 0),
+                    r!(v, 1),
+                    r!(v, -sy),
+                    r!(v, 1 - sy),
+                    r!(w, 0),
+                    r!(w, 1),
+                    r!(w, -sz),
+                    r!(w, 1 - sz),
+                    r!(p, 0),
+                    r!(p, 1),
+                ];
+                row(
+                    &mut su[l0..][..nx],
+                    &mut ru[l0..][..nx],
+                    &ru_rows,
+                    &ku,
+                    [qx, qy, qz],
+                );
+                let rv_rows = [
+                    r!(v, 0),
+                    r!(v, -sy),
+                    r!(v, sy),
+                    r!(v, -1),
+                    r!(v, 1),
+                    r!(v, -sz),
+                    r!(v, sz),
+                    r!(u, 0),
+                    r!(u, sy),
+                    r!(u, -1),
+                    r!(u, sy - 1),
+                    r!(w, 0),
+                    r!(w, sy),
+                    r!(w, -sz),
+                    r!(w, sy - sz),
+                    r!(p, 0),
+                    r!(p, sy),
+                ];
+                row(
+                    &mut sv[l0..][..nx],
+                    &mut rv[l0..][..nx],
+                    &rv_rows,
+                    &kv,
+                    [qy, qx, qz],
+                );
+                let rw_rows = [
+                    r!(w, 0),
+                    r!(w, -sz),
+                    r!(w, sz),
+                    r!(w, -1),
+                    r!(w, 1),
+                    r!(w, -sy),
+                    r!(w, sy),
+                    r!(u, 0),
+                    r!(u, sz),
+                    r!(u, -1),
+                    r!(u, sz - 1),
+                    r!(v, 0),
+                    r!(v, sz),
+                    r!(v, -sy),
+                    r!(v, sz - sy),
+                    r!(p, 0),
+                    r!(p, sz),
+                ];
+                row(
+                    &mut sw[l0..][..nx],
+                    &mut rw[l0..][..nx],
+                    &rw_rows,
+                    &kw,
+                    [qz, qx, qy],
+                );
             }
         });
+}
+
+/// Coefficients of one component's row kernel.
+#[derive(Clone, Copy)]
+struct RowCoefs {
+    dt_alpha: f64,
+    dt_beta: f64,
+    /// nu / dx^2 along the component's own axis, then the two others (see `row`).
+    visc: [f64; 3],
+    /// gamma dt / dx along the component's axis.
+    g: f64,
+    /// gamma dt f_drive of the component.
+    f: f64,
+}
+
+/// One row of one velocity component `a`, written in the component's own frame: `s` is the
+/// component's own axis, `t1` and `t2` the two others, in the order the rows are given:
+/// `[a, a-s, a+s, a-t1, a+t1, a-t2, a+t2, b, b+t1-ish...]` (see the callers). For u:
+/// `d(uu)/dx + d(vu)/dy + d(wu)/dz` with `uu` at centres and `vu`, `wu` at edges.
+#[inline(always)]
+fn row_impl(out: &mut [f64], rhs: &mut [f64], r: &[&[f64]; 17], k: &RowCoefs, q: [f64; 3]) {
+    let n = out.len();
+    let rhs = &mut rhs[..n];
+    let [
+        a0,
+        am,
+        ap,
+        at1m,
+        at1p,
+        at2m,
+        at2p,
+        b0,
+        bs,
+        bt1m,
+        bst1m,
+        c0,
+        cs,
+        ct2m,
+        cst2m,
+        p0,
+        ps,
+    ] = r.map(|x| &x[..n]);
+    // The transverse stencil of the mixed fluxes. For u (s = x, t1 = y, t2 = z):
+    //   vu at (i+1/2, j+1/2): (u_j+1 + u) (v_i+1 + v); at (i+1/2, j-1/2): (u_j-1 + u) (v_i+1,j-1 + v_j-1)
+    // For v the roles of the offsets swap: the callers pass rows so that this holds: the "b"
+    // component is the one whose flux is taken across t1, the "c" component across t2, with
+    // "bs" = b shifted by +s and "bt1m" = b shifted by -t1, "bst1m" = b shifted by +s -t1.
+    let (qs, qt1, qt2) = (q[0], q[1], q[2]);
+    let [vs, vt1, vt2] = k.visc;
+    for i in 0..n {
+        let c = a0[i];
+        let (e, w) = (ap[i], am[i]);
+        let (nn, ss) = (at1p[i], at1m[i]);
+        let (t, bb) = (at2p[i], at2m[i]);
+        let fsp = (e + c) * (e + c);
+        let fsm = (w + c) * (w + c);
+        let ft1p = (nn + c) * (bs[i] + b0[i]);
+        let ft1m = (ss + c) * (bst1m[i] + bt1m[i]);
+        let ft2p = (t + c) * (cs[i] + c0[i]);
+        let ft2m = (bb + c) * (cst2m[i] + ct2m[i]);
+        let rr = -(fsp - fsm) * qs - (ft1p - ft1m) * qt1 - (ft2p - ft2m) * qt2
+            + (e - 2.0 * c + w) * vs
+            + (nn - 2.0 * c + ss) * vt1
+            + (t - 2.0 * c + bb) * vt2;
+        out[i] = c + k.dt_alpha * rr + k.dt_beta * rhs[i] - k.g * (ps[i] - p0[i]) + k.f;
+        rhs[i] = rr;
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn row_avx2(out: &mut [f64], rhs: &mut [f64], r: &[&[f64]; 17], k: &RowCoefs, q: [f64; 3]) {
+    row_impl(out, rhs, r, k, q)
+}
+
+/// Dispatches to an AVX2 build of the row kernel where the CPU has it. Rust never fuses a
+/// multiply and an add on its own, so both builds give the same bits.
+#[inline]
+fn row(out: &mut [f64], rhs: &mut [f64], r: &[&[f64]; 17], k: &RowCoefs, q: [f64; 3]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { row_avx2(out, rhs, r, k, q) };
+        }
+    }
+    row_impl(out, rhs, r, k, q)
 }

@@ -16,9 +16,11 @@ pub fn divergence_into(grid: &Grid, vel: &Velocity, factor: f64, out: &mut [f64]
         for j in 0..ny {
             let m0 = grid.idx(0, j as isize, k as isize);
             let row = &mut o[j * nx..(j + 1) * nx];
-            for (i, r) in row.iter_mut().enumerate() {
-                let m = m0 + i;
-                *r = (u[m] - u[m - 1]) * fx + (v[m] - v[m - sy]) * fy + (w[m] - w[m - sz]) * fz;
+            let (u0, uw) = (&u[m0..][..nx], &u[m0 - 1..][..nx]);
+            let (v0, vs) = (&v[m0..][..nx], &v[m0 - sy..][..nx]);
+            let (w0, wb) = (&w[m0..][..nx], &w[m0 - sz..][..nx]);
+            for i in 0..nx {
+                row[i] = (u0[i] - uw[i]) * fx + (v0[i] - vs[i]) * fy + (w0[i] - wb[i]) * fz;
             }
         }
     });
@@ -92,13 +94,23 @@ pub fn correct(
             let k0 = (k + 1) * slab;
             for j in 0..ny {
                 let l0 = grid.idx(0, j as isize, -1);
-                for l in l0..l0 + nx {
-                    let m = k0 + l;
-                    let c = ph[m];
-                    us[l] += shift[0] - gx * (ph[m + 1] - c);
-                    vs[l] += shift[1] - gy * (ph[m + sy] - c);
-                    ws[l] += shift[2] - gz * (ph[m + sz] - c);
-                    ps[l] += c;
+                let m0 = k0 + l0;
+                let (c0, ce, cn, ct) = (
+                    &ph[m0..][..nx],
+                    &ph[m0 + 1..][..nx],
+                    &ph[m0 + sy..][..nx],
+                    &ph[m0 + sz..][..nx],
+                );
+                let us = &mut us[l0..][..nx];
+                let vs = &mut vs[l0..][..nx];
+                let ws = &mut ws[l0..][..nx];
+                let ps = &mut ps[l0..][..nx];
+                for i in 0..nx {
+                    let c = c0[i];
+                    us[i] += shift[0] - gx * (ce[i] - c);
+                    vs[i] += shift[1] - gy * (cn[i] - c);
+                    ws[i] += shift[2] - gz * (ct[i] - c);
+                    ps[i] += c;
                 }
             }
         });

@@ -264,10 +264,7 @@ impl Solver {
             ..
         } = self;
         pool.install(|| {
-            let s = poisson.scale();
-            operators::divergence_into(grid, vel, s, &mut poisson.rhs);
-            poisson.solve_scaled();
-            poisson.copy_to(grid, phi);
+            poisson.solve_div(grid, vel, 1.0, phi);
             bc.fill_pressure(grid, phi);
             let mut dummy = Field::zeros(grid, Location::Center);
             operators::correct(grid, vel, &mut dummy, phi, 1.0, [0.0; 3]);
@@ -406,10 +403,7 @@ impl Solver {
                     }
                     Drive::None => {}
                 }
-                let factor = poisson.scale() / gamma_dt;
-                operators::divergence_into(grid, ustar, factor, &mut poisson.rhs);
-                poisson.solve_scaled();
-                poisson.copy_to(grid, phi);
+                poisson.solve_div(grid, ustar, 1.0 / gamma_dt, phi);
                 bc.fill_pressure(grid, phi);
                 operators::correct(grid, ustar, p, phi, gamma_dt, shift);
                 for a in 0..3 {

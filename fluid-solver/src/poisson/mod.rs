@@ -3,15 +3,19 @@
 //! axis' pressure conditions (`eigenvalues`, `transform`), then one tridiagonal solve in z per
 //! (kx, ky) mode (`tridiag`), then the inverse transforms.
 //!
-//! The right-hand side and the solution live in [`Poisson::rhs`], `nx * ny * nz` values without
-//! ghosts, x fastest. The singular mode (all axes periodic or Neumann-Neumann) is pinned.
+//! Between the stages the coefficients live in [`Poisson::rhs`] in a transposed layout,
+//! `[k][mode m of x][j]`, so that the y transform runs on contiguous lines and no transpose
+//! pass is needed: the x transform reads its input line from a source (the divergence of the
+//! predicted velocity, computed on the fly) and scatters its coefficients; the inverse gathers
+//! them and writes straight into the ghosted pressure-correction field. The singular mode (all
+//! axes periodic or Neumann-Neumann) is pinned.
 
 pub mod eigenvalues;
 pub mod transform;
 pub mod tridiag;
 
 use crate::boundary::{Boundary, PressureBc};
-use crate::field::Field;
+use crate::field::{Field, Velocity};
 use crate::grid::Grid;
 use eigenvalues::Pair;
 use rayon::prelude::*;
@@ -20,7 +24,7 @@ use transform::{LineScratch, LineTransform};
 struct XyScratch {
     sx: LineScratch,
     sy: LineScratch,
-    t: Vec<f64>,
+    line: Vec<f64>,
 }
 
 struct ZScratch {
@@ -48,7 +52,7 @@ pub struct Poisson {
     xy: Vec<XyScratch>,
     kc: usize,
     z: Vec<ZScratch>,
-    jc: usize,
+    mc: usize,
 }
 
 /// The pair of an axis from its two face conditions.
@@ -97,19 +101,19 @@ impl Poisson {
         let singular = pairs.iter().all(|&p| zero_mode(p));
         let chunks = chunks.max(1);
         let kc = n[2].div_ceil(chunks);
-        let jc = n[1].div_ceil(chunks);
+        let mc = n[0].div_ceil(chunks);
         let xy = (0..n[2].div_ceil(kc))
             .map(|_| XyScratch {
                 sx: tx.scratch(),
                 sy: ty.scratch(),
-                t: vec![0.0; n[0] * n[1]],
+                line: vec![0.0; n[0]],
             })
             .collect();
-        let z = (0..n[1].div_ceil(jc))
+        let z = (0..n[0].div_ceil(mc))
             .map(|_| ZScratch {
-                cp: vec![0.0; n[2] * n[0].max(2)],
-                q: vec![0.0; if z_periodic { n[2] * n[0] } else { 0 }],
-                lam: vec![0.0; n[0]],
+                cp: vec![0.0; n[2] * n[1].max(2)],
+                q: vec![0.0; if z_periodic { n[2] * n[1] } else { 0 }],
+                lam: vec![0.0; n[1]],
             })
             .collect();
         Poisson {
@@ -128,7 +132,7 @@ impl Poisson {
             xy,
             kc,
             z,
-            jc,
+            mc,
         }
     }
 
@@ -138,114 +142,108 @@ impl Poisson {
         self.scale
     }
 
-    /// Solves `lap x = rhs` in place in [`Poisson::rhs`] (which must have zero mean when the
-    /// problem is singular). On return `rhs` holds x, whose 7-point Laplacian is the input.
+    /// Solves `lap x = b` for `b` given in `rhs` in the natural layout (x fastest, no ghosts,
+    /// zero mean when the problem is singular); on return `rhs` holds x in the same layout.
+    /// Allocates a copy of `rhs`: for tests and set-up, not for the step.
     pub fn solve(&mut self) {
+        let [nx, ny, _] = self.n;
+        let b = self.rhs.clone();
         let s = self.scale;
-        self.rhs.par_iter_mut().for_each(|v| *v *= s);
-        self.solve_scaled();
-    }
-
-    /// As [`Poisson::solve`] for a right-hand side already multiplied by [`Poisson::scale`].
-    pub fn solve_scaled(&mut self) {
-        self.transform_xy(true);
+        self.forward(&|j, k, line: &mut [f64]| {
+            let o = (k * ny + j) * nx;
+            for (l, v) in line.iter_mut().zip(&b[o..o + nx]) {
+                *l = v * s;
+            }
+        });
         self.solve_z();
-        self.transform_xy(false);
+        let mut out = vec![0.0; b.len()];
+        self.inverse(&mut out, 0, nx * ny, 0, nx);
+        self.rhs = out;
     }
 
-    fn transform_xy(&mut self, forward: bool) {
+    /// Solves `lap phi = factor div u` with `factor` multiplied by [`Poisson::scale`] here;
+    /// writes phi into the interior of `phi` (ghosts untouched). Allocates nothing.
+    pub fn solve_div(&mut self, grid: &Grid, vel: &Velocity, factor: f64, phi: &mut Field) {
+        let [nx, _, _] = self.n;
+        let st = grid.strides();
+        let (sy, sz) = (st[1], st[2]);
+        let [fx, fy, fz] = grid.inv_d.map(|d| d * factor * self.scale);
+        let (u, v, w) = (&vel.0[0].data[..], &vel.0[1].data[..], &vel.0[2].data[..]);
+        self.forward(&|j, k, line: &mut [f64]| {
+            let m0 = grid.idx(0, j as isize, k as isize);
+            let (u0, uw) = (&u[m0..][..nx], &u[m0 - 1..][..nx]);
+            let (v0, vs) = (&v[m0..][..nx], &v[m0 - sy..][..nx]);
+            let (w0, wb) = (&w[m0..][..nx], &w[m0 - sz..][..nx]);
+            let line = &mut line[..nx];
+            for i in 0..nx {
+                line[i] = (u0[i] - uw[i]) * fx + (v0[i] - vs[i]) * fy + (w0[i] - wb[i]) * fz;
+            }
+        });
+        self.solve_z();
+        self.inverse(&mut phi.data, sz, sz, grid.idx(0, 0, -1), sy);
+    }
+
+    /// Forward x (from `src(j, k, line)`) and y transforms, into the transposed layout.
+    fn forward<F: Fn(usize, usize, &mut [f64]) + Sync>(&mut self, src: &F) {
         let [nx, ny, _] = self.n;
         let slab = nx * ny;
+        let kc = self.kc;
         let (tx, ty) = (&self.tx, &self.ty);
-        let y_id = ty.is_identity() || ny == 1;
         self.rhs
-            .par_chunks_mut(slab * self.kc)
+            .par_chunks_mut(slab * kc)
             .zip(self.xy.par_iter_mut())
-            .for_each(|(group, s)| {
-                for slab_data in group.chunks_mut(slab) {
-                    if forward {
-                        for row in slab_data.chunks_mut(nx) {
-                            tx.forward(row, &mut s.sx);
-                        }
-                        if !y_id {
-                            transpose(slab_data, &mut s.t, nx, ny);
-                            for line in s.t.chunks_mut(ny) {
-                                ty.forward(line, &mut s.sy);
-                            }
-                            transpose(&s.t, slab_data, ny, nx);
-                        }
-                    } else {
-                        if !y_id {
-                            transpose(slab_data, &mut s.t, nx, ny);
-                            for line in s.t.chunks_mut(ny) {
-                                ty.inverse(line, &mut s.sy);
-                            }
-                            transpose(&s.t, slab_data, ny, nx);
-                        }
-                        for row in slab_data.chunks_mut(nx) {
-                            tx.inverse(row, &mut s.sx);
+            .enumerate()
+            .for_each(|(g, (group, s))| {
+                for (kk, sl) in group.chunks_mut(slab).enumerate() {
+                    let k = g * kc + kk;
+                    for j in 0..ny {
+                        src(j, k, &mut s.line);
+                        tx.forward_scatter(&mut s.line, &mut sl[j..], ny, &mut s.sx);
+                    }
+                    if !ty.is_identity() {
+                        for line in sl.chunks_mut(ny) {
+                            ty.forward(line, &mut s.sy);
                         }
                     }
                 }
             });
     }
 
-    fn solve_z(&mut self) {
-        let [nx, ny, nz] = self.n;
-        let ptr = SendPtr(self.rhs.as_mut_ptr());
-        let stride = nx * ny;
-        let jc = self.jc;
-        let (lam_x, lam_y, bz, a) = (&self.lam_x, &self.lam_y, &self.bz, self.a);
-        let (z_periodic, singular) = (self.z_periodic, self.singular);
-        self.z.par_iter_mut().enumerate().for_each(|(g, s)| {
-            let ptr = ptr;
-            for j in g * jc..((g + 1) * jc).min(ny) {
-                // Mode column j: rows (k, j) for k = 0..nz, distinct from every other j's.
-                // The singular mode (0, 0) is solved on its own.
-                let i0 = if singular && j == 0 { 1 } else { 0 };
-                let m = nx - i0;
-                for i in 0..nx {
-                    s.lam[i] = lam_x[i] + lam_y[j];
-                }
-                // SAFETY: rows (k, j), k = 0..nz, columns i0..nx, belong to this worker only
-                // (workers own disjoint j ranges), and lie inside `rhs`.
-                let rows = tridiag::Rows {
-                    ptr: unsafe { ptr.0.add(j * nx + i0) },
-                    stride,
-                    nz,
-                };
-                if m > 0 {
-                    if z_periodic && nz == 1 {
-                        let row = unsafe { std::slice::from_raw_parts_mut(rows.ptr, m) };
-                        for (v, l) in row.iter_mut().zip(&s.lam[i0..]) {
-                            *v /= l;
+    /// Inverse y and x transforms; row (j, k) of the result goes to
+    /// `out[first + k * oslab + row0 + j * rstride ..][..nx]`.
+    fn inverse(
+        &mut self,
+        out: &mut [f64],
+        first: usize,
+        oslab: usize,
+        row0: usize,
+        rstride: usize,
+    ) {
+        let [nx, ny, _] = self.n;
+        let slab = nx * ny;
+        let kc = self.kc;
+        let (tx, ty) = (&self.tx, &self.ty);
+        self.rhs
+            .par_chunks_mut(slab * kc)
+            .zip(out[first..].par_chunks_mut(oslab * kc))
+            .zip(self.xy.par_iter_mut())
+            .for_each(|((group, og), s)| {
+                for (sl, os) in group.chunks_mut(slab).zip(og.chunks_mut(oslab)) {
+                    if !ty.is_identity() {
+                        for line in sl.chunks_mut(ny) {
+                            ty.inverse(line, &mut s.sy);
                         }
-                    } else if z_periodic {
-                        unsafe { tridiag::cyclic_rows(rows, &s.lam[i0..], a, &mut s.cp, &mut s.q) };
-                    } else {
-                        unsafe { tridiag::thomas_rows(rows, &s.lam[i0..], bz, a, &mut s.cp) };
+                    }
+                    for j in 0..ny {
+                        let o = row0 + j * rstride;
+                        tx.inverse_gather(&sl[j..], ny, &mut os[o..o + nx], &mut s.sx);
                     }
                 }
-                if i0 == 1 {
-                    // Gather the column (0, 0), solve it pinned, scatter it back.
-                    let col = &mut s.lam[..0];
-                    let _ = col;
-                    let base = unsafe { ptr.0.add(j * nx) };
-                    let cp = &mut s.cp;
-                    let (d, rest) = cp.split_at_mut(nz);
-                    for k in 0..nz {
-                        d[k] = unsafe { *base.add(k * stride) };
-                    }
-                    tridiag::singular_column(d, bz, a, z_periodic, &mut rest[..nz]);
-                    for k in 0..nz {
-                        unsafe { *base.add(k * stride) = d[k] };
-                    }
-                }
-            }
-        });
+            });
     }
 
-    /// Copies the solution into the interior of a cell-centred field (ghosts untouched).
+    /// Copies the solution of [`Poisson::solve`] (natural layout) into the interior of a
+    /// cell-centred field (ghosts untouched).
     pub fn copy_to(&self, grid: &Grid, phi: &mut Field) {
         let [nx, ny, _] = self.n;
         let slab = grid.strides()[2];
@@ -259,19 +257,58 @@ impl Poisson {
                 }
             });
     }
-}
 
-/// `dst[i * rows + j] = src[j * cols + i]` for a `rows x cols` matrix `src` (row-major).
-fn transpose(src: &[f64], dst: &mut [f64], cols: usize, rows: usize) {
-    const B: usize = 16;
-    for jb in (0..rows).step_by(B) {
-        for ib in (0..cols).step_by(B) {
-            for j in jb..(jb + B).min(rows) {
-                for i in ib..(ib + B).min(cols) {
-                    dst[i * rows + j] = src[j * cols + i];
+    /// The z stage: one tridiagonal solve per (x mode m, y mode j), vectorised over j.
+    pub fn solve_z(&mut self) {
+        let [nx, ny, nz] = self.n;
+        let ptr = SendPtr(self.rhs.as_mut_ptr());
+        let stride = nx * ny;
+        let mc = self.mc;
+        let (lam_x, lam_y, bz, a) = (&self.lam_x, &self.lam_y, &self.bz, self.a);
+        let (z_periodic, singular) = (self.z_periodic, self.singular);
+        self.z.par_iter_mut().enumerate().for_each(|(g, s)| {
+            let ptr = ptr;
+            for m in g * mc..((g + 1) * mc).min(nx) {
+                // Rows (k, m) for k = 0..nz, distinct from every other m's. The singular mode
+                // (0, 0) is solved on its own.
+                let j0 = if singular && m == 0 { 1 } else { 0 };
+                let len = ny - j0;
+                for j in 0..ny {
+                    s.lam[j] = lam_x[m] + lam_y[j];
+                }
+                // SAFETY: rows (k, m), k = 0..nz, columns j0..ny, belong to this worker only
+                // (workers own disjoint ranges of m), and lie inside `rhs`.
+                let rows = tridiag::Rows {
+                    ptr: unsafe { ptr.0.add(m * ny + j0) },
+                    stride,
+                    nz,
+                };
+                if len > 0 {
+                    if z_periodic && nz == 1 {
+                        let row = unsafe { std::slice::from_raw_parts_mut(rows.ptr, len) };
+                        for (v, l) in row.iter_mut().zip(&s.lam[j0..]) {
+                            *v /= l;
+                        }
+                    } else if z_periodic {
+                        unsafe { tridiag::cyclic_rows(rows, &s.lam[j0..], a, &mut s.cp, &mut s.q) };
+                    } else {
+                        unsafe { tridiag::thomas_rows(rows, &s.lam[j0..], bz, a, &mut s.cp) };
+                    }
+                }
+                if j0 == 1 {
+                    // Gather the column of mode (0, 0), solve it pinned, scatter it back.
+                    let base = ptr.0;
+                    let (d, rest) = s.cp.split_at_mut(nz);
+                    for k in 0..nz {
+                        d[k] = unsafe { *base.add(k * stride) };
+                    }
+                    tridiag::singular_column(d, bz, a, z_periodic, &mut rest[..nz]);
+                    for k in 0..nz {
+                        unsafe { *base.add(k * stride) = d[k] };
+                    }
                 }
             }
-        }
+        });
     }
 }
 

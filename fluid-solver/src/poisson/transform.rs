@@ -141,6 +141,72 @@ impl LineTransform {
     }
 }
 
+impl LineTransform {
+    /// Forward transform of `line` (destroyed), coefficient m written to `out[m * stride]`.
+    #[inline]
+    pub fn forward_scatter(
+        &self,
+        line: &mut [f64],
+        out: &mut [f64],
+        stride: usize,
+        s: &mut LineScratch,
+    ) {
+        let n = self.n;
+        match &self.plan {
+            Plan::Fft(f, _) => {
+                f.process_with_scratch(line, &mut s.cplx, &mut s.cscr)
+                    .expect("fft sizes set at set-up");
+                let c = &s.cplx;
+                out[0] = c[0].re;
+                for k in 1..n.div_ceil(2) {
+                    out[(2 * k - 1) * stride] = c[k].re;
+                    out[2 * k * stride] = c[k].im;
+                }
+                if n % 2 == 0 {
+                    out[(n - 1) * stride] = c[n / 2].re;
+                }
+            }
+            _ => {
+                self.forward(line, s);
+                for m in 0..n {
+                    out[m * stride] = line[m];
+                }
+            }
+        }
+    }
+
+    /// Inverse transform of the coefficients `src[m * stride]` into `line`.
+    #[inline]
+    pub fn inverse_gather(
+        &self,
+        src: &[f64],
+        stride: usize,
+        line: &mut [f64],
+        s: &mut LineScratch,
+    ) {
+        let n = self.n;
+        match &self.plan {
+            Plan::Fft(_, i) => {
+                let c = &mut s.cplx;
+                c[0] = Complex::new(src[0], 0.0);
+                for k in 1..n.div_ceil(2) {
+                    c[k] = Complex::new(src[(2 * k - 1) * stride], src[2 * k * stride]);
+                }
+                if n % 2 == 0 {
+                    c[n / 2] = Complex::new(src[(n - 1) * stride], 0.0);
+                }
+                let _ = i.process_with_scratch(c, line, &mut s.cscr);
+            }
+            _ => {
+                for m in 0..n {
+                    line[m] = src[m * stride];
+                }
+                self.inverse(line, s);
+            }
+        }
+    }
+}
+
 /// Half-complex packing: `[r0, r1, i1, r2, i2, .., (r_{n/2} if n even)]`.
 #[inline]
 fn pack(c: &[Complex<f64>], line: &mut [f64]) {
