@@ -408,7 +408,7 @@ impl Validate for FluidSection {
                 p.check(
                     faces[a][0] == FaceBcSpec::Periodic,
                     key(prefix, "drive.axis"),
-                    axis,
+                    ["x", "y", "z"][a],
                     "a periodic axis (the bulk velocity is kept along a periodic direction)",
                 );
             }
