@@ -1,4 +1,208 @@
-//! The `solid-solver` binary.
-fn main() {
-    println!("solid-solver: not built yet");
+//! The `solid-solver` binary: standalone runs, case checks, benchmarks and validations.
+
+use anyhow::{Context, bail};
+use clap::{Parser, Subcommand};
+use coupler_proto::case::Case;
+use coupler_proto::case::solid::Model;
+use solid_solver::{Solid, bench, standalone, validate};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Parser)]
+#[command(
+    name = "solid-solver",
+    about = "Peridynamic solid solver (bond-based PMB and LPS, fracture, contact)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Runs a case. Only `--standalone` (solid-only, prescribed loads) exists in this binary yet.
+    Run {
+        /// Case folder (with case.toml) or the case file.
+        case: PathBuf,
+        /// Run the solid alone with the case's prescribed loads.
+        #[arg(long)]
+        standalone: bool,
+    },
+    /// Validates a case (schema, geometry, time step) without running it.
+    Check {
+        /// Case folder or file.
+        case: PathBuf,
+    },
+    /// Prints the case with every default filled in.
+    PrintConfig {
+        /// Case folder or file.
+        case: PathBuf,
+    },
+    /// Times the PMB kernel on an n³ block.
+    Bench {
+        /// Particles per edge.
+        #[arg(long, default_value_t = 47)]
+        n: usize,
+        /// Horizon m (δ = m Δs).
+        #[arg(long, default_value_t = 3.0)]
+        horizon: f64,
+        /// Timed steps.
+        #[arg(long, default_value_t = 100)]
+        steps: usize,
+        /// Threads (0: all cores).
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+    },
+    /// Runs a validation: bar-wave or block-tension.
+    Validate {
+        /// bar-wave | block-tension.
+        name: String,
+    },
+}
+
+fn load(case: &Path) -> anyhow::Result<Case> {
+    Ok(Case::load(case)?)
+}
+
+fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_target(false)
+        .init();
+    match Cli::parse().cmd {
+        Cmd::Run {
+            case,
+            standalone: sa,
+        } => {
+            if !sa {
+                bail!(
+                    "coupled runs are started by the launcher; use `solid-solver run {} --standalone` for a solid-only run",
+                    case.display()
+                );
+            }
+            let c = load(&case)?;
+            tracing::info!(case = %case.display(), description = %c.description, "case loaded");
+            let s = standalone::run(&case, &c)
+                .with_context(|| format!("standalone run of {}", case.display()))?;
+            println!(
+                "done: steps={} substeps={} t={:e} broken_bonds={} max_damage={:.4} wall={:.2}s output={}",
+                s.steps,
+                s.substeps,
+                s.time,
+                s.broken_total,
+                s.max_damage,
+                s.wall_s,
+                s.output_dir.display()
+            );
+        }
+        Cmd::Check { case } => {
+            let c = load(&case)?;
+            let Some(sec) = &c.solid else {
+                bail!("{}: no [solid] table", case.display())
+            };
+            let base = if case.is_dir() {
+                case.clone()
+            } else {
+                case.parent().map(Path::to_path_buf).unwrap_or_default()
+            };
+            let s = Solid::with_base(sec, &base)?;
+            let k = s.constants();
+            println!(
+                "ok: particles={} bonds={} dt_s={:e} dt_limit={:e} s0={:e} (from {}) interface={}",
+                s.len(),
+                s.bond_count(),
+                s.stable_dt(),
+                s.dt_limit(),
+                k.s0,
+                if k.s0_from_g0 { "G0" } else { "s0" },
+                (0..s.len()).filter(|&c| s.is_interface(c)).count()
+            );
+        }
+        Cmd::PrintConfig { case } => print!("{}", load(&case)?.to_toml_string()),
+        Cmd::Bench {
+            n,
+            horizon,
+            steps,
+            threads,
+        } => {
+            let r = bench::run(n, horizon, steps, threads)?;
+            let cpu = r
+                .cpu_ns
+                .map(|c| format!("{c:.3}"))
+                .unwrap_or_else(|| "n/a".into());
+            println!(
+                "particles={} bonds={} steps={steps} min_ns_per_bond_step={:.3} cpu_ns_per_bond_step_per_thread={cpu}",
+                r.particles, r.bonds, r.min_ns
+            );
+            println!(
+                "ns_per_bond_step={:.3} bonds={} threads={}",
+                r.median_ns, r.bonds, r.threads
+            );
+        }
+        Cmd::Validate { name } => match name.as_str() {
+            "bar-wave" => {
+                let goal = 0.02;
+                let mut err = 0.0;
+                println!("bar wave speed, free-free bar L x L/8 x L/8 (PMB), c/sqrt(E/rho):");
+                for (nx, m) in [(32, 3.0), (48, 3.0), (64, 3.0), (48, 2.0), (48, 4.0)] {
+                    let t = Instant::now();
+                    let c = validate::bar_wave(nx, nx / 8, m, Model::Pmb);
+                    let e = (c - 1.0).abs();
+                    println!(
+                        "  dx=L/{nx} m={m} c={c:.5} error={e:.4} wall={:.2}s",
+                        t.elapsed().as_secs_f64()
+                    );
+                    if nx == 64 {
+                        err = e;
+                    }
+                }
+                println!(
+                    "bar-wave: error={err:.4} goal={goal} {}",
+                    if err <= goal { "pass" } else { "fail" }
+                );
+            }
+            "block-tension" => {
+                let goal = 0.03;
+                let mut err: f64 = 0.0;
+                let mut lat_ok = true;
+                println!(
+                    "uniaxial tension, block 2L x L x L, strain over sigma/E and -eps_lat/eps_x:"
+                );
+                for (n, m, model, nu) in [
+                    (12, 3.0, Model::Pmb, 0.25),
+                    (16, 3.0, Model::Pmb, 0.25),
+                    (16, 2.0, Model::Pmb, 0.25),
+                    (12, 3.0, Model::Lps, 0.3),
+                    (16, 3.0, Model::Lps, 0.3),
+                ] {
+                    let t = Instant::now();
+                    let r = validate::block_tension([2 * n, n, n], m, model, nu);
+                    let e = (r.axial_ratio - 1.0).abs();
+                    let pe = (r.poisson - nu).abs() / nu;
+                    println!(
+                        "  {model:?} n={}x{n}x{n} m={m} nu={nu} axial={:.4} error={e:.4} poisson={:.4} (error {pe:.4}) wall={:.2}s",
+                        2 * n,
+                        r.axial_ratio,
+                        r.poisson,
+                        t.elapsed().as_secs_f64()
+                    );
+                    if n == 16 && m == 3.0 {
+                        err = err.max(e);
+                        if model == Model::Lps {
+                            lat_ok = pe <= 0.05;
+                        }
+                    }
+                }
+                let pass = err <= goal && lat_ok;
+                println!(
+                    "block-tension: error={err:.4} goal={goal} {}",
+                    if pass { "pass" } else { "fail" }
+                );
+            }
+            other => bail!("unknown validation {other:?}: expected bar-wave or block-tension"),
+        },
+    }
+    Ok(())
 }

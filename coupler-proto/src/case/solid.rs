@@ -1,13 +1,707 @@
-//! `[solid]`: placeholder, filled by the issue that builds this part.
+//! `[solid]`: the peridynamic solid (SPEC §2) and its interface particles (SPEC §3).
+//!
+//! ```toml
+//! [solid]
+//! spacing = 0.01              # Δs, lattice spacing (also the voxel size of an image stack)
+//! horizon = 3.0               # m: δ = m Δs
+//! family = "partial-volume"   # |ξ| < δ + Δs/2 with Γ (SPEC), or "lammps": |ξ| ≤ δ, Γ = 1
+//! [[solid.geometry]]
+//! kind = "box"                # box | sphere | cylinder | fibres | image
+//! min = [0.0, 0.0, 0.0]
+//! max = [0.4, 0.1, 0.1]
+//! [solid.material]
+//! model = "pmb"               # pmb | lps
+//! E = 1e5
+//! nu = 0.25
+//! rho = 800.0
+//! G0 = 9e-4                   # or s0 = 0.003 (exactly one of them)
+//! ```
+//!
+//! Every key is documented on its field below; `solid-solver print-config` shows the defaults.
 
-use super::{Problems, Validate};
+use super::{Problems, Validate, key};
 use serde::{Deserialize, Serialize};
 
 /// The `[solid]` table of a case.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct SolidSection {}
+pub struct SolidSection {
+    /// Δs, the lattice spacing (> 0).
+    pub spacing: f64,
+    /// m, the horizon in lattice spacings: δ = m Δs (>= 1).
+    #[serde(default = "default_horizon")]
+    pub horizon: f64,
+    /// The family convention (`partial-volume`, SPEC's default, or `lammps`).
+    #[serde(default)]
+    pub family: FamilyConvention,
+    /// Origin of the lattice: site (i, j, k) sits at origin + (i + 1/2, j + 1/2, k + 1/2) Δs.
+    #[serde(default)]
+    pub origin: [f64; 3],
+    /// The shapes whose union (minus the `subtract` ones) is the body, in order.
+    pub geometry: Vec<Shape>,
+    /// Constitutive model and fracture.
+    pub material: Material,
+    /// Pairwise (bond) damping and an optional global (mass) damping.
+    #[serde(default)]
+    pub damping: Damping,
+    /// Short-range contact between particles not joined by an intact bond.
+    #[serde(default)]
+    pub contact: Contact,
+    /// Ghost layers with prescribed displacement or velocity.
+    #[serde(default)]
+    pub boundary: Vec<BoundaryRegion>,
+    /// Prescribed loads for standalone runs (body force, surface tractions).
+    #[serde(default)]
+    pub loads: Loads,
+    /// Time integration.
+    #[serde(default)]
+    pub time: Time,
+    /// Interface-particle detection (SPEC §3).
+    #[serde(default)]
+    pub interface: Interface,
+    /// Output choices.
+    #[serde(default)]
+    pub output: Output,
+    /// Worker threads (0: rayon's default). Results do not depend on it.
+    #[serde(default)]
+    pub threads: usize,
+}
+
+fn default_horizon() -> f64 {
+    3.0
+}
+
+/// Which particles form a family, and with what volume weight.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FamilyConvention {
+    /// |ξ| < δ + Δs/2 with Γ_hl the fraction of l's cube inside the horizon sphere
+    /// (Hu, Ha & Bobaru; SPEC's choice).
+    #[default]
+    PartialVolume,
+    /// |ξ| ≤ δ (1e-4 relative tolerance) and Γ = 1, as LAMMPS peri/pmb.
+    Lammps,
+}
+
+/// Whether a shape adds material or removes it (a notch, a hole).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ShapeOp {
+    /// Union with what came before.
+    #[default]
+    Add,
+    /// Removed from what came before.
+    Subtract,
+}
+
+/// One shape of the body. Sites whose centre lies inside are particles.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum Shape {
+    /// An axis-aligned box `min <= x <= max`.
+    Box {
+        /// Lower corner.
+        min: [f64; 3],
+        /// Upper corner.
+        max: [f64; 3],
+        /// add (default) or subtract.
+        #[serde(default)]
+        op: ShapeOp,
+    },
+    /// A ball `|x - centre| <= radius`.
+    Sphere {
+        /// Centre.
+        centre: [f64; 3],
+        /// Radius (> 0).
+        radius: f64,
+        /// add (default) or subtract.
+        #[serde(default)]
+        op: ShapeOp,
+    },
+    /// A finite cylinder from `start` to `end` (axis end points) of radius `radius`.
+    Cylinder {
+        /// One end of the axis.
+        start: [f64; 3],
+        /// The other end.
+        end: [f64; 3],
+        /// Radius (> 0).
+        radius: f64,
+        /// add (default) or subtract.
+        #[serde(default)]
+        op: ShapeOp,
+    },
+    /// A synthetic fibrous porous medium inside a box: random straight fibres, mostly in the
+    /// x-y plane, added until the solid fraction of the box reaches `solid_fraction`.
+    Fibres {
+        /// Lower corner of the box.
+        min: [f64; 3],
+        /// Upper corner of the box.
+        max: [f64; 3],
+        /// Fibre diameter (> 0, at least one spacing to be resolved).
+        diameter: f64,
+        /// Fibre length (> 0).
+        length: f64,
+        /// Standard deviation of the out-of-plane angle, degrees (0: all in-plane).
+        #[serde(default = "default_spread")]
+        spread_deg: f64,
+        /// Target solid fraction of the box, in (0, 1).
+        solid_fraction: f64,
+        /// Random seed (same seed, same medium).
+        #[serde(default)]
+        seed: u64,
+    },
+    /// A stack of 2D image slices (PNG or TIFF), one slice per z layer in file-name order,
+    /// white = solid: one particle per voxel brighter than `threshold`. The voxel size is the
+    /// lattice spacing; voxel (0,0,0) of the crop lands on lattice site `at`.
+    Image {
+        /// Folder of slices, relative to the case directory.
+        folder: String,
+        /// Voxel size; must equal `solid.spacing`.
+        voxel_size: f64,
+        /// Grey level in [0, 1] above which a voxel is solid.
+        #[serde(default = "default_threshold")]
+        threshold: f64,
+        /// Crop box in voxels `[i0, j0, k0]` (inclusive) .. `[i1, j1, k1]` (exclusive); default all.
+        #[serde(default)]
+        crop_min: Option<[usize; 3]>,
+        /// Upper end of the crop box (exclusive).
+        #[serde(default)]
+        crop_max: Option<[usize; 3]>,
+        /// Lattice site index of the crop's first voxel.
+        #[serde(default)]
+        at: [i64; 3],
+    },
+}
+
+fn default_spread() -> f64 {
+    10.0
+}
+fn default_threshold() -> f64 {
+    0.5
+}
+
+/// Constitutive model.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Model {
+    /// Bond-based prototype microelastic brittle material (ν = 1/4).
+    #[default]
+    Pmb,
+    /// Ordinary state-based linear peridynamic solid (any ν).
+    Lps,
+}
+
+/// `[solid.material]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Material {
+    /// pmb or lps.
+    #[serde(default)]
+    pub model: Model,
+    /// Young's modulus E (> 0).
+    #[serde(rename = "E")]
+    pub e: f64,
+    /// Poisson ratio; PMB requires 0.25.
+    #[serde(default = "default_nu")]
+    pub nu: f64,
+    /// Density ρ_s (> 0).
+    pub rho: f64,
+    /// Critical energy release rate; s0 follows from it (SPEC §2).
+    #[serde(rename = "G0", default, skip_serializing_if = "Option::is_none")]
+    pub g0: Option<f64>,
+    /// Critical stretch, given directly.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub s0: Option<f64>,
+    /// Bond breaking enabled from the start (the coupled run may switch it later).
+    #[serde(default = "yes")]
+    pub fracture: bool,
+    /// Outer step from which fracture is enabled in standalone runs.
+    #[serde(default)]
+    pub fracture_from_step: u64,
+    /// Surface correction (PMB): stiffen near-surface bonds so the dilatational energy density
+    /// matches the continuum one.
+    #[serde(default = "yes")]
+    pub surface_correction: bool,
+}
+
+fn default_nu() -> f64 {
+    0.25
+}
+fn yes() -> bool {
+    true
+}
+
+/// `[solid.damping]`: D_h = Σ_l eta λ Γ dV ((V_l − V_h)·e) e − global ρ V_h.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Damping {
+    /// Pairwise damping, dimensionless (>= 0): eta = pair · c0 · Δs / sqrt(E/ρ).
+    pub pair: f64,
+    /// Global mass damping rate (1/time, >= 0) for quasi-static relaxation; damps rigid motion too.
+    pub global: f64,
+}
+
+/// `[solid.contact]` (Macek & Silling 2007).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Contact {
+    /// Contact on or off (off: no search at all).
+    pub enabled: bool,
+    /// k_c / c0 (15 by default).
+    pub stiffness_factor: f64,
+    /// r_c / Δs (1 by default).
+    pub radius_factor: f64,
+    /// Exponent n_c (1 by default).
+    pub exponent: f64,
+    /// Whether contact also acts between still-bonded pairs (off by default).
+    pub bonded: bool,
+}
+
+impl Default for Contact {
+    fn default() -> Self {
+        Contact {
+            enabled: false,
+            stiffness_factor: 15.0,
+            radius_factor: 1.0,
+            exponent: 1.0,
+            bonded: false,
+        }
+    }
+}
+
+/// A ghost region: particles inside the box follow the prescribed motion.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoundaryRegion {
+    /// Lower corner.
+    pub min: [f64; 3],
+    /// Upper corner.
+    pub max: [f64; 3],
+    /// Prescribed displacement (reached linearly over `ramp_time`, then held).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub displacement: Option<[f64; 3]>,
+    /// Prescribed constant velocity (u = V t).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub velocity: Option<[f64; 3]>,
+    /// Ramp time of a prescribed displacement (0: applied at once).
+    #[serde(default)]
+    pub ramp_time: f64,
+}
+
+/// `[solid.loads]`: prescribed loads of a standalone run.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Loads {
+    /// B_h, body force per unit volume.
+    pub body_force: [f64; 3],
+    /// Surface tractions.
+    pub traction: Vec<TractionLoad>,
+    /// Initial velocity of every particle.
+    pub initial_velocity: [f64; 3],
+}
+
+/// A traction (force per area) spread over the particles in a box one layer thick:
+/// F_h = t / Δs on each of them (the layer's volume per unit area is Δs).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TractionLoad {
+    /// Lower corner of the region.
+    pub min: [f64; 3],
+    /// Upper corner of the region.
+    pub max: [f64; 3],
+    /// Traction vector t.
+    pub traction: [f64; 3],
+    /// Linear ramp time (0: at once).
+    #[serde(default)]
+    pub ramp_time: f64,
+}
+
+/// Time integrator.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Integrator {
+    /// Velocity Verlet.
+    #[default]
+    Verlet,
+    /// Wray's low-storage RK3 (the fluid's).
+    Rk3,
+}
+
+/// `[solid.time]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Time {
+    /// verlet or rk3.
+    pub integrator: Integrator,
+    /// CFL_s: dt_s = CFL_s Δs / sqrt(E/ρ) (0.1 by default).
+    pub cfl: f64,
+    /// Outer step of a standalone run (0: one solid step, dt_s).
+    pub dt_outer: f64,
+}
+
+impl Default for Time {
+    fn default() -> Self {
+        Time {
+            integrator: Integrator::Verlet,
+            cfl: 0.1,
+            dt_outer: 0.0,
+        }
+    }
+}
+
+/// `[solid.interface]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Interface {
+    /// N_v: a particle is on the interface when at least this many connected sectors (cones
+    /// around the 26 lattice directions) are empty.
+    pub empty_sectors: usize,
+    /// r_thr / Δs: a sector whose bonds are all broken counts as empty when the mean distance
+    /// to its particles exceeds r_thr (0: at once).
+    pub r_thr: f64,
+    /// Fluid cell size Δf for the gap rule (0: Δs).
+    pub fluid_spacing: f64,
+    /// Gap (in Δf) a fresh crack face must open before it gets a fluid force (3).
+    pub gap_factor: f64,
+    /// A_h: `"spacing2"` (Δs²) or a number: the solid's surface area, shared among the
+    /// interface particles found at start.
+    pub area: AreaRule,
+}
+
+/// How A_h is set.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum AreaRule {
+    /// Total surface area shared equally among the initial interface particles.
+    Total(f64),
+    /// The keyword `"spacing2"`: A_h = Δs².
+    Keyword(String),
+}
+
+impl Default for Interface {
+    fn default() -> Self {
+        Interface {
+            empty_sectors: 3,
+            r_thr: 0.0,
+            fluid_spacing: 0.0,
+            gap_factor: 3.0,
+            area: AreaRule::Keyword("spacing2".into()),
+        }
+    }
+}
+
+/// `[solid.output]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Output {
+    /// Write VTK particle files (`.vtp` + `.pvd`) every `run.output_every` steps.
+    pub vtk: bool,
+    /// Histograms of bond stretch and von Mises stress.
+    pub histograms: Histograms,
+}
+
+impl Default for Output {
+    fn default() -> Self {
+        Output {
+            vtk: true,
+            histograms: Histograms::default(),
+        }
+    }
+}
+
+/// Histograms (probability densities) accumulated over windows of outer steps.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Histograms {
+    /// On or off.
+    pub enabled: bool,
+    /// Window length in outer steps; one CSV + PNG per window.
+    pub window: u64,
+    /// Sample every this many outer steps inside a window.
+    pub sample_every: u64,
+    /// Number of stretch bins over [0, stretch_max].
+    pub stretch_bins: usize,
+    /// Upper end of the stretch range.
+    pub stretch_max: f64,
+    /// Number of von Mises bins over [0, von_mises_max].
+    pub von_mises_bins: usize,
+    /// Upper end of the von Mises range.
+    pub von_mises_max: f64,
+}
+
+impl Default for Histograms {
+    fn default() -> Self {
+        Histograms {
+            enabled: false,
+            window: 100,
+            sample_every: 10,
+            stretch_bins: 1000,
+            stretch_max: 0.03,
+            von_mises_bins: 100,
+            von_mises_max: 200.0,
+        }
+    }
+}
+
+fn check_box(p: &mut Problems, k: &str, min: [f64; 3], max: [f64; 3]) {
+    let ok = (0..3).all(|d| min[d].is_finite() && max[d].is_finite() && min[d] < max[d]);
+    p.check(
+        ok,
+        k,
+        format!("min={min:?} max={max:?}"),
+        "finite corners with min < max in every direction",
+    );
+}
 
 impl Validate for SolidSection {
-    fn validate(&self, _prefix: &str, _problems: &mut Problems) {}
+    fn validate(&self, prefix: &str, p: &mut Problems) {
+        p.positive(key(prefix, "spacing"), self.spacing);
+        p.check(
+            self.horizon.is_finite() && self.horizon >= 1.0,
+            key(prefix, "horizon"),
+            self.horizon,
+            "m >= 1 (the horizon δ = m Δs may not be smaller than the spacing)",
+        );
+        p.check(
+            self.origin.iter().all(|x| x.is_finite()),
+            key(prefix, "origin"),
+            self.origin,
+            "finite coordinates",
+        );
+        p.check(
+            self.geometry.iter().any(|s| {
+                !matches!(
+                    s,
+                    Shape::Box {
+                        op: ShapeOp::Subtract,
+                        ..
+                    } | Shape::Sphere {
+                        op: ShapeOp::Subtract,
+                        ..
+                    } | Shape::Cylinder {
+                        op: ShapeOp::Subtract,
+                        ..
+                    }
+                )
+            }),
+            key(prefix, "geometry"),
+            self.geometry.len(),
+            "at least one shape that adds material",
+        );
+        for (n, s) in self.geometry.iter().enumerate() {
+            let k = |name: &str| key(prefix, &format!("geometry[{n}].{name}"));
+            match s {
+                Shape::Box { min, max, .. } => check_box(p, &k("min/max"), *min, *max),
+                Shape::Sphere { radius, centre, .. } => {
+                    p.positive(k("radius"), *radius);
+                    p.check(
+                        centre.iter().all(|x| x.is_finite()),
+                        k("centre"),
+                        centre,
+                        "finite",
+                    );
+                }
+                Shape::Cylinder {
+                    start, end, radius, ..
+                } => {
+                    p.positive(k("radius"), *radius);
+                    let l2: f64 = (0..3).map(|d| (end[d] - start[d]).powi(2)).sum();
+                    p.check(
+                        l2 > 0.0 && l2.is_finite(),
+                        k("end"),
+                        end,
+                        "an end point different from start",
+                    );
+                }
+                Shape::Fibres {
+                    min,
+                    max,
+                    diameter,
+                    length,
+                    spread_deg,
+                    solid_fraction,
+                    ..
+                } => {
+                    check_box(p, &k("min/max"), *min, *max);
+                    p.positive(k("diameter"), *diameter);
+                    p.positive(k("length"), *length);
+                    p.in_range(k("spread_deg"), *spread_deg, 0.0, 90.0);
+                    p.check(
+                        solid_fraction.is_finite()
+                            && *solid_fraction > 0.0
+                            && *solid_fraction < 1.0,
+                        k("solid_fraction"),
+                        solid_fraction,
+                        "a fraction in (0, 1)",
+                    );
+                }
+                Shape::Image {
+                    folder,
+                    voxel_size,
+                    threshold,
+                    crop_min,
+                    crop_max,
+                    ..
+                } => {
+                    p.check(
+                        !folder.is_empty(),
+                        k("folder"),
+                        folder,
+                        "a folder of PNG or TIFF slices",
+                    );
+                    if p.positive(k("voxel_size"), *voxel_size) && self.spacing > 0.0 {
+                        p.check(
+                            ((voxel_size - self.spacing) / self.spacing).abs() < 1e-9,
+                            k("voxel_size"),
+                            voxel_size,
+                            format!("solid.spacing = {} (one particle per voxel)", self.spacing),
+                        );
+                    }
+                    p.in_range(k("threshold"), *threshold, 0.0, 1.0);
+                    if let (Some(a), Some(b)) = (crop_min, crop_max) {
+                        p.check(
+                            (0..3).all(|d| a[d] < b[d]),
+                            k("crop_max"),
+                            b,
+                            format!("each index above crop_min = {a:?}"),
+                        );
+                    }
+                }
+            }
+        }
+        let m = &self.material;
+        let mk = |name: &str| key(prefix, &format!("material.{name}"));
+        p.positive(mk("E"), m.e);
+        p.positive(mk("rho"), m.rho);
+        match m.model {
+            Model::Pmb => {
+                p.check(
+                    m.nu == 0.25,
+                    mk("nu"),
+                    m.nu,
+                    "0.25 (bond-based PMB fixes ν = 1/4; use model = \"lps\" for other values)",
+                );
+            }
+            Model::Lps => {
+                p.check(
+                    m.nu.is_finite() && m.nu > -1.0 && m.nu < 0.5,
+                    mk("nu"),
+                    m.nu,
+                    "a Poisson ratio in (-1, 0.5)",
+                );
+            }
+        }
+        match (m.g0, m.s0) {
+            (Some(g), None) => {
+                p.positive(mk("G0"), g);
+            }
+            (None, Some(s)) => {
+                p.positive(mk("s0"), s);
+            }
+            (Some(_), Some(_)) => p.push(mk("G0 / s0"), "both given", "exactly one of G0 and s0"),
+            (None, None) => p.push(mk("G0 / s0"), "neither given", "exactly one of G0 and s0"),
+        }
+        let d = &self.damping;
+        p.non_negative(key(prefix, "damping.pair"), d.pair);
+        p.non_negative(key(prefix, "damping.global"), d.global);
+        let c = &self.contact;
+        if c.enabled {
+            p.positive(key(prefix, "contact.stiffness_factor"), c.stiffness_factor);
+            p.positive(key(prefix, "contact.radius_factor"), c.radius_factor);
+            p.positive(key(prefix, "contact.exponent"), c.exponent);
+        }
+        for (n, b) in self.boundary.iter().enumerate() {
+            let k = |name: &str| key(prefix, &format!("boundary[{n}].{name}"));
+            check_box(p, &k("min/max"), b.min, b.max);
+            p.check(
+                b.displacement.is_some() != b.velocity.is_some(),
+                k("displacement / velocity"),
+                format!(
+                    "displacement={:?} velocity={:?}",
+                    b.displacement, b.velocity
+                ),
+                "exactly one of displacement and velocity",
+            );
+            p.non_negative(k("ramp_time"), b.ramp_time);
+        }
+        for (n, t) in self.loads.traction.iter().enumerate() {
+            let k = |name: &str| key(prefix, &format!("loads.traction[{n}].{name}"));
+            check_box(p, &k("min/max"), t.min, t.max);
+            p.check(
+                t.traction.iter().all(|x| x.is_finite()),
+                k("traction"),
+                t.traction,
+                "finite",
+            );
+            p.non_negative(k("ramp_time"), t.ramp_time);
+        }
+        p.check(
+            self.loads.body_force.iter().all(|x| x.is_finite()),
+            key(prefix, "loads.body_force"),
+            self.loads.body_force,
+            "finite",
+        );
+        p.check(
+            self.time.cfl.is_finite() && self.time.cfl > 0.0 && self.time.cfl <= 1.0,
+            key(prefix, "time.cfl"),
+            self.time.cfl,
+            "CFL_s in (0, 1]",
+        );
+        p.non_negative(key(prefix, "time.dt_outer"), self.time.dt_outer);
+        let i = &self.interface;
+        p.check(
+            (1..=26).contains(&i.empty_sectors),
+            key(prefix, "interface.empty_sectors"),
+            i.empty_sectors,
+            "N_v in 1..=26",
+        );
+        p.non_negative(key(prefix, "interface.r_thr"), i.r_thr);
+        p.non_negative(key(prefix, "interface.fluid_spacing"), i.fluid_spacing);
+        p.non_negative(key(prefix, "interface.gap_factor"), i.gap_factor);
+        match &i.area {
+            AreaRule::Total(a) => {
+                p.positive(key(prefix, "interface.area"), *a);
+            }
+            AreaRule::Keyword(w) => {
+                p.check(
+                    w == "spacing2",
+                    key(prefix, "interface.area"),
+                    w,
+                    "\"spacing2\" or the total surface area (a number)",
+                );
+            }
+        }
+        let h = &self.output.histograms;
+        if h.enabled {
+            p.check(
+                h.window > 0,
+                key(prefix, "output.histograms.window"),
+                h.window,
+                "at least 1",
+            );
+            p.check(
+                h.sample_every > 0,
+                key(prefix, "output.histograms.sample_every"),
+                h.sample_every,
+                "at least 1",
+            );
+            p.check(
+                h.stretch_bins > 0,
+                key(prefix, "output.histograms.stretch_bins"),
+                h.stretch_bins,
+                "at least 1",
+            );
+            p.check(
+                h.von_mises_bins > 0,
+                key(prefix, "output.histograms.von_mises_bins"),
+                h.von_mises_bins,
+                "at least 1",
+            );
+            p.positive(key(prefix, "output.histograms.stretch_max"), h.stretch_max);
+            p.positive(
+                key(prefix, "output.histograms.von_mises_max"),
+                h.von_mises_max,
+            );
+        }
+    }
 }

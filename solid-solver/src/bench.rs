@@ -1,0 +1,117 @@
+//! `solid-solver bench`: the force-and-step kernel on an n³ cubic block, PMB, bonds with
+//! |ξ| ≤ 3.0001 Δs (the `lammps` convention), velocity Verlet, fracture checks on (no bond
+//! reaches s0), no contact, no output.
+
+use crate::solid::Solid;
+use coupler_proto::case::solid::*;
+use std::time::Instant;
+
+/// The bench's `[solid]` section.
+pub fn section(n: usize, horizon: f64, threads: usize) -> SolidSection {
+    SolidSection {
+        spacing: 1.0,
+        horizon,
+        family: FamilyConvention::Lammps,
+        origin: [0.0; 3],
+        geometry: vec![Shape::Box {
+            min: [0.0; 3],
+            max: [n as f64; 3],
+            op: ShapeOp::Add,
+        }],
+        material: Material {
+            model: Model::Pmb,
+            e: 1.0,
+            nu: 0.25,
+            rho: 1.0,
+            g0: None,
+            s0: Some(0.05),
+            fracture: true,
+            fracture_from_step: 0,
+            surface_correction: true,
+        },
+        damping: Damping::default(),
+        contact: Contact::default(),
+        boundary: vec![],
+        loads: Loads::default(),
+        time: Time::default(),
+        interface: Interface::default(),
+        output: Output {
+            vtk: false,
+            histograms: Histograms::default(),
+        },
+        threads,
+    }
+}
+
+/// Result of a bench run.
+#[derive(Debug, Clone)]
+pub struct BenchResult {
+    /// Directed bonds.
+    pub bonds: u64,
+    /// Particles.
+    pub particles: usize,
+    /// Threads used.
+    pub threads: usize,
+    /// Median ns per bond per step.
+    pub median_ns: f64,
+    /// Fastest step, ns per bond.
+    pub min_ns: f64,
+    /// Process CPU time (user + system, all threads) per bond per step over the timed steps,
+    /// from /proc/self/stat (None where unavailable). On a loaded machine this is the better
+    /// measure of the kernel's cost; wall time includes waiting for a core.
+    pub cpu_ns: Option<f64>,
+}
+
+/// CPU seconds (user + system) of this process, from /proc/self/stat.
+pub fn process_cpu_seconds() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let rest = &s[s.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
+}
+
+/// Builds the block, gives it a smooth velocity field, and times `steps` Verlet steps.
+pub fn run(
+    n: usize,
+    horizon: f64,
+    steps: usize,
+    threads: usize,
+) -> Result<BenchResult, crate::SetupError> {
+    let mut solid = Solid::new(&section(n, horizon, threads))?;
+    let l = n as f64;
+    for c in 0..solid.len() {
+        let x = solid.reference_position(c);
+        let v = [
+            1e-3 * (std::f64::consts::PI * x[1] / l).sin(),
+            1e-3 * (std::f64::consts::PI * x[2] / l).cos(),
+            1e-3 * (std::f64::consts::PI * x[0] / l).sin(),
+        ];
+        solid.set_state(c, [0.0; 3], v);
+    }
+    let dt = solid.stable_dt();
+    solid.advance(dt).expect("warm-up step");
+    let bonds = solid.bond_count();
+    let mut t = Vec::with_capacity(steps);
+    let cpu0 = process_cpu_seconds();
+    for _ in 0..steps {
+        let s = Instant::now();
+        solid.advance(dt).expect("bench step");
+        t.push(s.elapsed().as_secs_f64() * 1e9 / bonds as f64);
+    }
+    let cpu_ns = match (cpu0, process_cpu_seconds()) {
+        (Some(a), Some(b)) => {
+            Some((b - a) * 1e9 / (steps as f64 * bonds as f64 * solid.threads() as f64))
+        }
+        _ => None,
+    };
+    t.sort_by(f64::total_cmp);
+    Ok(BenchResult {
+        bonds,
+        particles: solid.len(),
+        threads: solid.threads(),
+        median_ns: t[t.len() / 2],
+        min_ns: t[0],
+        cpu_ns,
+    })
+}

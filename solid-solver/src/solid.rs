@@ -1,0 +1,778 @@
+//! [`Solid`]: set-up (lattice, families, Γ, surface correction) and the step-by-step API that
+//! the standalone runner and the coupled loop drive.
+
+use crate::bond::{BondConst, CHUNK, Layout};
+use crate::error::{SetupError, StepError};
+use crate::family::{self, Offset};
+use crate::geometry;
+use crate::lattice::Lattice;
+use crate::material::{Constants, lps, pmb};
+use coupler_proto::case::solid::{AreaRule, Integrator, Model, SolidSection};
+use coupler_proto::messages::Traction;
+use rayon::prelude::*;
+use std::path::Path;
+
+/// What happened during one [`Solid::advance`].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct AdvanceReport {
+    /// R = ceil(dt_outer / dt_s) substeps taken (0 while held fixed).
+    pub substeps: u64,
+    /// Substep size dt_outer / R.
+    pub dt: f64,
+    /// Bonds (directed: each bond counted from both ends) broken during this advance.
+    pub broken_bonds: u64,
+    /// Broken directed bonds since start.
+    pub broken_total: u64,
+    /// max_h φ_h after the advance.
+    pub max_damage: f64,
+}
+
+/// Whether a particle moves by the equation of motion or follows a prescribed motion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Motion {
+    /// Free particle.
+    Free,
+    /// Ghost particle of boundary region `usize`.
+    Ghost(usize),
+}
+
+/// A peridynamic solid on a cubic lattice, with its state.
+pub struct Solid {
+    pub(crate) lat: Lattice,
+    pub(crate) stencil: Vec<Offset>,
+    pub(crate) bonds: Vec<BondConst>,
+    pub(crate) layout: Layout,
+    pub(crate) mat: Constants,
+    pub(crate) sec: SolidSection,
+    /// dV = Δs³.
+    pub(crate) dv: f64,
+    /// Padded surface-correction factors (PMB).
+    pub(crate) g_pad: Vec<f64>,
+    /// Padded 1/m_h (LPS).
+    pub(crate) inv_m_pad: Vec<f64>,
+    /// Padded particle index (u32::MAX where none).
+    pub(crate) occ: Vec<u32>,
+    pub(crate) motion: Vec<Motion>,
+    /// Reference positions, compact.
+    pub(crate) x0: Vec<[f64; 3]>,
+    /// Displacement, velocity, acceleration (compact, SoA).
+    pub(crate) u: [Vec<f64>; 3],
+    pub(crate) v: [Vec<f64>; 3],
+    pub(crate) a: [Vec<f64>; 3],
+    /// Padded mirrors of u (and v when damping is on).
+    pub(crate) u_pad: [Vec<f64>; 3],
+    pub(crate) v_pad: [Vec<f64>; 3],
+    /// Padded θ (LPS).
+    pub(crate) theta_pad: Vec<f64>,
+    pub(crate) theta: Vec<f64>,
+    /// Bond state (see [`crate::bond`]).
+    pub(crate) intact: Vec<u8>,
+    /// Total force density (internal + damping + contact + external).
+    pub(crate) force: [Vec<f64>; 3],
+    /// F_h from the fluid, held over the substeps.
+    pub(crate) ext: [Vec<f64>; 3],
+    /// Prescribed traction loads: (particle, force density, ramp time).
+    pub(crate) loads: Vec<(usize, [f64; 3], f64)>,
+    /// RK3 scratch: previous right-hand sides of u and v.
+    pub(crate) rk_prev: [Vec<f64>; 6],
+    pub(crate) contact: Option<crate::contact::CellList>,
+    /// Interface state.
+    pub(crate) iface: crate::interface::InterfaceState,
+    pub(crate) pool: rayon::ThreadPool,
+    pub(crate) time: f64,
+    pub(crate) substeps: u64,
+    pub(crate) fixed: bool,
+    pub(crate) fracture: bool,
+    pub(crate) forces_stale: bool,
+    pub(crate) broken_total: u64,
+    pub(crate) dt_s: f64,
+    pub(crate) dt_limit: f64,
+}
+
+impl Solid {
+    /// Builds the solid of a `[solid]` section; image folders are relative to the working
+    /// directory (see [`Solid::with_base`]).
+    pub fn new(sec: &SolidSection) -> Result<Solid, SetupError> {
+        Solid::with_base(sec, Path::new("."))
+    }
+
+    /// Builds the solid; relative image folders are resolved against `base` (the case folder).
+    ///
+    /// On return: families, Γ, surface factors, bond states and the stable dt are set, the
+    /// initial interface particles are known, and the forces of the initial state are computed.
+    pub fn with_base(sec: &SolidSection, base: &Path) -> Result<Solid, SetupError> {
+        if !(sec.horizon >= 1.0) {
+            return Err(SetupError::HorizonTooSmall { m: sec.horizon });
+        }
+        let mask = geometry::build_mask(sec, base)?;
+        let dx = sec.spacing;
+        let delta = sec.horizon * dx;
+        let stencil = family::stencil(sec.horizon, dx, sec.family);
+        let pad = family::reach(&stencil);
+        let lat = Lattice::from_mask(dx, sec.origin, mask.lo, mask.n, &mask.cells, pad);
+        if lat.is_empty() {
+            return Err(SetupError::NoParticles { spacing: dx });
+        }
+        let m = &sec.material;
+        let mat = Constants::new(m.model, m.e, m.nu, m.rho, delta, m.g0, m.s0);
+        let dv = dx * dx * dx;
+        let bonds: Vec<BondConst> = stencil
+            .iter()
+            .map(|o| BondConst {
+                delta: lat.delta(o.d),
+                xi: o.xi,
+                len: o.len,
+                inv_len: 1.0 / o.len,
+                gamma_dv: o.volume_fraction * dv,
+                coef: 0.5 * mat.c0 * o.volume_fraction * dv,
+                break_len2: (o.len * (1.0 + mat.s0)).powi(2),
+            })
+            .collect();
+        let layout = Layout::new(&lat, bonds.len());
+        let occ = lat.occupancy();
+        let np = lat.len();
+        let npad = lat.padded_len();
+        // Bond state: 1 where the neighbour exists.
+        let mut intact = vec![0u8; layout.state_len()];
+        for c in 0..np {
+            let p = lat.pad_of[c];
+            for (o, b) in bonds.iter().enumerate() {
+                if occ[(p as isize + b.delta) as usize] != u32::MAX {
+                    intact[layout.state_index(c, o)] = 1;
+                }
+            }
+        }
+        // Surface correction (PMB): g_h = W_continuum / W_h under an isotropic stretch ε,
+        // W_h = Σ_l c0 ε² |ξ| Γ dV / 4 and W_continuum = 9 K ε² / 2 = 3 E ε² (ν = 1/4).
+        let mut g_pad = vec![0.0; npad];
+        let mut inv_m_pad = vec![0.0; npad];
+        for c in 0..np {
+            let p = lat.pad_of[c];
+            let (mut w, mut mh) = (0.0, 0.0);
+            for (o, b) in bonds.iter().enumerate() {
+                if intact[layout.state_index(c, o)] == 1 {
+                    w += mat.c0 * b.len * b.gamma_dv / 4.0;
+                    mh += b.len * b.len * b.gamma_dv;
+                }
+            }
+            g_pad[p] = if !m.surface_correction || w == 0.0 {
+                1.0
+            } else {
+                3.0 * mat.e / w
+            };
+            inv_m_pad[p] = if mh > 0.0 { 1.0 / mh } else { 0.0 };
+        }
+        let x0: Vec<[f64; 3]> = lat.sites.iter().map(|&s| lat.position(s)).collect();
+        // Ghost regions: the first region containing a particle owns it.
+        let mut motion = vec![Motion::Free; np];
+        for (c, x) in x0.iter().enumerate() {
+            if let Some(r) = sec
+                .boundary
+                .iter()
+                .position(|b| (0..3).all(|d| x[d] >= b.min[d] && x[d] <= b.max[d]))
+            {
+                motion[c] = Motion::Ghost(r);
+            }
+        }
+        let mut loads = Vec::new();
+        for t in &sec.loads.traction {
+            for (c, x) in x0.iter().enumerate() {
+                if (0..3).all(|d| x[d] >= t.min[d] && x[d] <= t.max[d]) {
+                    loads.push((c, t.traction.map(|v| v / dx), t.ramp_time));
+                }
+            }
+        }
+        let threads = if sec.threads == 0 {
+            rayon::current_num_threads()
+        } else {
+            sec.threads
+        };
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| SetupError::Invalid {
+                key: "solid.threads".into(),
+                value: sec.threads.to_string(),
+                expected: format!("a thread count the OS grants ({e})"),
+            })?;
+        let zeros = || vec![0.0; np];
+        let zp = || vec![0.0; npad];
+        let damping = sec.damping.pair > 0.0;
+        let rk = sec.time.integrator == Integrator::Rk3;
+        let contact = sec
+            .contact
+            .enabled
+            .then(|| crate::contact::CellList::new(np));
+        let iv = sec.loads.initial_velocity;
+        let mut solid = Solid {
+            stencil,
+            bonds,
+            layout,
+            mat,
+            dv,
+            g_pad,
+            inv_m_pad,
+            occ,
+            motion,
+            x0,
+            u: [zeros(), zeros(), zeros()],
+            v: [vec![iv[0]; np], vec![iv[1]; np], vec![iv[2]; np]],
+            a: [zeros(), zeros(), zeros()],
+            u_pad: [zp(), zp(), zp()],
+            v_pad: if damping {
+                [zp(), zp(), zp()]
+            } else {
+                [vec![], vec![], vec![]]
+            },
+            theta_pad: if m.model == Model::Lps { zp() } else { vec![] },
+            theta: if m.model == Model::Lps {
+                zeros()
+            } else {
+                vec![]
+            },
+            intact,
+            force: [zeros(), zeros(), zeros()],
+            ext: [zeros(), zeros(), zeros()],
+            loads,
+            rk_prev: if rk {
+                std::array::from_fn(|_| zeros())
+            } else {
+                std::array::from_fn(|_| vec![])
+            },
+            contact,
+            iface: Default::default(),
+            pool,
+            time: 0.0,
+            substeps: 0,
+            fixed: false,
+            fracture: m.fracture && m.fracture_from_step == 0,
+            forces_stale: true,
+            broken_total: 0,
+            dt_s: 0.0,
+            dt_limit: 0.0,
+            lat,
+            sec: sec.clone(),
+        };
+        // Stable step: CFL on sqrt(E/ρ), checked against sqrt(2ρ / max_h Σ_l c Γ dV / |ξ|).
+        let cs = (mat.e / mat.rho).sqrt();
+        solid.dt_s = sec.time.cfl * dx / cs;
+        let cstab = mat.stability_micromodulus();
+        let mut worst = 0.0f64;
+        for c in 0..np {
+            let p = solid.lat.pad_of[c];
+            let mut sum = 0.0;
+            for (o, b) in solid.bonds.iter().enumerate() {
+                if solid.intact[solid.layout.state_index(c, o)] == 1 {
+                    let q = (p as isize + b.delta) as usize;
+                    let g = if m.model == Model::Pmb {
+                        0.5 * (solid.g_pad[p] + solid.g_pad[q])
+                    } else {
+                        1.0
+                    };
+                    sum += cstab * g * b.gamma_dv / b.len;
+                }
+            }
+            worst = worst.max(sum);
+        }
+        solid.dt_limit = if worst > 0.0 {
+            (2.0 * mat.rho / worst).sqrt()
+        } else {
+            f64::INFINITY
+        };
+        if solid.dt_s >= solid.dt_limit {
+            return Err(SetupError::UnstableDt {
+                dt: solid.dt_s,
+                limit: solid.dt_limit,
+                cfl_max: solid.dt_limit * cs / dx,
+            });
+        }
+        solid.iface = crate::interface::InterfaceState::new(&solid);
+        solid.apply_ghosts(0.0);
+        solid.compute_forces(false);
+        Ok(solid)
+    }
+
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.lat.len()
+    }
+
+    /// True when the solid has no particle (never, after a successful set-up).
+    pub fn is_empty(&self) -> bool {
+        self.lat.is_empty()
+    }
+
+    /// Number of directed bonds at set-up (each bond counted from both ends).
+    pub fn bond_count(&self) -> u64 {
+        let mut n = 0u64;
+        for c in 0..self.len() {
+            let p = self.lat.pad_of[c];
+            n += self
+                .bonds
+                .iter()
+                .filter(|b| self.occ[(p as isize + b.delta) as usize] != u32::MAX)
+                .count() as u64;
+        }
+        n
+    }
+
+    /// The stable solid step dt_s = CFL_s Δs / sqrt(E/ρ_s) (below the PD bound, checked at set-up).
+    pub fn stable_dt(&self) -> f64 {
+        self.dt_s
+    }
+
+    /// The peridynamic stability bound sqrt(2 ρ / max_h Σ_l c Γ dV / |ξ|).
+    pub fn dt_limit(&self) -> f64 {
+        self.dt_limit
+    }
+
+    /// Material constants (c0, s0 and whether it came from G0, K, G).
+    pub fn constants(&self) -> &Constants {
+        &self.mat
+    }
+
+    /// The `[solid]` section the solid was built from.
+    pub fn section(&self) -> &SolidSection {
+        &self.sec
+    }
+
+    /// Simulated time.
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// Substeps taken since start.
+    pub fn substeps(&self) -> u64 {
+        self.substeps
+    }
+
+    /// Broken directed bonds since start.
+    pub fn broken_total(&self) -> u64 {
+        self.broken_total
+    }
+
+    /// Reference position X0 of particle `c`.
+    pub fn reference_position(&self, c: usize) -> [f64; 3] {
+        self.x0[c]
+    }
+
+    /// Displacement of particle `c`.
+    pub fn displacement(&self, c: usize) -> [f64; 3] {
+        [self.u[0][c], self.u[1][c], self.u[2][c]]
+    }
+
+    /// Current position X = X0 + u of particle `c`.
+    pub fn position(&self, c: usize) -> [f64; 3] {
+        std::array::from_fn(|d| self.x0[c][d] + self.u[d][c])
+    }
+
+    /// Velocity of particle `c`.
+    pub fn velocity(&self, c: usize) -> [f64; 3] {
+        [self.v[0][c], self.v[1][c], self.v[2][c]]
+    }
+
+    /// Acceleration of particle `c` (of the last force evaluation).
+    pub fn acceleration(&self, c: usize) -> [f64; 3] {
+        [self.a[0][c], self.a[1][c], self.a[2][c]]
+    }
+
+    /// Total force density on particle `c` (of the last force evaluation).
+    pub fn force_density(&self, c: usize) -> [f64; 3] {
+        [self.force[0][c], self.force[1][c], self.force[2][c]]
+    }
+
+    /// Lattice site of particle `c`.
+    pub fn site(&self, c: usize) -> [i64; 3] {
+        self.lat.sites[c]
+    }
+
+    /// Index of the particle at lattice site `s`, if any.
+    pub fn particle_at(&self, s: [i64; 3]) -> Option<usize> {
+        self.lat
+            .padded_index(s)
+            .map(|p| self.occ[p])
+            .filter(|&c| c != u32::MAX)
+            .map(|c| c as usize)
+    }
+
+    /// Sets the displacement and velocity of particle `c` (tests, initial conditions).
+    pub fn set_state(&mut self, c: usize, u: [f64; 3], v: [f64; 3]) {
+        for d in 0..3 {
+            self.u[d][c] = u[d];
+            self.v[d][c] = v[d];
+        }
+        self.forces_stale = true;
+    }
+
+    /// Holds the solid fixed and rigid (`true`) or lets it move (`false`).
+    pub fn set_fixed(&mut self, fixed: bool) {
+        self.fixed = fixed;
+        if fixed {
+            for d in 0..3 {
+                self.v[d].fill(0.0);
+                self.a[d].fill(0.0);
+            }
+        }
+        self.forces_stale = true;
+    }
+
+    /// Enables or disables bond breaking.
+    pub fn set_fracture(&mut self, on: bool) {
+        self.fracture = on;
+    }
+
+    /// Whether bond breaking is enabled.
+    pub fn fracture(&self) -> bool {
+        self.fracture
+    }
+
+    /// Sets F_h, the fluid's force per unit volume, by marker id (= particle index); particles
+    /// not named get zero. Held fixed over the substeps of the next [`Solid::advance`].
+    pub fn set_external_forces(&mut self, tractions: &[Traction]) {
+        for d in 0..3 {
+            self.ext[d].fill(0.0);
+        }
+        for t in tractions {
+            let c = t.id as usize;
+            if c < self.len() {
+                for d in 0..3 {
+                    self.ext[d][c] = t.force[d];
+                }
+            }
+        }
+        self.forces_stale = true;
+    }
+
+    /// Advances t → t + dt_outer in R = ceil(dt_outer / dt_s) equal substeps.
+    ///
+    /// On return the state is at t + dt_outer (unless held fixed, when only the clock moves),
+    /// and the report gives the substeps, the bonds broken and the largest damage.
+    pub fn advance(&mut self, dt_outer: f64) -> Result<AdvanceReport, StepError> {
+        if !(dt_outer.is_finite() && dt_outer > 0.0) {
+            return Err(StepError::BadDt { dt: dt_outer });
+        }
+        if self.fixed {
+            self.time += dt_outer;
+            return Ok(AdvanceReport {
+                substeps: 0,
+                dt: dt_outer,
+                broken_bonds: 0,
+                broken_total: self.broken_total,
+                max_damage: self.max_damage(),
+            });
+        }
+        let r = (dt_outer / self.dt_s * (1.0 - 1e-12)).ceil().max(1.0) as u64;
+        let dt = dt_outer / r as f64;
+        let t0 = self.time;
+        let mut broken = 0;
+        if self.forces_stale {
+            self.sync_padded();
+            self.compute_forces(false);
+        }
+        for k in 0..r {
+            broken += match self.sec.time.integrator {
+                Integrator::Verlet => self.verlet_step(dt),
+                Integrator::Rk3 => self.rk3_step(dt),
+            };
+            self.time = t0 + (k + 1) as f64 * dt;
+            self.substeps += 1;
+        }
+        self.broken_total += broken;
+        if broken > 0 {
+            self.iface.dirty = true;
+        }
+        self.check_finite()?;
+        Ok(AdvanceReport {
+            substeps: r,
+            dt,
+            broken_bonds: broken,
+            broken_total: self.broken_total,
+            max_damage: self.max_damage(),
+        })
+    }
+
+    /// Errors when any particle's state is NaN or infinite.
+    pub fn check_finite(&self) -> Result<(), StepError> {
+        for c in 0..self.len() {
+            if !(0..3).all(|d| self.u[d][c].is_finite() && self.v[d][c].is_finite()) {
+                return Err(StepError::NonFinite {
+                    step: self.substeps,
+                    particle: c,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Copies u (and v when damping is on) into their padded mirrors.
+    pub(crate) fn sync_padded(&mut self) {
+        for d in 0..3 {
+            for (c, &p) in self.lat.pad_of.iter().enumerate() {
+                self.u_pad[d][p] = self.u[d][c];
+            }
+            if !self.v_pad[d].is_empty() {
+                for (c, &p) in self.lat.pad_of.iter().enumerate() {
+                    self.v_pad[d][p] = self.v[d][c];
+                }
+            }
+        }
+    }
+
+    /// Ramp factor min(t / ramp, 1) (1 when ramp = 0).
+    fn ramp(t: f64, ramp: f64) -> f64 {
+        if ramp > 0.0 { (t / ramp).min(1.0) } else { 1.0 }
+    }
+
+    /// Puts the ghost particles where their boundary region prescribes at time `t`.
+    pub(crate) fn apply_ghosts(&mut self, t: f64) {
+        for c in 0..self.len() {
+            if let Motion::Ghost(r) = self.motion[c] {
+                let b = &self.sec.boundary[r];
+                let (u, v) = match (b.displacement, b.velocity) {
+                    (Some(d), _) => {
+                        let f = Self::ramp(t, b.ramp_time);
+                        let rate = if b.ramp_time > 0.0 && t < b.ramp_time {
+                            1.0 / b.ramp_time
+                        } else {
+                            0.0
+                        };
+                        (d.map(|x| x * f), d.map(|x| x * rate))
+                    }
+                    (None, Some(vel)) => (vel.map(|x| x * t), vel),
+                    (None, None) => ([0.0; 3], [0.0; 3]),
+                };
+                for d in 0..3 {
+                    self.u[d][c] = u[d];
+                    self.v[d][c] = v[d];
+                }
+            }
+        }
+    }
+
+    /// Evaluates all force densities at the current (synced) state and sets a = F / ρ.
+    /// Returns the bonds broken (only when `may_break` and fracture is on).
+    pub(crate) fn compute_forces(&mut self, may_break: bool) -> u64 {
+        let fracture = may_break && self.fracture;
+        let broken = self.internal_forces(fracture);
+        if self.sec.damping.pair > 0.0 {
+            self.add_damping();
+        }
+        if self.contact.is_some() {
+            self.add_contact();
+        }
+        let t = self.time;
+        let b = self.sec.loads.body_force;
+        let gd = self.sec.damping.global * self.mat.rho;
+        for d in 0..3 {
+            let (f, e, v) = (&mut self.force[d], &self.ext[d], &self.v[d]);
+            for c in 0..f.len() {
+                f[c] += e[c] + b[d] - gd * v[c];
+            }
+        }
+        for &(c, tr, ramp) in &self.loads {
+            let r = Self::ramp(t, ramp);
+            for d in 0..3 {
+                self.force[d][c] += tr[d] * r;
+            }
+        }
+        let inv_rho = 1.0 / self.mat.rho;
+        for d in 0..3 {
+            for c in 0..self.len() {
+                self.a[d][c] = if self.motion[c] == Motion::Free {
+                    self.force[d][c] * inv_rho
+                } else {
+                    0.0
+                };
+            }
+        }
+        self.forces_stale = false;
+        broken
+    }
+
+    /// Bond forces of the model into `self.force`; returns bonds broken.
+    pub(crate) fn internal_forces(&mut self, fracture: bool) -> u64 {
+        let state_chunk = CHUNK * self.layout.n_off;
+        let layout = &self.layout;
+        let [fx, fy, fz] = &mut self.force;
+        match self.mat.model {
+            Model::Pmb => {
+                let inp = pmb::PmbInput {
+                    u: [&self.u_pad[0], &self.u_pad[1], &self.u_pad[2]],
+                    g: &self.g_pad,
+                    bonds: &self.bonds,
+                    fracture,
+                };
+                let intact = &mut self.intact;
+                self.pool.install(|| {
+                    fx.par_chunks_mut(CHUNK)
+                        .zip(fy.par_chunks_mut(CHUNK))
+                        .zip(fz.par_chunks_mut(CHUNK))
+                        .zip(intact.par_chunks_mut(state_chunk))
+                        .enumerate()
+                        .map(|(ch, (((fx, fy), fz), st))| {
+                            pmb::chunk(&inp, layout.chunk_pieces(ch), st, [fx, fy, fz])
+                        })
+                        .sum::<u64>()
+                })
+            }
+            Model::Lps => {
+                let (bulk, shear) = (self.mat.bulk, self.mat.shear);
+                let empty: [f64; 0] = [];
+                let inp = lps::LpsInput {
+                    u: [&self.u_pad[0], &self.u_pad[1], &self.u_pad[2]],
+                    inv_m: &self.inv_m_pad,
+                    theta: &empty,
+                    bonds: &self.bonds,
+                    bulk,
+                    shear,
+                    fracture,
+                };
+                let intact = &mut self.intact;
+                let theta = &mut self.theta;
+                let broken = self.pool.install(|| {
+                    theta
+                        .par_chunks_mut(CHUNK)
+                        .zip(intact.par_chunks_mut(state_chunk))
+                        .enumerate()
+                        .map(|(ch, (th, st))| {
+                            lps::dilatation_chunk(&inp, layout.chunk_pieces(ch), st, th)
+                        })
+                        .sum::<u64>()
+                });
+                for (c, &p) in self.lat.pad_of.iter().enumerate() {
+                    self.theta_pad[p] = self.theta[c];
+                }
+                let inp = lps::LpsInput {
+                    theta: &self.theta_pad,
+                    ..inp
+                };
+                let intact = &self.intact;
+                self.pool.install(|| {
+                    fx.par_chunks_mut(CHUNK)
+                        .zip(fy.par_chunks_mut(CHUNK))
+                        .zip(fz.par_chunks_mut(CHUNK))
+                        .zip(intact.par_chunks(state_chunk))
+                        .enumerate()
+                        .for_each(|(ch, (((fx, fy), fz), st))| {
+                            lps::force_chunk(&inp, layout.chunk_pieces(ch), st, [fx, fy, fz])
+                        })
+                });
+                broken
+            }
+        }
+    }
+
+    /// Whether the bond (particle `c`, offset `o`) is intact.
+    pub(crate) fn is_intact(&self, c: usize, o: usize) -> bool {
+        self.intact[self.layout.state_index(c, o)] != 0
+    }
+
+    /// Whether particle `c` has a neighbour at offset `o` (in the reference configuration).
+    pub(crate) fn has_neighbour(&self, c: usize, o: usize) -> bool {
+        self.occ[(self.lat.pad_of[c] as isize + self.bonds[o].delta) as usize] != u32::MAX
+    }
+
+    /// The neighbour of `c` at offset `o`, if any.
+    pub(crate) fn neighbour(&self, c: usize, o: usize) -> Option<usize> {
+        let q = self.occ[(self.lat.pad_of[c] as isize + self.bonds[o].delta) as usize];
+        (q != u32::MAX).then_some(q as usize)
+    }
+
+    /// φ_h = 1 − Σ_l λ Γ dV / Σ_l Γ dV over the reference family.
+    pub fn damage(&self, c: usize) -> f64 {
+        let (mut all, mut kept) = (0.0, 0.0);
+        for (o, b) in self.bonds.iter().enumerate() {
+            if self.has_neighbour(c, o) {
+                all += b.gamma_dv;
+                if self.is_intact(c, o) {
+                    kept += b.gamma_dv;
+                }
+            }
+        }
+        if all > 0.0 { 1.0 - kept / all } else { 0.0 }
+    }
+
+    /// max_h φ_h (0 without any broken bond).
+    pub fn max_damage(&self) -> f64 {
+        if self.broken_total == 0 {
+            return 0.0;
+        }
+        (0..self.len()).map(|c| self.damage(c)).fold(0.0, f64::max)
+    }
+
+    /// Kinetic energy Σ ρ |V|² dV / 2 (free particles).
+    pub fn kinetic_energy(&self) -> f64 {
+        let mut e = 0.0;
+        for c in 0..self.len() {
+            e += (0..3).map(|d| self.v[d][c] * self.v[d][c]).sum::<f64>();
+        }
+        0.5 * self.mat.rho * self.dv * e
+    }
+
+    /// Elastic energy Σ_h W_h dV: PMB W_h = Σ_l c0 g_hl λ s² |ξ| Γ dV / 4; LPS see
+    /// [`lps::energy_density`]. Uses the padded state of the last force evaluation.
+    pub fn elastic_energy(&self) -> f64 {
+        let mut e = 0.0;
+        for c in 0..self.len() {
+            let p = self.lat.pad_of[c];
+            match self.mat.model {
+                Model::Pmb => {
+                    for (o, b) in self.bonds.iter().enumerate() {
+                        if !self.is_intact(c, o) {
+                            continue;
+                        }
+                        let q = (p as isize + b.delta) as usize;
+                        let z: [f64; 3] = std::array::from_fn(|d| {
+                            b.xi[d] + (self.u_pad[d][q] - self.u_pad[d][p])
+                        });
+                        let s = (z.iter().map(|x| x * x).sum::<f64>().sqrt() - b.len) * b.inv_len;
+                        e += b.coef * (self.g_pad[p] + self.g_pad[q]) * s * s * b.len / 4.0;
+                    }
+                }
+                Model::Lps => {
+                    let inp = lps::LpsInput {
+                        u: [&self.u_pad[0], &self.u_pad[1], &self.u_pad[2]],
+                        inv_m: &self.inv_m_pad,
+                        theta: &self.theta_pad,
+                        bonds: &self.bonds,
+                        bulk: self.mat.bulk,
+                        shear: self.mat.shear,
+                        fracture: false,
+                    };
+                    e += lps::energy_density(&inp, p, c, &self.intact, |c, o| {
+                        self.layout.state_index(c, o)
+                    });
+                }
+            }
+        }
+        e * self.dv
+    }
+
+    /// The area share A_h of an interface particle found at start.
+    pub(crate) fn initial_area(&self, n_initial: usize) -> f64 {
+        match &self.sec.interface.area {
+            AreaRule::Total(a) if n_initial > 0 => a / n_initial as f64,
+            _ => self.lat.spacing * self.lat.spacing,
+        }
+    }
+
+    /// Lattice spacing Δs.
+    pub fn spacing(&self) -> f64 {
+        self.lat.spacing
+    }
+
+    /// Horizon δ.
+    pub fn horizon(&self) -> f64 {
+        self.mat.delta
+    }
+
+    /// Particle volume dV = Δs³.
+    pub fn volume(&self) -> f64 {
+        self.dv
+    }
+
+    /// Number of threads of the solid's pool.
+    pub fn threads(&self) -> usize {
+        self.pool.current_num_threads()
+    }
+}

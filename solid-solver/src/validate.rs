@@ -1,0 +1,141 @@
+//! Validation problems with analytic answers (SPEC §5): the bar wave speed and uniaxial tension
+//! of a block. Used by `solid-solver validate NAME` (series over m and Δs) and by the tests
+//! (one small resolution each).
+
+use crate::bench;
+use crate::solid::Solid;
+use coupler_proto::case::solid::*;
+
+/// A box [0, n Δs] with E = ρ = 1 and no fracture.
+pub fn block_section(n: [usize; 3], m: f64, model: Model, nu: f64) -> SolidSection {
+    let mut s = bench::section(1, m, 0);
+    s.family = FamilyConvention::PartialVolume;
+    s.geometry = vec![Shape::Box {
+        min: [0.0; 3],
+        max: n.map(|v| v as f64),
+        op: ShapeOp::Add,
+    }];
+    s.material.model = model;
+    s.material.nu = nu;
+    s.material.fracture = false;
+    s.material.s0 = Some(1.0);
+    s.threads = 0;
+    s
+}
+
+/// Bar wave: measured bar velocity over sqrt(E/ρ) for a free-free bar of `nx × w × w`
+/// particles in its first longitudinal mode u_x = A cos(π x / L); the period T comes from two
+/// zero crossings of the end-to-end displacement difference, c = 2L/T.
+pub fn bar_wave(nx: usize, w: usize, m: f64, model: Model) -> f64 {
+    let sec = block_section([nx, w, w], m, model, 0.25);
+    let mut s = Solid::new(&sec).expect("bar set-up");
+    let l = nx as f64;
+    let a = 1e-4;
+    for c in 0..s.len() {
+        let x = s.reference_position(c)[0];
+        s.set_state(
+            c,
+            [a * (std::f64::consts::PI * x / l).cos(), 0.0, 0.0],
+            [0.0; 3],
+        );
+    }
+    let (left, right): (Vec<usize>, Vec<usize>) = {
+        let l4: Vec<usize> = (0..s.len())
+            .filter(|&c| s.reference_position(c)[0] < 0.25 * l)
+            .collect();
+        let r4: Vec<usize> = (0..s.len())
+            .filter(|&c| s.reference_position(c)[0] > 0.75 * l)
+            .collect();
+        (l4, r4)
+    };
+    let diff = |s: &Solid| {
+        let m = |v: &[usize]| v.iter().map(|&c| s.displacement(c)[0]).sum::<f64>() / v.len() as f64;
+        m(&left) - m(&right)
+    };
+    let dt = s.stable_dt();
+    let mut prev = diff(&s);
+    let mut crossings = Vec::new();
+    let max_steps = (4.0 * l / dt) as usize;
+    for _ in 0..max_steps {
+        let t0 = s.time();
+        s.advance(dt).expect("bar step");
+        let d = diff(&s);
+        if prev > 0.0 && d <= 0.0 || prev < 0.0 && d >= 0.0 {
+            crossings.push(t0 + dt * prev / (prev - d));
+            if crossings.len() == 2 {
+                break;
+            }
+        }
+        prev = d;
+    }
+    assert_eq!(crossings.len(), 2, "bar wave: no full half period observed");
+    let period = 2.0 * (crossings[1] - crossings[0]);
+    2.0 * l / period
+}
+
+/// Result of [`block_tension`].
+#[derive(Debug, Clone, Copy)]
+pub struct Tension {
+    /// Axial strain over σ/E.
+    pub axial_ratio: f64,
+    /// −ε_lateral / ε_axial (the measured Poisson ratio).
+    pub poisson: f64,
+}
+
+/// Uniaxial tension σ = 1e-4 E of an `n` block by tractions on its two x-end layers, relaxed to
+/// rest with critical global damping; strains are measured in the middle half.
+pub fn block_tension(n: [usize; 3], m: f64, model: Model, nu: f64) -> Tension {
+    let mut sec = block_section(n, m, model, nu);
+    let l = n[0] as f64;
+    let sigma = 1e-4;
+    let big = 1e3;
+    sec.loads.traction = vec![
+        TractionLoad {
+            min: [-1.0, -big, -big],
+            max: [1.0, big, big],
+            traction: [-sigma, 0.0, 0.0],
+            ramp_time: 0.0,
+        },
+        TractionLoad {
+            min: [l - 1.0, -big, -big],
+            max: [l + 1.0, big, big],
+            traction: [sigma, 0.0, 0.0],
+            ramp_time: 0.0,
+        },
+    ];
+    let omega1 = std::f64::consts::PI / l; // c = 1
+    sec.damping.global = 2.0 * omega1;
+    let mut s = Solid::new(&sec).expect("block set-up");
+    let dt = s.stable_dt();
+    let steps = (14.0 / omega1 / dt).ceil() as usize;
+    for _ in 0..steps {
+        s.advance(dt).expect("tension step");
+    }
+    let (ia, ib) = ((n[0] / 4) as i64, (3 * n[0] / 4) as i64);
+    let plane = |i: i64| {
+        let v: Vec<usize> = (0..s.len()).filter(|&c| s.site(c)[0] == i).collect();
+        v.iter().map(|&c| s.displacement(c)[0]).sum::<f64>() / v.len() as f64
+    };
+    let eps_x = (plane(ib) - plane(ia)) / (ib - ia) as f64;
+    // Lateral strain: least-squares slope of u_y against y (and u_z against z) in the middle half.
+    let mid: Vec<usize> = (0..s.len())
+        .filter(|&c| (ia..=ib).contains(&s.site(c)[0]))
+        .collect();
+    let slope = |d: usize| {
+        let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);
+        for &c in &mid {
+            let (x, y) = (s.reference_position(c)[d], s.displacement(c)[d]);
+            sx += x;
+            sy += y;
+            sxx += x * x;
+            sxy += x * y;
+        }
+        let k = mid.len() as f64;
+        (k * sxy - sx * sy) / (k * sxx - sx * sx)
+    };
+    let eps_lat = 0.5 * (slope(1) + slope(2));
+    Tension {
+        axial_ratio: eps_x / sigma,
+        poisson: -eps_lat / eps_x,
+    }
+}

@@ -1,0 +1,35 @@
+//! Velocity Verlet (the default integrator).
+//!
+//! V^{n+1/2} = V^n + (dt/2) A^n,  X^{n+1} = X^n + dt V^{n+1/2},  A^{n+1} = F(X^{n+1}) / ρ,
+//! V^{n+1} = V^{n+1/2} + (dt/2) A^{n+1}.  Ghost particles follow their prescribed motion.
+
+use crate::solid::{Motion, Solid};
+
+impl Solid {
+    /// One Verlet substep t → t + dt; returns the bonds broken.
+    pub(crate) fn verlet_step(&mut self, dt: f64) -> u64 {
+        let h = 0.5 * dt;
+        for d in 0..3 {
+            let (u, v, a) = (&mut self.u[d], &mut self.v[d], &self.a[d]);
+            for c in 0..u.len() {
+                if self.motion[c] == Motion::Free {
+                    v[c] += h * a[c];
+                    u[c] += dt * v[c];
+                }
+            }
+        }
+        self.time += dt;
+        self.apply_ghosts(self.time);
+        self.sync_padded();
+        let broken = self.compute_forces(true);
+        for d in 0..3 {
+            let (v, a) = (&mut self.v[d], &self.a[d]);
+            for c in 0..v.len() {
+                if self.motion[c] == Motion::Free {
+                    v[c] += h * a[c];
+                }
+            }
+        }
+        broken
+    }
+}
