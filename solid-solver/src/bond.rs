@@ -23,8 +23,6 @@ pub struct BondConst {
     pub inv_len: f64,
     /// Γ dV.
     pub gamma_dv: f64,
-    /// c0 Γ dV / 2 (PMB; times g_h + g_l gives the bond's stiffness c0 g_hl Γ dV).
-    pub coef: f64,
     /// (|ξ| (1 + s0))², the squared length beyond which the bond breaks.
     pub break_len2: f64,
 }

@@ -145,10 +145,10 @@ fn main() -> anyhow::Result<()> {
             "bar-wave" => {
                 let goal = 0.02;
                 let mut err = 0.0;
-                println!("bar wave speed, free-free bar L x L/8 x L/8 (PMB), c/sqrt(E/rho):");
+                println!("bar wave speed, free-free bar L x L/4 x L/4 (PMB), c/sqrt(E/rho):");
                 for (nx, m) in [(32, 3.0), (48, 3.0), (64, 3.0), (48, 2.0), (48, 4.0)] {
                     let t = Instant::now();
-                    let c = validate::bar_wave(nx, nx / 8, m, Model::Pmb);
+                    let c = validate::bar_wave(nx, nx / 4, m, Model::Pmb);
                     let e = (c - 1.0).abs();
                     println!(
                         "  dx=L/{nx} m={m} c={c:.5} error={e:.4} wall={:.2}s",

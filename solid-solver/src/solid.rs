@@ -46,8 +46,8 @@ pub struct Solid {
     pub(crate) sec: SolidSection,
     /// dV = Δs³.
     pub(crate) dv: f64,
-    /// Padded surface-correction factors (PMB).
-    pub(crate) g_pad: Vec<f64>,
+    /// c0 g_hl Γ dV per bond (PMB), laid out like `intact`.
+    pub(crate) stiff: Vec<f32>,
     /// Padded 1/m_h (LPS).
     pub(crate) inv_m_pad: Vec<f64>,
     /// Padded particle index (u32::MAX where none).
@@ -124,14 +124,14 @@ impl Solid {
                 len: o.len,
                 inv_len: 1.0 / o.len,
                 gamma_dv: o.volume_fraction * dv,
-                coef: 0.5 * mat.c0 * o.volume_fraction * dv,
                 break_len2: (o.len * (1.0 + mat.s0)).powi(2),
             })
             .collect();
         let layout = Layout::new(&lat, bonds.len());
         let occ = lat.occupancy();
         let np = lat.len();
-        let npad = lat.padded_len();
+        // Slack after the end: a tail block of the PMB kernel reads up to BLOCK sites past it.
+        let npad = lat.padded_len() + pmb::SLACK;
         // Bond state: 1 where the neighbour exists.
         let mut intact = vec![0u8; layout.state_len()];
         for c in 0..np {
@@ -142,26 +142,50 @@ impl Solid {
                 }
             }
         }
-        // Surface correction (PMB): g_h = W_continuum / W_h under an isotropic stretch ε,
-        // W_h = Σ_l c0 ε² |ξ| Γ dV / 4 and W_continuum = 9 K ε² / 2 = 3 E ε² (ν = 1/4).
-        let mut g_pad = vec![0.0; npad];
+        // Surface correction (PMB, energy method per direction): under the uniaxial strain
+        // u = ε x_d every bond stretches by s = ε n_d², so W_d,h = Σ_l c0 ε² n_d⁴ |ξ| Γ dV / 4,
+        // while the continuum gives (λ + 2μ) ε²/2 = 0.6 E ε² (ν = 1/4). S_d,h = 0.6 E / W_d,h,
+        // and a bond's factor is g_hl = (Σ_d n_d² / G_d²)^(−1/2) with G_d = (S_d,h + S_d,l)/2
+        // (Madenci & Oterkus 2014, sec. 4.2). The bond stiffness c0 g_hl Γ dV is stored per bond.
+        let mut g_pad = [vec![0.0; npad], vec![0.0; npad], vec![0.0; npad]];
         let mut inv_m_pad = vec![0.0; npad];
         for c in 0..np {
             let p = lat.pad_of[c];
-            let (mut w, mut mh) = (0.0, 0.0);
+            let (mut w, mut mh) = ([0.0; 3], 0.0);
             for (o, b) in bonds.iter().enumerate() {
                 if intact[layout.state_index(c, o)] == 1 {
-                    w += mat.c0 * b.len * b.gamma_dv / 4.0;
+                    for d in 0..3 {
+                        w[d] += mat.c0 * (b.xi[d] / b.len).powi(4) * b.len * b.gamma_dv / 4.0;
+                    }
                     mh += b.len * b.len * b.gamma_dv;
                 }
             }
-            g_pad[p] = if !m.surface_correction || w == 0.0 {
-                1.0
-            } else {
-                3.0 * mat.e / w
-            };
+            for d in 0..3 {
+                g_pad[d][p] = if !m.surface_correction || w[d] == 0.0 {
+                    1.0
+                } else {
+                    0.6 * mat.e / w[d]
+                };
+            }
             inv_m_pad[p] = if mh > 0.0 { 1.0 / mh } else { 0.0 };
         }
+        let mut stiff = vec![0f32; layout.state_len()];
+        for c in 0..np {
+            let p = lat.pad_of[c];
+            for (o, b) in bonds.iter().enumerate() {
+                let i = layout.state_index(c, o);
+                if intact[i] == 1 {
+                    let q = (p as isize + b.delta) as usize;
+                    let inv2: f64 = (0..3)
+                        .map(|d| {
+                            (b.xi[d] / b.len).powi(2) / (0.5 * (g_pad[d][p] + g_pad[d][q])).powi(2)
+                        })
+                        .sum();
+                    stiff[i] = (mat.c0 * b.gamma_dv / inv2.sqrt()) as f32;
+                }
+            }
+        }
+        drop(g_pad);
         let x0: Vec<[f64; 3]> = lat.sites.iter().map(|&s| lat.position(s)).collect();
         // Ghost regions: the first region containing a particle owns it.
         let mut motion = vec![Motion::Free; np];
@@ -210,7 +234,7 @@ impl Solid {
             layout,
             mat,
             dv,
-            g_pad,
+            stiff,
             inv_m_pad,
             occ,
             motion,
@@ -264,8 +288,9 @@ impl Solid {
             for (o, b) in solid.bonds.iter().enumerate() {
                 if solid.intact[solid.layout.state_index(c, o)] == 1 {
                     let q = (p as isize + b.delta) as usize;
+                    let _ = q;
                     let g = if m.model == Model::Pmb {
-                        0.5 * (solid.g_pad[p] + solid.g_pad[q])
+                        solid.stiff[solid.layout.state_index(c, o)] as f64 / (mat.c0 * b.gamma_dv)
                     } else {
                         1.0
                     };
@@ -598,19 +623,20 @@ impl Solid {
             Model::Pmb => {
                 let inp = pmb::PmbInput {
                     u: [&self.u_pad[0], &self.u_pad[1], &self.u_pad[2]],
-                    g: &self.g_pad,
                     bonds: &self.bonds,
                     fracture,
                 };
                 let intact = &mut self.intact;
+                let stiff = &self.stiff;
                 self.pool.install(|| {
                     fx.par_chunks_mut(CHUNK)
                         .zip(fy.par_chunks_mut(CHUNK))
                         .zip(fz.par_chunks_mut(CHUNK))
                         .zip(intact.par_chunks_mut(state_chunk))
+                        .zip(stiff.par_chunks(state_chunk))
                         .enumerate()
-                        .map(|(ch, (((fx, fy), fz), st))| {
-                            pmb::chunk(&inp, layout.chunk_pieces(ch), st, [fx, fy, fz])
+                        .map(|(ch, ((((fx, fy), fz), st), k))| {
+                            pmb::chunk(&inp, layout.chunk_pieces(ch), k, st, [fx, fy, fz])
                         })
                         .sum::<u64>()
                 })
@@ -660,6 +686,11 @@ impl Solid {
                 broken
             }
         }
+    }
+
+    /// c0 g_hl Γ dV of bond (particle `c`, offset `o`) (PMB).
+    pub(crate) fn stiffness(&self, c: usize, o: usize) -> f64 {
+        self.stiff[self.layout.state_index(c, o)] as f64
     }
 
     /// Whether the bond (particle `c`, offset `o`) is intact.
@@ -726,7 +757,7 @@ impl Solid {
                             b.xi[d] + (self.u_pad[d][q] - self.u_pad[d][p])
                         });
                         let s = (z.iter().map(|x| x * x).sum::<f64>().sqrt() - b.len) * b.inv_len;
-                        e += b.coef * (self.g_pad[p] + self.g_pad[q]) * s * s * b.len / 4.0;
+                        e += self.stiffness(c, o) * s * s * b.len / 4.0;
                     }
                 }
                 Model::Lps => {

@@ -32,9 +32,7 @@ impl Solid {
             let e = r - b.len;
             // Magnitude of f_hl divided by |ζ| (f = m ζ).
             let m = match self.mat.model {
-                Model::Pmb => {
-                    b.coef * (self.g_pad[p] + self.g_pad[q]) / b.gamma_dv * (e * b.inv_len) / r
-                }
+                Model::Pmb => self.stiffness(c, o) / b.gamma_dv * (e * b.inv_len) / r,
                 Model::Lps => {
                     let (k, g) = (self.mat.bulk, self.mat.shear);
                     let t = |th: f64, im: f64| {

@@ -20,6 +20,7 @@ pub fn block_section(n: [usize; 3], m: f64, model: Model, nu: f64) -> SolidSecti
     s.material.fracture = false;
     s.material.s0 = Some(1.0);
     s.threads = 0;
+    s.material.surface_correction = std::env::var("NOSC").is_err();
     s
 }
 

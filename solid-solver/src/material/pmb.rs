@@ -4,7 +4,7 @@
 //!
 //! ζ = ξ + u_l − u_h,  f_hl Γ dV = c0 g_hl λ_hl s ζ/|ζ| Γ dV,  s/|ζ| = 1/|ξ| − 1/|ζ|,
 //!
-//! with g_hl = (g_h + g_l)/2 the surface-correction factor. The bond breaks (for good) when
+//! with the bond stiffness c0 g_hl Γ dV precomputed per bond (f32, see `Solid`). The bond breaks (for good) when
 //! |ζ|² > (|ξ|(1 + s0))². Both ends compute |ζ|² from the same numbers (the sign flips exactly),
 //! so breakage is symmetric and each particle's sum is in a fixed order: the result does not
 //! depend on the thread count.
@@ -15,68 +15,199 @@ use crate::bond::{BondConst, CHUNK, Piece};
 pub struct PmbInput<'a> {
     /// Padded displacements.
     pub u: [&'a [f64]; 3],
-    /// Padded surface-correction factors g (0 where no particle).
-    pub g: &'a [f64],
     /// Stencil constants.
     pub bonds: &'a [BondConst],
     /// Whether bonds may break.
     pub fracture: bool,
 }
 
+/// Lanes per register block: the block's force sums stay in registers over all offsets.
+pub const BLOCK: usize = 4;
+
+/// Slack (in sites) the padded arrays keep after their end (reads never pass it).
+pub const SLACK: usize = BLOCK;
+
+/// Force sums of the `BLOCK` consecutive particles at padded index `p`, chunk-local index `l`,
+/// and the bonds broken among lanes `skip..` (the first `skip` lanes were done by the previous,
+/// overlapping block: recomputing them gives the same bits and the breaking is idempotent).
 #[inline(always)]
-fn chunk_impl<const FRACTURE: bool>(
+fn block<const FRACTURE: bool>(
+    inp: &PmbInput,
+    stiff: &[f32],
+    intact: &mut [u8],
+    p: usize,
+    l: usize,
+    skip: usize,
+) -> ([[f64; BLOCK]; 3], u32) {
+    const B: usize = BLOCK;
+    let [ux, uy, uz] = inp.u;
+    let uxh: [f64; B] = ux[p..p + B].try_into().unwrap();
+    let uyh: [f64; B] = uy[p..p + B].try_into().unwrap();
+    let uzh: [f64; B] = uz[p..p + B].try_into().unwrap();
+
+    let mut ax = [0.0; B];
+    let mut ay = [0.0; B];
+    let mut az = [0.0; B];
+    let mut nb = [0u32; B];
+    for (o, b) in inp.bonds.iter().enumerate() {
+        let q = (p as isize + b.delta) as usize;
+        let uxl: &[f64; B] = ux[q..q + B].try_into().unwrap();
+        let uyl: &[f64; B] = uy[q..q + B].try_into().unwrap();
+        let uzl: &[f64; B] = uz[q..q + B].try_into().unwrap();
+        let base = o * CHUNK + l;
+        let kb: &[f32; B] = stiff[base..base + B].try_into().unwrap();
+        let st: &mut [u8; B] = (&mut intact[base..base + B]).try_into().unwrap();
+        let [xx, xy, xz] = b.xi;
+        let (inv_len, br2) = (b.inv_len, b.break_len2);
+        let mut w = [0.0; B];
+        let mut zxa = [0.0; B];
+        let mut zya = [0.0; B];
+        let mut zza = [0.0; B];
+        let mut r2a = [0.0; B];
+        for i in 0..B {
+            let zx = xx + (uxl[i] - uxh[i]);
+            let zy = xy + (uyl[i] - uyh[i]);
+            let zz = xz + (uzl[i] - uzh[i]);
+            let r2 = zx * zx + zy * zy + zz * zz;
+            let mut lam = st[i];
+            if FRACTURE {
+                let keep = lam & ((r2 <= br2) as u8);
+                nb[i] += (lam - keep) as u32;
+                st[i] = keep;
+                lam = keep;
+            }
+            w[i] = kb[i] as f64 * lam as f64;
+            zxa[i] = zx;
+            zya[i] = zy;
+            zza[i] = zz;
+            r2a[i] = r2;
+        }
+        let ir: [f64; B] = std::array::from_fn(|i| 1.0 / r2a[i].sqrt());
+        for i in 0..B {
+            let s = w[i] * (inv_len - ir[i]);
+            ax[i] += s * zxa[i];
+            ay[i] += s * zya[i];
+            az[i] += s * zza[i];
+        }
+    }
+    ([ax, ay, az], nb[skip..].iter().sum())
+}
+
+/// One particle at a time (rows shorter than a block); same arithmetic per bond.
+#[inline(always)]
+fn single<const FRACTURE: bool>(
+    inp: &PmbInput,
+    stiff: &[f32],
+    intact: &mut [u8],
+    p: usize,
+    l: usize,
+) -> ([f64; 3], u32) {
+    let [ux, uy, uz] = inp.u;
+    let mut acc = [0.0; 3];
+    let mut nb = 0;
+    for (o, b) in inp.bonds.iter().enumerate() {
+        let q = (p as isize + b.delta) as usize;
+        let st = &mut intact[o * CHUNK + l];
+        let zx = b.xi[0] + (ux[q] - ux[p]);
+        let zy = b.xi[1] + (uy[q] - uy[p]);
+        let zz = b.xi[2] + (uz[q] - uz[p]);
+        let r2 = zx * zx + zy * zy + zz * zz;
+        let mut lam = *st;
+        if FRACTURE {
+            let keep = lam & ((r2 <= b.break_len2) as u8);
+            nb += (lam - keep) as u32;
+            *st = keep;
+            lam = keep;
+        }
+        let w = stiff[o * CHUNK + l] as f64 * lam as f64;
+        let s = w * (b.inv_len - 1.0 / r2.sqrt());
+        acc[0] += s * zx;
+        acc[1] += s * zy;
+        acc[2] += s * zz;
+    }
+    (acc, nb)
+}
+
+#[inline(always)]
+fn rows_impl<const FRACTURE: bool>(
     inp: &PmbInput,
     pieces: &[Piece],
+    stiff: &[f32],
     intact: &mut [u8],
     f: [&mut [f64]; 3],
 ) -> u64 {
     let [fx, fy, fz] = f;
-    fx.fill(0.0);
-    fy.fill(0.0);
-    fz.fill(0.0);
-    let [ux, uy, uz] = inp.u;
     let mut broken = 0u64;
     for pc in pieces {
-        let (n, p0, l0) = (pc.len, pc.pad, pc.local);
-        let uxh = &ux[p0..p0 + n];
-        let uyh = &uy[p0..p0 + n];
-        let uzh = &uz[p0..p0 + n];
-        let gh = &inp.g[p0..p0 + n];
-        let fxo = &mut fx[l0..l0 + n];
-        let fyo = &mut fy[l0..l0 + n];
-        let fzo = &mut fz[l0..l0 + n];
-        for (o, b) in inp.bonds.iter().enumerate() {
-            let q0 = (p0 as isize + b.delta) as usize;
-            let uxl = &ux[q0..q0 + n];
-            let uyl = &uy[q0..q0 + n];
-            let uzl = &uz[q0..q0 + n];
-            let gl = &inp.g[q0..q0 + n];
-            let st = &mut intact[o * CHUNK + l0..o * CHUNK + l0 + n];
-            let [xx, xy, xz] = b.xi;
-            let (coef, inv_len, br2) = (b.coef, b.inv_len, b.break_len2);
-            let mut nb = 0u32;
-            for i in 0..n {
-                let zx = xx + (uxl[i] - uxh[i]);
-                let zy = xy + (uyl[i] - uyh[i]);
-                let zz = xz + (uzl[i] - uzh[i]);
-                let r2 = zx * zx + zy * zy + zz * zz;
-                let mut lam = st[i];
-                if FRACTURE {
-                    let keep = lam & ((r2 <= br2) as u8);
-                    nb += (lam - keep) as u32;
-                    st[i] = keep;
-                    lam = keep;
-                }
-                let w = coef * (gh[i] + gl[i]) * lam as f64;
-                let s = w * (inv_len - 1.0 / r2.sqrt());
-                fxo[i] += s * zx;
-                fyo[i] += s * zy;
-                fzo[i] += s * zz;
-            }
+        if pc.len < BLOCK {
+            continue;
+        }
+        let mut i = 0;
+        let mut done = 0;
+        while done < pc.len {
+            i = i.min(pc.len - BLOCK);
+            let l = pc.local + i;
+            let (acc, nb) = block::<FRACTURE>(inp, stiff, intact, pc.pad + i, l, done - i);
+            fx[l..l + BLOCK].copy_from_slice(&acc[0]);
+            fy[l..l + BLOCK].copy_from_slice(&acc[1]);
+            fz[l..l + BLOCK].copy_from_slice(&acc[2]);
+            broken += nb as u64;
+            done = i + BLOCK;
+            i += BLOCK;
+        }
+    }
+    broken
+}
+
+#[inline(always)]
+fn short_impl<const FRACTURE: bool>(
+    inp: &PmbInput,
+    pieces: &[Piece],
+    stiff: &[f32],
+    intact: &mut [u8],
+    f: [&mut [f64]; 3],
+) -> u64 {
+    let [fx, fy, fz] = f;
+    let mut broken = 0u64;
+    for pc in pieces {
+        if pc.len >= BLOCK {
+            continue;
+        }
+        for i in 0..pc.len {
+            let (acc, nb) = single::<FRACTURE>(inp, stiff, intact, pc.pad + i, pc.local + i);
+            fx[pc.local + i] = acc[0];
+            fy[pc.local + i] = acc[1];
+            fz[pc.local + i] = acc[2];
             broken += nb as u64;
         }
     }
     broken
+}
+
+#[inline(always)]
+fn chunk_impl<const FRACTURE: bool>(
+    inp: &PmbInput,
+    pieces: &[Piece],
+    stiff: &[f32],
+    intact: &mut [u8],
+    f: [&mut [f64]; 3],
+) -> u64 {
+    let [fx, fy, fz] = f;
+    let a = rows_impl::<FRACTURE>(inp, pieces, stiff, intact, [&mut *fx, &mut *fy, &mut *fz]);
+    a + short_impl::<FRACTURE>(inp, pieces, stiff, intact, [fx, fy, fz])
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline(never)]
+unsafe fn rows_avx2<const FRACTURE: bool>(
+    inp: &PmbInput,
+    pieces: &[Piece],
+    stiff: &[f32],
+    intact: &mut [u8],
+    f: [&mut [f64]; 3],
+) -> u64 {
+    rows_impl::<FRACTURE>(inp, pieces, stiff, intact, f)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -84,30 +215,41 @@ fn chunk_impl<const FRACTURE: bool>(
 unsafe fn chunk_avx2<const FRACTURE: bool>(
     inp: &PmbInput,
     pieces: &[Piece],
+    stiff: &[f32],
     intact: &mut [u8],
     f: [&mut [f64]; 3],
 ) -> u64 {
-    chunk_impl::<FRACTURE>(inp, pieces, intact, f)
+    let [fx, fy, fz] = f;
+    let a = unsafe {
+        rows_avx2::<FRACTURE>(inp, pieces, stiff, intact, [&mut *fx, &mut *fy, &mut *fz])
+    };
+    a + short_impl::<FRACTURE>(inp, pieces, stiff, intact, [fx, fy, fz])
 }
 
-/// Internal force density of the particles of one chunk (`f` zeroed first); returns the number
+/// Internal force density of the particles of one chunk (`f` overwritten); returns the number
 /// of bonds of these particles that broke. The same arithmetic runs on every path (no FMA
 /// contraction), so the AVX2 build of the loop gives the scalar one's bits.
-pub fn chunk(inp: &PmbInput, pieces: &[Piece], intact: &mut [u8], f: [&mut [f64]; 3]) -> u64 {
+pub fn chunk(
+    inp: &PmbInput,
+    pieces: &[Piece],
+    stiff: &[f32],
+    intact: &mut [u8],
+    f: [&mut [f64]; 3],
+) -> u64 {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU supports the features the function was compiled for.
         return unsafe {
             if inp.fracture {
-                chunk_avx2::<true>(inp, pieces, intact, f)
+                chunk_avx2::<true>(inp, pieces, stiff, intact, f)
             } else {
-                chunk_avx2::<false>(inp, pieces, intact, f)
+                chunk_avx2::<false>(inp, pieces, stiff, intact, f)
             }
         };
     }
     if inp.fracture {
-        chunk_impl::<true>(inp, pieces, intact, f)
+        chunk_impl::<true>(inp, pieces, stiff, intact, f)
     } else {
-        chunk_impl::<false>(inp, pieces, intact, f)
+        chunk_impl::<false>(inp, pieces, stiff, intact, f)
     }
 }
