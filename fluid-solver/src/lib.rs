@@ -4,3 +4,5 @@
 pub mod field;
 pub mod forcing;
 pub mod grid;
+pub mod ibm;
+pub mod probe;

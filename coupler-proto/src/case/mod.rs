@@ -37,7 +37,11 @@ pub struct Problem {
 
 impl fmt::Display for Problem {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{} = {}: expected {}", self.key, self.value, self.expected)
+        write!(
+            f,
+            "{} = {}: expected {}",
+            self.key, self.value, self.expected
+        )
     }
 }
 

@@ -1,0 +1,531 @@
+//! The immersed boundary: multi-direct forcing on Lagrangian markers (SPEC §3, Breugem 2012).
+//!
+//! - [`kernel`]: the Roma three-point delta and per-marker stencils (interpolation, spreading).
+//! - [`body`]: rigid bodies (sphere, cylinder, plane, marker file), fixed or in prescribed
+//!   motion, which produce the same [`Marker`] records the solid solver sends.
+//! - [`Ibm`]: the [`Forcing`] that imposes no-slip on the markers inside every RK substep, then
+//!   evaluates the normal-probe tractions ([`crate::probe`]) and the loads on each body two ways.
+//!
+//! Multi-direct forcing, per substep, with u* the predicted velocity:
+//!
+//! ```text
+//! u^0 = u*
+//! for s = 1..N_s:
+//!     U_h  = sum_ijk u^{s-1}_ijk delta_D(x_ijk - X_h) dx^3
+//!     F_h += (V_h - U_h) / (gamma_r dt)
+//!     u^s  = u* + gamma_r dt sum_h F_h delta_D(x_ijk - X_h) dV_h
+//! ```
+//!
+//! implemented incrementally (u^s = u^{s-1} + spread(V_h - U_h) dV_h), which is the same sum.
+
+pub mod body;
+pub mod kernel;
+
+use crate::field::{Field, Velocity};
+use crate::forcing::{Forcing, SubstepInfo};
+use crate::grid::{Grid, Location};
+use crate::probe;
+use body::{BodyError, Motion, RigidBody, Shape};
+use coupler_proto::case::ibm::IbmSection;
+use coupler_proto::messages::{MARKER_FORCED, Marker, Traction};
+use kernel::Stencil;
+use rayon::prelude::*;
+use std::ops::Range;
+use std::path::Path;
+
+/// The hydrodynamic load on one body, evaluated at the end of a step.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct BodyLoads {
+    /// Sum over the forced markers of t_h A_h (normal probes).
+    pub force_probe: [f64; 3],
+    /// Sum of (X_h - c) × t_h A_h about the body's reference point.
+    pub torque_probe: [f64; 3],
+    /// -∫ f_ibm dV (time-weighted over the step's substeps) + d/dt ∫_body u dV.
+    pub force_forcing: [f64; 3],
+    /// -∫ (x - c) × f_ibm dV + d/dt ∫_body (x - c) × u dV (the second term for rigid
+    /// translation only: V_body a × 0 = 0 for a torque about the centre).
+    pub torque_forcing: [f64; 3],
+    /// The d/dt ∫_body u dV part of `force_forcing`.
+    pub momentum_rate: [f64; 3],
+}
+
+/// How the inner momentum of a body is measured.
+#[derive(Debug, Clone)]
+enum Inside {
+    /// Not defined (planes, marker files): the term is left out.
+    None,
+    /// A fixed body: the face points inside, per component (linear indices).
+    Points([Vec<usize>; 3]),
+    /// A moving rigid body: d/dt ∫ u dV = V_body a(t).
+    Rigid(f64),
+}
+
+/// The multi-direct-forcing immersed boundary with its scratch, built once at set-up.
+#[derive(Debug)]
+pub struct Ibm {
+    /// N_s.
+    pub iterations: usize,
+    /// Probe length l (absolute: `probe_length * dx`).
+    pub probe_length: f64,
+    /// Dynamic viscosity mu = rho_f nu (rho_f = 1).
+    pub mu: f64,
+    /// Interpolate and probe in parallel over markers (results are the same either way).
+    pub parallel: bool,
+    /// The rigid bodies (empty when the markers come from outside, see [`Ibm::set_markers`]).
+    pub bodies: Vec<RigidBody>,
+    /// The marker range of each body (one range over all markers for external markers).
+    pub ranges: Vec<Range<usize>>,
+    /// The markers the forcing uses.
+    pub markers: Vec<Marker>,
+    /// Probe results of the last step, in marker order.
+    pub tractions: Vec<Traction>,
+    /// Loads of the last step, per body.
+    pub loads: Vec<BodyLoads>,
+    /// Time of the marker positions.
+    marker_time: f64,
+    stencils: Vec<[Stencil; 3]>,
+    /// Per marker, component: sum of the spread weights (1 away from walls).
+    spread_weight: Vec<[f64; 3]>,
+    /// Scratch: interpolated marker velocity U_h.
+    u_marker: Vec<[f64; 3]>,
+    /// F_h of the current substep.
+    force: Vec<[f64; 3]>,
+    /// Per body: Σ_r gamma_r dt Σ_h F_h dV_h (the impulse given to the fluid) and its torque.
+    impulse: Vec<([f64; 3], [f64; 3])>,
+    inside: Vec<Inside>,
+    momentum_prev: Vec<Option<[f64; 3]>>,
+}
+
+/// Why the immersed boundary could not be built.
+pub type IbmError = BodyError;
+
+impl Ibm {
+    /// Builds the forcing for a case's `[fluid.ibm]`; `None` when there are no bodies (a case
+    /// without bodies does no IBM work). `nu = 1 / Re`.
+    pub fn from_section(
+        section: &IbmSection,
+        grid: &Grid,
+        nu: f64,
+        case_dir: &Path,
+    ) -> Result<Option<Ibm>, IbmError> {
+        if section.bodies.is_empty() {
+            return Ok(None);
+        }
+        let bodies = section
+            .bodies
+            .iter()
+            .enumerate()
+            .map(|(b, s)| RigidBody::from_section(s, b, grid, section.retraction, case_dir))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Some(Ibm::with_bodies(
+            grid,
+            bodies,
+            section.iterations as usize,
+            section.probe_length,
+            nu,
+        )))
+    }
+
+    /// A forcing for rigid bodies; `probe_length` in units of dx.
+    pub fn with_bodies(
+        grid: &Grid,
+        bodies: Vec<RigidBody>,
+        iterations: usize,
+        probe_length: f64,
+        nu: f64,
+    ) -> Ibm {
+        let mut ranges = Vec::new();
+        let mut n = 0;
+        for b in &bodies {
+            ranges.push(n..n + b.len());
+            n += b.len();
+        }
+        let inside = bodies
+            .iter()
+            .map(|b| inside_of(grid, b))
+            .collect::<Vec<_>>();
+        let nb = bodies.len();
+        let mut ibm = Ibm {
+            iterations,
+            probe_length: probe_length * grid.d[0],
+            mu: nu,
+            parallel: true,
+            bodies,
+            ranges,
+            markers: vec![Marker::default(); n],
+            tractions: vec![Traction::default(); n],
+            loads: vec![BodyLoads::default(); nb],
+            marker_time: f64::NAN,
+            stencils: vec![[Stencil::default(); 3]; n],
+            spread_weight: vec![[0.0; 3]; n],
+            u_marker: vec![[0.0; 3]; n],
+            force: vec![[0.0; 3]; n],
+            impulse: vec![([0.0; 3], [0.0; 3]); nb],
+            inside,
+            momentum_prev: vec![None; nb],
+        };
+        ibm.move_markers(grid, 0.0);
+        ibm
+    }
+
+    /// A forcing whose markers come from outside (the solid solver): one group, no bodies.
+    pub fn with_markers(
+        grid: &Grid,
+        markers: &[Marker],
+        iterations: usize,
+        probe_length: f64,
+        nu: f64,
+    ) -> Ibm {
+        let mut ibm = Ibm::with_bodies(grid, Vec::new(), iterations, probe_length, nu);
+        ibm.loads = vec![BodyLoads::default()];
+        ibm.impulse = vec![([0.0; 3], [0.0; 3])];
+        ibm.inside = vec![Inside::None];
+        ibm.momentum_prev = vec![None];
+        ibm.set_markers(grid, markers);
+        ibm
+    }
+
+    /// Replaces the markers (coupled runs: the solid's interface particles at t_n) and rebuilds
+    /// the stencils. Allocates only when the marker count changes.
+    pub fn set_markers(&mut self, grid: &Grid, markers: &[Marker]) {
+        let n = markers.len();
+        self.markers.clear();
+        self.markers.extend_from_slice(markers);
+        self.tractions.resize(n, Traction::default());
+        self.stencils.resize(n, [Stencil::default(); 3]);
+        self.spread_weight.resize(n, [0.0; 3]);
+        self.u_marker.resize(n, [0.0; 3]);
+        self.force.resize(n, [0.0; 3]);
+        self.ranges = vec![0..n];
+        self.build_stencils(grid);
+    }
+
+    /// Moves the rigid bodies' markers to time `t` and rebuilds the stencils.
+    fn move_markers(&mut self, grid: &Grid, t: f64) {
+        if self.bodies.is_empty() || self.marker_time == t {
+            return;
+        }
+        let mut id = 0;
+        for (b, r) in self.bodies.iter().zip(&self.ranges) {
+            b.markers_at(t, id, &mut self.markers[r.clone()]);
+            id += b.len() as u64;
+        }
+        self.marker_time = t;
+        self.build_stencils(grid);
+    }
+
+    fn build_stencils(&mut self, grid: &Grid) {
+        for ((st, sw), m) in self
+            .stencils
+            .iter_mut()
+            .zip(self.spread_weight.iter_mut())
+            .zip(&self.markers)
+        {
+            for c in 0..3 {
+                st[c] = Stencil::new(grid, Location::face(c), m.position);
+                sw[c] = st[c].spread_weight();
+            }
+        }
+    }
+
+    /// Interpolates the velocity to every marker into the scratch `u_marker`.
+    fn interpolate(&mut self, vel: &Velocity) {
+        let f = |(u, st): (&mut [f64; 3], &[Stencil; 3])| {
+            for c in 0..3 {
+                u[c] = st[c].interpolate(&vel.0[c].data);
+            }
+        };
+        if self.parallel {
+            self.u_marker
+                .par_iter_mut()
+                .zip(self.stencils.par_iter())
+                .with_min_len(256)
+                .for_each(f);
+        } else {
+            self.u_marker
+                .iter_mut()
+                .zip(self.stencils.iter())
+                .for_each(f);
+        }
+    }
+
+    /// Largest |V_h - U_h| over the markers for the velocity `vel` (a diagnostic).
+    pub fn slip(&mut self, vel: &Velocity) -> f64 {
+        self.interpolate(vel);
+        let mut e: f64 = 0.0;
+        for (u, m) in self.u_marker.iter().zip(&self.markers) {
+            for c in 0..3 {
+                e = e.max((m.velocity[c] - u[c]).abs());
+            }
+        }
+        e
+    }
+
+    /// One substep of multi-direct forcing on `vel` (u* on entry, u^ on return).
+    ///
+    /// On return the interior of `vel` holds u* + gamma_dt f with f the spread of the
+    /// accumulated F_h; `self.force` holds F_h. Spreading runs sequentially over the markers in
+    /// a fixed order, so the result does not depend on the thread count.
+    pub fn force_substep(&mut self, grid: &Grid, vel: &mut Velocity, gamma_dt: f64) {
+        let inv_cell = 1.0 / (grid.d[0] * grid.d[1] * grid.d[2]);
+        for f in self.force.iter_mut() {
+            *f = [0.0; 3];
+        }
+        for _ in 0..self.iterations {
+            self.interpolate(vel);
+            for h in 0..self.markers.len() {
+                let m = &self.markers[h];
+                for c in 0..3 {
+                    let slip = m.velocity[c] - self.u_marker[h][c];
+                    self.force[h][c] += slip / gamma_dt;
+                    self.stencils[h][c].spread(slip * m.volume * inv_cell, &mut vel.0[c].data);
+                }
+            }
+        }
+        // The impulse given to the fluid, per body: Σ_h F_h dV_h (times the kernel weight that
+        // was spread, so that it equals the grid integral of f exactly).
+        for (b, r) in self.ranges.iter().enumerate() {
+            let c0 = self.reference_point(b);
+            let (mut fi, mut ti) = ([0.0; 3], [0.0; 3]);
+            for h in r.clone() {
+                let m = &self.markers[h];
+                let f: [f64; 3] =
+                    std::array::from_fn(|c| self.force[h][c] * m.volume * self.spread_weight[h][c]);
+                let arm: [f64; 3] = std::array::from_fn(|c| m.position[c] - c0[c]);
+                let t = cross(arm, f);
+                for c in 0..3 {
+                    fi[c] += f[c];
+                    ti[c] += t[c];
+                }
+            }
+            for c in 0..3 {
+                self.impulse[b].0[c] += gamma_dt * fi[c];
+                self.impulse[b].1[c] += gamma_dt * ti[c];
+            }
+        }
+    }
+
+    /// The reference point (centre) of body `b` at the markers' time.
+    fn reference_point(&self, b: usize) -> [f64; 3] {
+        match self.bodies.get(b) {
+            Some(body) => body.center_at(if self.marker_time.is_finite() {
+                self.marker_time
+            } else {
+                0.0
+            }),
+            None => [0.0; 3],
+        }
+    }
+
+    /// Fluid momentum inside body `b` (for [`Inside::Points`]).
+    fn momentum_inside(&self, grid: &Grid, b: usize, vel: &Velocity) -> Option<[f64; 3]> {
+        match &self.inside[b] {
+            Inside::Points(pts) => {
+                let cell = grid.d[0] * grid.d[1] * grid.d[2];
+                Some(std::array::from_fn(|c| {
+                    pts[c].iter().map(|&i| vel.0[c].data[i]).sum::<f64>() * cell
+                }))
+            }
+            _ => None,
+        }
+    }
+
+    /// Evaluates the probes with u^{n+1}, p^{n+1} and the loads of each body over the step
+    /// just taken (of length `dt`, ending at `time`).
+    pub fn evaluate_loads(&mut self, grid: &Grid, vel: &Velocity, p: &Field, time: f64, dt: f64) {
+        self.move_markers(grid, time);
+        probe::probe_tractions(
+            grid,
+            vel,
+            p,
+            &self.markers,
+            self.probe_length,
+            self.mu,
+            self.parallel,
+            &mut self.tractions,
+        );
+        for b in 0..self.ranges.len() {
+            let c0 = self.reference_point(b);
+            let mut l = BodyLoads::default();
+            for h in self.ranges[b].clone() {
+                let m = &self.markers[h];
+                if m.flags & MARKER_FORCED == 0 {
+                    continue;
+                }
+                let f: [f64; 3] = std::array::from_fn(|c| self.tractions[h].traction[c] * m.area);
+                let arm: [f64; 3] = std::array::from_fn(|c| m.position[c] - c0[c]);
+                let t = cross(arm, f);
+                for c in 0..3 {
+                    l.force_probe[c] += f[c];
+                    l.torque_probe[c] += t[c];
+                }
+            }
+            let rate = match &self.inside[b] {
+                Inside::Points(_) => {
+                    let now = self.momentum_inside(grid, b, vel);
+                    let r = match (now, self.momentum_prev[b]) {
+                        (Some(n), Some(p)) => std::array::from_fn(|c| (n[c] - p[c]) / dt),
+                        _ => [0.0; 3],
+                    };
+                    self.momentum_prev[b] = now;
+                    r
+                }
+                Inside::Rigid(v) => {
+                    let (_, _, a) = self.bodies[b].motion.kinematics(time);
+                    a.map(|a| a * v)
+                }
+                Inside::None => [0.0; 3],
+            };
+            let (fi, ti) = self.impulse[b];
+            for c in 0..3 {
+                l.force_forcing[c] = -fi[c] / dt + rate[c];
+                l.torque_forcing[c] = -ti[c] / dt;
+                l.momentum_rate[c] = rate[c];
+            }
+            self.loads[b] = l;
+            self.impulse[b] = ([0.0; 3], [0.0; 3]);
+        }
+    }
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+/// How the momentum inside a body is measured (see [`Inside`]).
+fn inside_of(grid: &Grid, b: &RigidBody) -> Inside {
+    let vol = match b.shape {
+        Shape::Sphere { .. } | Shape::Cylinder { .. } => b.volume(grid),
+        _ => None,
+    };
+    match (vol, b.motion) {
+        (None, _) => Inside::None,
+        (Some(_), Motion::Fixed) => Inside::Points(std::array::from_fn(|c| {
+            let loc = Location::face(c);
+            let mut pts = Vec::new();
+            for k in 0..grid.n[2] as isize {
+                for j in 0..grid.n[1] as isize {
+                    for i in 0..grid.n[0] as isize {
+                        if b.contains(grid, grid.position(loc, i, j, k), 0.0) {
+                            pts.push(grid.idx(i, j, k));
+                        }
+                    }
+                }
+            }
+            pts
+        })),
+        (Some(v), _) => Inside::Rigid(v),
+    }
+}
+
+impl Forcing for Ibm {
+    fn apply(&mut self, grid: &Grid, vel: &mut Velocity, info: &SubstepInfo) {
+        if info.substep == 1 {
+            self.move_markers(grid, info.time);
+        }
+        self.force_substep(grid, vel, info.gamma_dt);
+    }
+
+    fn end_of_step(&mut self, grid: &Grid, vel: &Velocity, p: &Field, time: f64, dt: f64) {
+        self.evaluate_loads(grid, vel, p, time, dt);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lcg(state: &mut u64) -> f64 {
+        *state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (*state >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    fn sphere(grid: &Grid, c: [f64; 3], d: f64, v: [f64; 3]) -> RigidBody {
+        RigidBody::new(
+            "s".into(),
+            Shape::Sphere { diameter: d },
+            c,
+            Motion::Fixed,
+            v,
+            grid,
+            0.3,
+        )
+    }
+
+    fn random_velocity(grid: &Grid, seed: u64) -> Velocity {
+        let mut vel = Velocity::zeros(grid);
+        let mut s = seed;
+        for c in 0..3 {
+            for v in vel.0[c].data.iter_mut() {
+                *v = lcg(&mut s) - 0.5;
+            }
+        }
+        vel
+    }
+
+    #[test]
+    fn spreading_conserves_the_total_force_exactly() {
+        let g = Grid::new([24, 24, 24], [1.0; 3], [true; 3]);
+        // A sphere across the periodic corner.
+        let b = sphere(&g, [0.02, 0.97, 0.5], 0.4, [0.3, -0.2, 0.1]);
+        let mut ibm = Ibm::with_bodies(&g, vec![b], 2, 2.0, 0.01);
+        let mut vel = random_velocity(&g, 1);
+        let before = vel.clone();
+        let gdt = 0.01;
+        ibm.force_substep(&g, &mut vel, gdt);
+        let cell = g.d[0] * g.d[1] * g.d[2];
+        for c in 0..3 {
+            let grid_integral: f64 = vel.0[c]
+                .data
+                .iter()
+                .zip(&before.0[c].data)
+                .map(|(a, b)| (a - b) / gdt * cell)
+                .sum();
+            let marker_sum: f64 = ibm.impulse[0].0[c] / gdt;
+            assert!(
+                (grid_integral - marker_sum).abs() < 1e-12 * marker_sum.abs().max(1.0),
+                "{c}: {grid_integral} vs {marker_sum}"
+            );
+        }
+    }
+
+    #[test]
+    fn marker_velocity_error_decreases_with_iterations() {
+        let g = Grid::new([32, 32, 32], [1.0; 3], [true; 3]);
+        let mut errs = Vec::new();
+        for ns in [1, 2, 4, 8] {
+            let b = sphere(&g, [0.5, 0.5, 0.5], 0.3, [0.0; 3]);
+            let mut ibm = Ibm::with_bodies(&g, vec![b], ns, 2.0, 0.01);
+            let mut vel = Velocity::zeros(&g);
+            for v in vel.0[0].data.iter_mut() {
+                *v = 1.0;
+            }
+            ibm.force_substep(&g, &mut vel, 0.01);
+            errs.push(ibm.slip(&vel));
+        }
+        for w in errs.windows(2) {
+            assert!(w[1] < 0.7 * w[0], "slip does not fall with N_s: {errs:?}");
+        }
+        assert!(errs[0] < 1.0 && errs[3] < 0.05, "{errs:?}");
+    }
+
+    #[test]
+    fn forcing_does_not_depend_on_parallelism() {
+        let g = Grid::new([20, 20, 20], [1.0; 3], [true; 3]);
+        let run = |par: bool| {
+            let b = sphere(&g, [0.4, 0.55, 0.5], 0.5, [0.1, 0.0, 0.0]);
+            let mut ibm = Ibm::with_bodies(&g, vec![b], 3, 2.0, 0.01);
+            ibm.parallel = par;
+            let mut vel = random_velocity(&g, 9);
+            ibm.force_substep(&g, &mut vel, 0.02);
+            vel
+        };
+        assert!(run(true) == run(false));
+    }
+}

@@ -1,0 +1,182 @@
+//! Normal-probe tractions on the Lagrangian markers (SPEC §3, after Wang et al.).
+//!
+//! At marker h with outward normal n = -n_in, root R = X_h and tip T = X_h + l n:
+//!
+//! ```text
+//! dp/dn|_T = grad p|_T . n                 grad p by central differences, interpolated with delta_D
+//! dp/dn|_R = -rho_f (dV_h/dt) . n          (wall acceleration)
+//! p_R      = p_T - (l/2) (dp/dn|_R + dp/dn|_T)
+//! t_h      = -p_R n + mu (grad u + grad u^T)|_T . n
+//! F_h      = t_h A_h / dV_h
+//! ```
+//!
+//! Each derivative is evaluated at its natural staggered point (dp/dx on x faces, du/dx at
+//! centres, du/dy on z-edges, ...) and interpolated to T with the Roma kernel, so a linear
+//! velocity and a quadratic pressure are sampled exactly.
+
+use crate::field::{Field, Velocity};
+use crate::grid::Grid;
+use crate::ibm::kernel::{POINTS, Stencil};
+use coupler_proto::messages::{MARKER_FORCED, Marker, Traction};
+use rayon::prelude::*;
+
+/// Interpolates the difference `(f[q + plus] - f[q - minus]) inv_d` over a stencil.
+#[inline]
+fn interpolate_difference(st: &Stencil, f: &[f64], plus: usize, minus: usize, inv_d: f64) -> f64 {
+    let mut s = 0.0;
+    for q in 0..POINTS {
+        if st.weight[q] != 0.0 {
+            let i = st.index[q];
+            s += st.weight[q] * (f[i + plus] - f[i - minus]);
+        }
+    }
+    s * inv_d
+}
+
+/// grad p at `x`: `g[b] = dp/dx_b`, from the differences on the `b` faces.
+pub fn pressure_gradient(grid: &Grid, p: &Field, x: [f64; 3]) -> [f64; 3] {
+    let stride = grid.strides();
+    std::array::from_fn(|b| {
+        let mut off = [0.5; 3];
+        off[b] = 1.0;
+        let mut reach = [[0, 0]; 3];
+        reach[b] = [0, 1];
+        let st = Stencil::at_offset(grid, x, off, [false; 3], reach);
+        interpolate_difference(&st, &p.data, stride[b], 0, grid.inv_d[b])
+    })
+}
+
+/// grad u at `x`: `g[a][b] = du_a/dx_b`, each from its natural staggered point.
+pub fn velocity_gradient(grid: &Grid, vel: &Velocity, x: [f64; 3]) -> [[f64; 3]; 3] {
+    let stride = grid.strides();
+    std::array::from_fn(|a| {
+        std::array::from_fn(|b| {
+            let mut off = [0.5; 3];
+            let mut reach = [[0, 0]; 3];
+            if a == b {
+                // du_a/dx_a at centres: (u_a[i] - u_a[i-1]) / d.
+                reach[a] = [1, 0];
+                let st = Stencil::at_offset(grid, x, off, [false; 3], reach);
+                interpolate_difference(&st, &vel.0[a].data, 0, stride[a], grid.inv_d[a])
+            } else {
+                // du_a/dx_b on edges: offset 1 along a and b, (u_a[j+1] - u_a[j]) / d_b.
+                off[a] = 1.0;
+                off[b] = 1.0;
+                reach[b] = [0, 1];
+                let st = Stencil::at_offset(grid, x, off, [false; 3], reach);
+                interpolate_difference(&st, &vel.0[a].data, stride[b], 0, grid.inv_d[b])
+            }
+        })
+    })
+}
+
+/// The probe traction of one marker; `length` is l (absolute), `mu` the dynamic viscosity.
+pub fn probe_one(
+    grid: &Grid,
+    vel: &Velocity,
+    p: &Field,
+    m: &Marker,
+    length: f64,
+    mu: f64,
+) -> Traction {
+    let n = m.normal.map(|c| -c);
+    let tip: [f64; 3] = std::array::from_fn(|a| m.position[a] + length * n[a]);
+    let p_t = Stencil::new(grid, p.loc, tip).interpolate(&p.data);
+    let gp = pressure_gradient(grid, p, tip);
+    let dpdn_t: f64 = (0..3).map(|a| gp[a] * n[a]).sum();
+    let dpdn_r: f64 = -(0..3).map(|a| m.acceleration[a] * n[a]).sum::<f64>();
+    let p_r = p_t - 0.5 * length * (dpdn_r + dpdn_t);
+    let g = velocity_gradient(grid, vel, tip);
+    let traction: [f64; 3] = std::array::from_fn(|a| {
+        let visc: f64 = (0..3).map(|b| (g[a][b] + g[b][a]) * n[b]).sum();
+        -p_r * n[a] + mu * visc
+    });
+    let forced = m.flags & MARKER_FORCED != 0;
+    let scale = if forced { m.area / m.volume } else { 0.0 };
+    Traction {
+        force: traction.map(|t| t * scale),
+        traction,
+        pressure: p_r,
+        id: m.id,
+    }
+}
+
+/// Probe tractions of all markers into `out` (same order), in parallel over markers when
+/// `parallel` (each marker is independent, so the result does not depend on the thread count).
+pub fn probe_tractions(
+    grid: &Grid,
+    vel: &Velocity,
+    p: &Field,
+    markers: &[Marker],
+    length: f64,
+    mu: f64,
+    parallel: bool,
+    out: &mut [Traction],
+) {
+    assert_eq!(markers.len(), out.len());
+    if parallel {
+        out.par_iter_mut()
+            .zip(markers.par_iter())
+            .with_min_len(64)
+            .for_each(|(t, m)| *t = probe_one(grid, vel, p, m, length, mu));
+    } else {
+        for (t, m) in out.iter_mut().zip(markers) {
+            *t = probe_one(grid, vel, p, m, length, mu);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::Location;
+
+    /// Fills a field (ghosts included) from a function of position.
+    fn fill(grid: &Grid, f: &mut Field, fun: impl Fn([f64; 3]) -> f64) {
+        for k in -1..=grid.n[2] as isize {
+            for j in -1..=grid.n[1] as isize {
+                for i in -1..=grid.n[0] as isize {
+                    let x = grid.position(f.loc, i, j, k);
+                    f.data[grid.idx(i, j, k)] = fun(x);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn probe_recovers_a_linear_shear_and_pressure() {
+        let g = Grid::new([16, 16, 16], [1.0; 3], [false; 3]);
+        let mut vel = Velocity::zeros(&g);
+        let (s, q) = (0.7, -0.3);
+        fill(&g, &mut vel.0[0], |x| s * x[2]);
+        fill(&g, &mut vel.0[1], |x| q * x[0]);
+        let mut p = Field::zeros(&g, Location::Center);
+        // p = 2 - 3 z: dp/dz = -3 everywhere, matched by the wall acceleration.
+        fill(&g, &mut p, |x| 2.0 - 3.0 * x[2]);
+        let z_r = 0.4;
+        let m = Marker {
+            position: [0.5, 0.5, z_r],
+            normal: [0.0, 0.0, -1.0],
+            // dp/dn|_R = -a.n = dp/dz with n = +z  =>  a_z = 3.
+            acceleration: [0.0, 0.0, 3.0],
+            area: 2.0,
+            volume: 0.5,
+            flags: MARKER_FORCED,
+            ..Marker::default()
+        };
+        let mu = 0.01;
+        let t = probe_one(&g, &vel, &p, &m, 2.0 * g.d[0], mu);
+        let p_exact = 2.0 - 3.0 * z_r;
+        let tol = 1e-12;
+        assert!(
+            (t.pressure - p_exact).abs() < tol,
+            "{} vs {p_exact}",
+            t.pressure
+        );
+        // t = -p n + mu (grad u + grad u^T) n with n = e_z: t_x = mu s, t_y = 0, t_z = -p.
+        assert!((t.traction[0] - mu * s).abs() < tol, "{:?}", t.traction);
+        assert!(t.traction[1].abs() < tol);
+        assert!((t.traction[2] + p_exact).abs() < tol);
+        assert!((t.force[0] - mu * s * 4.0).abs() < tol);
+    }
+}
