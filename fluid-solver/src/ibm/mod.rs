@@ -20,6 +20,7 @@
 
 pub mod body;
 pub mod kernel;
+pub mod reference;
 
 use crate::field::{Field, Velocity};
 use crate::forcing::{Forcing, SubstepInfo};
