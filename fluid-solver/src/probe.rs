@@ -20,6 +20,17 @@ use crate::ibm::kernel::{POINTS, Stencil};
 use coupler_proto::messages::{MARKER_FORCED, Marker, Traction};
 use rayon::prelude::*;
 
+/// How the wall-normal velocity derivative at the root is obtained.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum WallGradient {
+    /// SPEC §3: du/dn|_R = grad u|_T . n (a linear profile between root and tip).
+    #[default]
+    Tip,
+    /// A quadratic profile through the wall velocity V_h, the tip velocity u_T and the tip
+    /// derivative: du/dn|_R = 2 (u_T - V_h) / l - grad u|_T . n (second order in l).
+    Quadratic,
+}
+
 /// Interpolates the difference `(f[q + plus] - f[q - minus]) inv_d` over a stencil.
 #[inline]
 fn interpolate_difference(st: &Stencil, f: &[f64], plus: usize, minus: usize, inv_d: f64) -> f64 {
@@ -78,6 +89,7 @@ pub fn probe_one(
     m: &Marker,
     length: f64,
     mu: f64,
+    mode: WallGradient,
 ) -> Traction {
     let n = m.normal.map(|c| -c);
     let tip: [f64; 3] = std::array::from_fn(|a| m.position[a] + length * n[a]);
@@ -87,10 +99,16 @@ pub fn probe_one(
     let dpdn_r: f64 = -(0..3).map(|a| m.acceleration[a] * n[a]).sum::<f64>();
     let p_r = p_t - 0.5 * length * (dpdn_r + dpdn_t);
     let g = velocity_gradient(grid, vel, tip);
-    let traction: [f64; 3] = std::array::from_fn(|a| {
-        let visc: f64 = (0..3).map(|b| (g[a][b] + g[b][a]) * n[b]).sum();
-        -p_r * n[a] + mu * visc
-    });
+    // (grad u) . n and (grad u)^T . n at the tip.
+    let mut dudn: [f64; 3] = std::array::from_fn(|a| (0..3).map(|b| g[a][b] * n[b]).sum());
+    let transposed: [f64; 3] = std::array::from_fn(|a| (0..3).map(|b| g[b][a] * n[b]).sum());
+    if mode == WallGradient::Quadratic {
+        for a in 0..3 {
+            let u_t = Stencil::new(grid, vel.0[a].loc, tip).interpolate(&vel.0[a].data);
+            dudn[a] = 2.0 * (u_t - m.velocity[a]) / length - dudn[a];
+        }
+    }
+    let traction: [f64; 3] = std::array::from_fn(|a| -p_r * n[a] + mu * (dudn[a] + transposed[a]));
     let forced = m.flags & MARKER_FORCED != 0;
     let scale = if forced { m.area / m.volume } else { 0.0 };
     Traction {
@@ -110,6 +128,7 @@ pub fn probe_tractions(
     markers: &[Marker],
     length: f64,
     mu: f64,
+    mode: WallGradient,
     parallel: bool,
     out: &mut [Traction],
 ) {
@@ -118,10 +137,10 @@ pub fn probe_tractions(
         out.par_iter_mut()
             .zip(markers.par_iter())
             .with_min_len(64)
-            .for_each(|(t, m)| *t = probe_one(grid, vel, p, m, length, mu));
+            .for_each(|(t, m)| *t = probe_one(grid, vel, p, m, length, mu, mode));
     } else {
         for (t, m) in out.iter_mut().zip(markers) {
-            *t = probe_one(grid, vel, p, m, length, mu);
+            *t = probe_one(grid, vel, p, m, length, mu, mode);
         }
     }
 }
@@ -165,7 +184,27 @@ mod tests {
             ..Marker::default()
         };
         let mu = 0.01;
-        let t = probe_one(&g, &vel, &p, &m, 2.0 * g.d[0], mu);
+        let t = probe_one(&g, &vel, &p, &m, 2.0 * g.d[0], mu, WallGradient::Tip);
+        // A linear profile through the wall velocity (0 at the root): both modes agree.
+        let mut vel2 = Velocity::zeros(&g);
+        fill(&g, &mut vel2.0[0], |x| s * (x[2] - z_r));
+        let t0 = probe_one(&g, &vel2, &p, &m, 2.0 * g.d[0], mu, WallGradient::Tip);
+        let t1 = probe_one(&g, &vel2, &p, &m, 2.0 * g.d[0], mu, WallGradient::Quadratic);
+        assert!((t0.traction[0] - t1.traction[0]).abs() < 1e-12);
+        // A quadratic profile u = s r + c r^2 from the wall: only the quadratic mode is exact.
+        let c = 1.3;
+        fill(&g, &mut vel2.0[0], |x| {
+            s * (x[2] - z_r) + c * (x[2] - z_r).powi(2)
+        });
+        let t1 = probe_one(&g, &vel2, &p, &m, 2.0 * g.d[0], mu, WallGradient::Quadratic);
+        // The kernel interpolates a quadratic with an O(dx^2) second-moment error.
+        assert!(
+            (t1.traction[0] - mu * s).abs() < mu * c * g.d[0],
+            "{:?}",
+            t1.traction
+        );
+        let t0 = probe_one(&g, &vel2, &p, &m, 2.0 * g.d[0], mu, WallGradient::Tip);
+        assert!((t0.traction[0] - mu * (s + 4.0 * c * g.d[0])).abs() < 1e-12);
         let p_exact = 2.0 - 3.0 * z_r;
         let tol = 1e-12;
         assert!(

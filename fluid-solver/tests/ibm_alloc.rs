@@ -49,7 +49,7 @@ fn a_forced_step_allocates_nothing() {
         &g,
         0.3,
     );
-    let mut ibm = Ibm::with_bodies(&g, vec![moving, fixed], 2, 2.0, 0.01);
+    let mut ibm = Ibm::with_bodies(&g, vec![moving, fixed], 2, 0.3, 2.0, 0.01);
     // Sequential: rayon's first use allocates its thread pool, which is set-up, not a step.
     ibm.parallel = false;
     let mut vel = Velocity::zeros(&g);

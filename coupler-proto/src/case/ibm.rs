@@ -29,8 +29,23 @@ pub struct IbmSection {
     pub retraction: f64,
     /// Normal-probe length l in units of dx (SPEC §3: 2).
     pub probe_length: f64,
+    /// How the probes take the wall-normal velocity derivative: "tip" (SPEC §3, the tip's
+    /// gradient, a linear profile) or "quadratic" (through the wall velocity, the tip velocity
+    /// and the tip gradient).
+    pub probe_gradient: ProbeGradient,
     /// The rigid bodies.
     pub bodies: Vec<BodySection>,
+}
+
+/// The probes' wall-gradient rule (see `fluid_solver::probe::WallGradient`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum ProbeGradient {
+    /// du/dn at the root = du/dn at the tip (SPEC).
+    #[default]
+    Tip,
+    /// A quadratic profile from the wall to the tip.
+    Quadratic,
 }
 
 impl Default for IbmSection {
@@ -39,6 +54,7 @@ impl Default for IbmSection {
             iterations: 2,
             retraction: 0.0,
             probe_length: 2.0,
+            probe_gradient: ProbeGradient::Tip,
             bodies: Vec::new(),
         }
     }

@@ -109,7 +109,7 @@ pub struct RigidBody {
     pub motion: Motion,
     /// A velocity added to every marker without moving it (sliding wall).
     pub surface_velocity: [f64; 3],
-    /// Markers at t = 0 relative to `center`, retraction applied: (offset, n_in, area, volume).
+    /// Markers at t = 0 relative to `center`, on the surface: (offset, n_in, area, volume).
     template: Vec<([f64; 3], [f64; 3], f64, f64)>,
 }
 
@@ -186,9 +186,10 @@ impl RigidBody {
         ))
     }
 
-    /// A body with markers spaced about dx on its surface, each moved inward by
-    /// `retraction * dx` along n_in (Breugem 2012). Marker areas share the nominal surface;
-    /// marker volumes are the retracted surface's share times dx (a shell one cell thick).
+    /// A body with markers spaced about dx on its surface. The markers stay on the surface (the
+    /// probes' root); the forcing moves its stencils `retraction * dx` inward (Breugem 2012),
+    /// so the marker count and volumes are those of the retracted surface: the areas share the
+    /// nominal surface, the volumes the retracted one times dx (a shell one cell thick).
     pub fn new(
         name: String,
         shape: Shape,
@@ -214,7 +215,12 @@ impl RigidBody {
                     let r = (1.0 - z * z).max(0.0).sqrt();
                     let th = golden * m as f64;
                     let dir = [r * th.cos(), r * th.sin(), z];
-                    template.push((dir.map(|c| 0.5 * dm * c), dir.map(|c| -c), area, volume));
+                    template.push((
+                        dir.map(|c| 0.5 * diameter * c),
+                        dir.map(|c| -c),
+                        area,
+                        volume,
+                    ));
                 }
             }
             Shape::Cylinder { diameter, axis } => {
@@ -233,7 +239,7 @@ impl RigidBody {
                         let mut dir = [0.0; 3];
                         dir[b] = th.cos();
                         dir[c] = th.sin();
-                        let mut off = dir.map(|x| 0.5 * dm * x);
+                        let mut off = dir.map(|x| 0.5 * diameter * x);
                         // Along the axis, relative to the centre: cell-centre positions.
                         off[a] = (l as f64 + 0.5) * dl - center[a];
                         template.push((off, dir.map(|x| -x), area, volume));
@@ -249,7 +255,6 @@ impl RigidBody {
                         let mut off = [0.0; 3];
                         off[b] = (jb as f64 + 0.5) * grid.d[b] - center[b];
                         off[c] = (jc as f64 + 0.5) * grid.d[c] - center[c];
-                        off[a] = normal[a] * rd;
                         template.push((off, *normal, area, area * grid.d[a]));
                     }
                 }
@@ -257,12 +262,7 @@ impl RigidBody {
             Shape::Markers(list) => {
                 for &(x, n, area, volume) in list {
                     let n = normalise(n);
-                    template.push((
-                        [x[0] + n[0] * rd, x[1] + n[1] * rd, x[2] + n[2] * rd],
-                        n,
-                        area,
-                        volume,
-                    ));
+                    template.push((x, n, area, volume));
                 }
             }
         }
@@ -430,7 +430,7 @@ mod tests {
         b.markers_at(0.0, 0, &mut m);
         let area: f64 = m.iter().map(|m| m.area).sum();
         assert!((area - std::f64::consts::PI).abs() < 1e-12);
-        let r_expect = 0.5 - 0.3 * g.d[0];
+        let r_expect = 0.5;
         for m in &m {
             let r: f64 = (0..3)
                 .map(|a| (m.position[a] - 1.0).powi(2))

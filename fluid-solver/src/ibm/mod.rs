@@ -27,7 +27,7 @@ use crate::forcing::{Forcing, SubstepInfo};
 use crate::grid::{Grid, Location};
 use crate::probe;
 use body::{BodyError, Motion, RigidBody, Shape};
-use coupler_proto::case::ibm::IbmSection;
+use coupler_proto::case::ibm::{IbmSection, ProbeGradient};
 use coupler_proto::messages::{MARKER_FORCED, Marker, Traction};
 use kernel::Stencil;
 use rayon::prelude::*;
@@ -66,10 +66,15 @@ enum Inside {
 pub struct Ibm {
     /// N_s.
     pub iterations: usize,
+    /// Inward retraction of the forcing points along n_in (absolute: `retraction * dx`); the
+    /// markers themselves (the probes' roots) stay on the surface.
+    pub retraction: f64,
     /// Probe length l (absolute: `probe_length * dx`).
     pub probe_length: f64,
     /// Dynamic viscosity mu = rho_f nu (rho_f = 1).
     pub mu: f64,
+    /// How the probes take the wall-normal velocity derivative.
+    pub wall_gradient: probe::WallGradient,
     /// Interpolate and probe in parallel over markers (results are the same either way).
     pub parallel: bool,
     /// The rigid bodies (empty when the markers come from outside, see [`Ibm::set_markers`]).
@@ -118,20 +123,27 @@ impl Ibm {
             .enumerate()
             .map(|(b, s)| RigidBody::from_section(s, b, grid, section.retraction, case_dir))
             .collect::<Result<Vec<_>, _>>()?;
-        Ok(Some(Ibm::with_bodies(
+        let mut ibm = Ibm::with_bodies(
             grid,
             bodies,
             section.iterations as usize,
+            section.retraction,
             section.probe_length,
             nu,
-        )))
+        );
+        ibm.wall_gradient = match section.probe_gradient {
+            ProbeGradient::Tip => probe::WallGradient::Tip,
+            ProbeGradient::Quadratic => probe::WallGradient::Quadratic,
+        };
+        Ok(Some(ibm))
     }
 
-    /// A forcing for rigid bodies; `probe_length` in units of dx.
+    /// A forcing for rigid bodies; `retraction` and `probe_length` in units of dx.
     pub fn with_bodies(
         grid: &Grid,
         bodies: Vec<RigidBody>,
         iterations: usize,
+        retraction: f64,
         probe_length: f64,
         nu: f64,
     ) -> Ibm {
@@ -148,8 +160,10 @@ impl Ibm {
         let nb = bodies.len();
         let mut ibm = Ibm {
             iterations,
+            retraction: retraction * grid.d[0],
             probe_length: probe_length * grid.d[0],
             mu: nu,
+            wall_gradient: probe::WallGradient::Tip,
             parallel: true,
             bodies,
             ranges,
@@ -174,10 +188,11 @@ impl Ibm {
         grid: &Grid,
         markers: &[Marker],
         iterations: usize,
+        retraction: f64,
         probe_length: f64,
         nu: f64,
     ) -> Ibm {
-        let mut ibm = Ibm::with_bodies(grid, Vec::new(), iterations, probe_length, nu);
+        let mut ibm = Ibm::with_bodies(grid, Vec::new(), iterations, retraction, probe_length, nu);
         ibm.loads = vec![BodyLoads::default()];
         ibm.impulse = vec![([0.0; 3], [0.0; 3])];
         ibm.inside = vec![Inside::None];
@@ -216,14 +231,16 @@ impl Ibm {
     }
 
     fn build_stencils(&mut self, grid: &Grid) {
+        let r = self.retraction;
         for ((st, sw), m) in self
             .stencils
             .iter_mut()
             .zip(self.spread_weight.iter_mut())
             .zip(&self.markers)
         {
+            let x: [f64; 3] = std::array::from_fn(|a| m.position[a] + r * m.normal[a]);
             for c in 0..3 {
-                st[c] = Stencil::new(grid, Location::face(c), m.position);
+                st[c] = Stencil::new(grid, Location::face(c), x);
                 sw[c] = st[c].spread_weight();
             }
         }
@@ -342,6 +359,7 @@ impl Ibm {
             &self.markers,
             self.probe_length,
             self.mu,
+            self.wall_gradient,
             self.parallel,
             &mut self.tractions,
         );
@@ -475,7 +493,7 @@ mod tests {
         let g = Grid::new([24, 24, 24], [1.0; 3], [true; 3]);
         // A sphere across the periodic corner.
         let b = sphere(&g, [0.02, 0.97, 0.5], 0.4, [0.3, -0.2, 0.1]);
-        let mut ibm = Ibm::with_bodies(&g, vec![b], 2, 2.0, 0.01);
+        let mut ibm = Ibm::with_bodies(&g, vec![b], 2, 0.3, 2.0, 0.01);
         let mut vel = random_velocity(&g, 1);
         let before = vel.clone();
         let gdt = 0.01;
@@ -502,7 +520,7 @@ mod tests {
         let mut errs = Vec::new();
         for ns in [1, 2, 4, 8] {
             let b = sphere(&g, [0.5, 0.5, 0.5], 0.3, [0.0; 3]);
-            let mut ibm = Ibm::with_bodies(&g, vec![b], ns, 2.0, 0.01);
+            let mut ibm = Ibm::with_bodies(&g, vec![b], ns, 0.3, 2.0, 0.01);
             let mut vel = Velocity::zeros(&g);
             for v in vel.0[0].data.iter_mut() {
                 *v = 1.0;
@@ -521,7 +539,7 @@ mod tests {
         let g = Grid::new([20, 20, 20], [1.0; 3], [true; 3]);
         let run = |par: bool| {
             let b = sphere(&g, [0.4, 0.55, 0.5], 0.5, [0.1, 0.0, 0.0]);
-            let mut ibm = Ibm::with_bodies(&g, vec![b], 3, 2.0, 0.01);
+            let mut ibm = Ibm::with_bodies(&g, vec![b], 3, 0.3, 2.0, 0.01);
             ibm.parallel = par;
             let mut vel = random_velocity(&g, 9);
             ibm.force_substep(&g, &mut vel, 0.02);
