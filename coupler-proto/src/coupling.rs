@@ -1,2 +1,299 @@
-//! The coupling edge as the solvers see it: a small trait, with implementations for uncoupled
-//! runs and (in later work) for iceoryx2 and for in-process coupling.
+//! The coupling edge as the solvers see it: one small trait (markers out, tractions in for the
+//! solid; markers in, tractions out for the fluid), like salva's `CouplingManager`.
+//!
+//! Implementations: [`NoCoupling`] for uncoupled runs, [`InProcess`] for a coupled loop in one
+//! process (tests), and [`crate::transport::Endpoint`] over iceoryx2 for the two-process run.
+//! The solvers never see the transport. Every call returns a `Result`, and every message is
+//! checked for its step number.
+//!
+//! The explicit coupled step of SPEC §3, as the two sides call it:
+//!
+//! ```
+//! use coupler_proto::coupling::{Coupling, InProcess, StepInfo};
+//! use coupler_proto::messages::{Marker, Traction};
+//! let (mut solid_end, mut fluid_end) = InProcess::pair();
+//! let step = StepInfo { step: 0, time: 0.0, dt: 1e-3 };
+//! solid_end.send_markers(&step, &[Marker { id: 7, ..Default::default() }])?;   // 1.
+//! let mut markers = Vec::new();
+//! fluid_end.recv_markers(&step, &mut markers)?;                                 // 2. fluid
+//! fluid_end.send_tractions(&step, &[Traction { id: 7, ..Default::default() }])?; //    advances
+//! let mut tractions = Vec::new();
+//! solid_end.recv_tractions(&step, &mut tractions)?;                             // 3. solid
+//! assert_eq!(tractions[0].id, 7);                                               //    advances
+//! # Ok::<(), coupler_proto::coupling::CouplingError>(())
+//! ```
+
+use crate::messages::{Marker, Traction};
+use std::cell::RefCell;
+use std::rc::Rc;
+
+/// The step a coupling call belongs to.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepInfo {
+    /// n, the coupled step (t_n -> t_{n+1}).
+    pub step: u64,
+    /// t_n.
+    pub time: f64,
+    /// dt of step n.
+    pub dt: f64,
+}
+
+/// Why a coupling call failed.
+#[derive(Debug, thiserror::Error)]
+pub enum CouplingError {
+    /// The launcher told this solver to stop while it waited for its peer.
+    #[error("stopped by the launcher while waiting for {what}")]
+    Stopped {
+        /// What was awaited.
+        what: String,
+    },
+    /// Nothing arrived in time.
+    #[error("no {what} within the deadline of {waited_s:.1} s: the peer is gone or hung")]
+    Deadline {
+        /// What was awaited.
+        what: String,
+        /// Seconds waited.
+        waited_s: f64,
+    },
+    /// A peer of this run died (its resources were cleaned up).
+    #[error("a peer of this run died while waiting for {what}")]
+    PeerDied {
+        /// What was awaited.
+        what: String,
+    },
+    /// The launcher that started this solver is gone.
+    #[error("the launcher (pid {ppid}) is gone")]
+    LauncherGone {
+        /// The launcher's pid at start.
+        ppid: u32,
+    },
+    /// A message of another protocol version or another run.
+    #[error("protocol mismatch: {0}")]
+    Protocol(String),
+    /// A message for another step than expected.
+    #[error("{what} for step {got} arrived while step {expected} was expected")]
+    StepMismatch {
+        /// The kind of message.
+        what: String,
+        /// The step expected.
+        expected: u64,
+        /// The step received.
+        got: u64,
+    },
+    /// The process received SIGINT or SIGTERM.
+    #[error("interrupted by {0}")]
+    Interrupted(&'static str),
+    /// Nothing to receive where a message must already be there (in-process coupling).
+    #[error("no {what} for step {step} was sent")]
+    Missing {
+        /// The kind of message.
+        what: String,
+        /// The step.
+        step: u64,
+    },
+    /// This end may not make this call (e.g. the fluid sending markers).
+    #[error("the {role} end cannot {call}")]
+    WrongRole {
+        /// This end's role.
+        role: &'static str,
+        /// The call.
+        call: &'static str,
+    },
+    /// The transport failed.
+    #[error("transport: {0}")]
+    Transport(String),
+}
+
+/// The coupling edge: markers out and tractions in (solid), markers in and tractions out
+/// (fluid). Calls of one step come in the order of SPEC §3: `send_markers`, `recv_markers`,
+/// `send_tractions`, `recv_tractions`.
+pub trait Coupling {
+    /// Solid: publishes the interface markers at t_n of step `s.step`.
+    fn send_markers(&mut self, s: &StepInfo, markers: &[Marker]) -> Result<(), CouplingError>;
+    /// Fluid: receives the markers of step `s.step` into `out` (cleared first).
+    fn recv_markers(&mut self, s: &StepInfo, out: &mut Vec<Marker>) -> Result<(), CouplingError>;
+    /// Fluid: publishes the tractions of step `s.step`, one per marker, in the markers' order.
+    fn send_tractions(&mut self, s: &StepInfo, tractions: &[Traction])
+    -> Result<(), CouplingError>;
+    /// Solid: receives the tractions of step `s.step` into `out` (cleared first).
+    fn recv_tractions(
+        &mut self,
+        s: &StepInfo,
+        out: &mut Vec<Traction>,
+    ) -> Result<(), CouplingError>;
+}
+
+/// No coupling: an uncoupled run. Markers go nowhere; the fluid receives no markers; the solid
+/// receives a zero traction for each marker it last sent.
+#[derive(Debug, Default, Clone)]
+pub struct NoCoupling {
+    last_ids: Vec<u64>,
+}
+
+impl Coupling for NoCoupling {
+    fn send_markers(&mut self, _s: &StepInfo, markers: &[Marker]) -> Result<(), CouplingError> {
+        self.last_ids.clear();
+        self.last_ids.extend(markers.iter().map(|m| m.id));
+        Ok(())
+    }
+    fn recv_markers(&mut self, _s: &StepInfo, out: &mut Vec<Marker>) -> Result<(), CouplingError> {
+        out.clear();
+        Ok(())
+    }
+    fn send_tractions(&mut self, _s: &StepInfo, _t: &[Traction]) -> Result<(), CouplingError> {
+        Ok(())
+    }
+    fn recv_tractions(
+        &mut self,
+        _s: &StepInfo,
+        out: &mut Vec<Traction>,
+    ) -> Result<(), CouplingError> {
+        out.clear();
+        out.extend(self.last_ids.iter().map(|&id| Traction {
+            id,
+            ..Default::default()
+        }));
+        Ok(())
+    }
+}
+
+#[derive(Debug, Default)]
+struct Mailbox {
+    markers: Option<(StepInfo, Vec<Marker>)>,
+    tractions: Option<(StepInfo, Vec<Traction>)>,
+}
+
+/// In-process coupling: two ends sharing one mailbox, for a coupled loop that calls both
+/// solver libraries in one thread. It checks the step numbers exactly as the iceoryx2 transport
+/// does, so a loop that passes here keeps the order there.
+#[derive(Debug, Clone, Default)]
+pub struct InProcess {
+    mailbox: Rc<RefCell<Mailbox>>,
+}
+
+impl InProcess {
+    /// Two ends of one mailbox: (solid end, fluid end). Either end may make any call.
+    pub fn pair() -> (InProcess, InProcess) {
+        let a = InProcess::default();
+        let b = a.clone();
+        (a, b)
+    }
+}
+
+fn check_step(what: &str, s: &StepInfo, got: &StepInfo) -> Result<(), CouplingError> {
+    if got.step != s.step {
+        return Err(CouplingError::StepMismatch {
+            what: what.into(),
+            expected: s.step,
+            got: got.step,
+        });
+    }
+    Ok(())
+}
+
+impl Coupling for InProcess {
+    fn send_markers(&mut self, s: &StepInfo, markers: &[Marker]) -> Result<(), CouplingError> {
+        let mut m = self.mailbox.borrow_mut();
+        let (info, buf) = m.markers.get_or_insert_with(|| (*s, Vec::new()));
+        *info = *s;
+        buf.clear();
+        buf.extend_from_slice(markers);
+        Ok(())
+    }
+    fn recv_markers(&mut self, s: &StepInfo, out: &mut Vec<Marker>) -> Result<(), CouplingError> {
+        let m = self.mailbox.borrow();
+        let Some((info, buf)) = &m.markers else {
+            return Err(CouplingError::Missing {
+                what: "markers".into(),
+                step: s.step,
+            });
+        };
+        check_step("markers", s, info)?;
+        out.clear();
+        out.extend_from_slice(buf);
+        Ok(())
+    }
+    fn send_tractions(&mut self, s: &StepInfo, t: &[Traction]) -> Result<(), CouplingError> {
+        let mut m = self.mailbox.borrow_mut();
+        let (info, buf) = m.tractions.get_or_insert_with(|| (*s, Vec::new()));
+        *info = *s;
+        buf.clear();
+        buf.extend_from_slice(t);
+        Ok(())
+    }
+    fn recv_tractions(
+        &mut self,
+        s: &StepInfo,
+        out: &mut Vec<Traction>,
+    ) -> Result<(), CouplingError> {
+        let m = self.mailbox.borrow();
+        let Some((info, buf)) = &m.tractions else {
+            return Err(CouplingError::Missing {
+                what: "tractions".into(),
+                step: s.step,
+            });
+        };
+        check_step("tractions", s, info)?;
+        out.clear();
+        out.extend_from_slice(buf);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn step(n: u64) -> StepInfo {
+        StepInfo {
+            step: n,
+            time: n as f64 * 0.1,
+            dt: 0.1,
+        }
+    }
+
+    #[test]
+    fn in_process_refuses_a_stale_step_and_a_missing_message() {
+        let (mut s, mut f) = InProcess::pair();
+        let mut out = Vec::new();
+        assert!(matches!(
+            f.recv_markers(&step(0), &mut out),
+            Err(CouplingError::Missing { step: 0, .. })
+        ));
+        s.send_markers(&step(0), &[Marker::default(); 3]).unwrap();
+        f.recv_markers(&step(0), &mut out).unwrap();
+        assert_eq!(out.len(), 3);
+        let err = f.recv_markers(&step(1), &mut out).unwrap_err();
+        assert!(matches!(
+            err,
+            CouplingError::StepMismatch {
+                expected: 1,
+                got: 0,
+                ..
+            }
+        ));
+        assert_eq!(
+            err.to_string(),
+            "markers for step 0 arrived while step 1 was expected"
+        );
+    }
+
+    #[test]
+    fn no_coupling_answers_zero_tractions_for_the_markers_sent() {
+        let mut c = NoCoupling::default();
+        let m: Vec<Marker> = (0..4)
+            .map(|i| Marker {
+                id: 10 + i,
+                ..Default::default()
+            })
+            .collect();
+        c.send_markers(&step(0), &m).unwrap();
+        let mut t = Vec::new();
+        c.recv_tractions(&step(0), &mut t).unwrap();
+        assert_eq!(t.iter().map(|t| t.id).collect::<Vec<_>>(), [10, 11, 12, 13]);
+        assert!(t.iter().all(|t| t.force == [0.0; 3]));
+        let mut mk = vec![Marker::default()];
+        c.recv_markers(&step(0), &mut mk).unwrap();
+        assert!(mk.is_empty());
+    }
+}

@@ -5,9 +5,11 @@
 //! - [`messages`]: the `#[repr(C)]` plain-old-data types exchanged every fluid step.
 //! - [`coupling`]: the trait the solvers talk to (markers out, tractions in), so that the solvers
 //!   never see the transport.
+//! - [`transport`]: the two-process transport over iceoryx2 (services, handshake, deadlines).
 
 #![warn(missing_docs)]
 
 pub mod case;
 pub mod coupling;
 pub mod messages;
+pub mod transport;

@@ -46,7 +46,11 @@ impl Grid {
     /// Stored points per axis, ghosts included (`n + 2`).
     #[inline]
     pub fn stored(&self) -> [usize; 3] {
-        [self.n[0] + 2 * HALO, self.n[1] + 2 * HALO, self.n[2] + 2 * HALO]
+        [
+            self.n[0] + 2 * HALO,
+            self.n[1] + 2 * HALO,
+            self.n[2] + 2 * HALO,
+        ]
     }
 
     /// Total number of stored values of one field.

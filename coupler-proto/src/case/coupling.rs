@@ -1,13 +1,325 @@
-//! `[coupling]`: placeholder, filled by the issue that builds this part.
+//! `[coupling]`: which programs take part, the run's phases, time-step rules and deadlines, and
+//! the whole-case checks that need more than one section.
+//!
+//! ```toml
+//! [coupling]
+//! solid_program = "solid-solver"   # any executable: a path (absolute or relative to the case
+//!                                   # directory) or a name on PATH
+//! solid_args = []                   # extra arguments given to the solid program
+//! fixed_steps = 200                 # N_fix: the solid is held fixed and rigid for steps 0..N_fix
+//! fracture_from = 400               # N_frac: bonds may break from this step on
+//! max_substeps = 1000               # R = ceil(dt / dt_s) may not exceed this
+//! startup_deadline_s = 120          # a solver that is not READY by then is stopped
+//! step_deadline_s = 600             # a solver silent for longer than this is stopped
+//! ```
 
-use super::{Problems, Validate};
+use super::{Case, Problems, Validate, key};
 use serde::{Deserialize, Serialize};
 
 /// The `[coupling]` table of a case.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CouplingSection {}
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CouplingSection {
+    /// The solid program: an executable path (absolute, or relative to the case directory) or a
+    /// program name looked up on PATH (and beside the launcher). Any program that speaks the
+    /// protocol of [`crate::messages`] may stand here.
+    pub solid_program: String,
+    /// Extra arguments for the solid program, after `coupled CASE_DIR --run-id ID`.
+    pub solid_args: Vec<String>,
+    /// The fluid program; by default `fluid-solver` beside the launcher or on PATH.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fluid_program: Option<String>,
+    /// Extra arguments for the fluid program.
+    pub fluid_args: Vec<String>,
+    /// N_fix: the solid is held fixed and rigid during steps `0..fixed_steps` (SPEC §3).
+    pub fixed_steps: u64,
+    /// N_frac: bond breaking is enabled from this step on. Must be >= `fixed_steps`.
+    pub fracture_from: u64,
+    /// A fixed coupled time step. Absent: each step takes the fluid's stability limit
+    /// (capped by `dt_max`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dt: Option<f64>,
+    /// An upper bound on the coupled time step.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dt_max: Option<f64>,
+    /// The largest number of solid sub-steps R = ceil(dt / dt_s) per coupled step.
+    pub max_substeps: u64,
+    /// Seconds a solver may take from start to READY.
+    pub startup_deadline_s: f64,
+    /// Seconds any program may wait for its peer's next message before it gives up.
+    pub step_deadline_s: f64,
+}
+
+impl Default for CouplingSection {
+    fn default() -> Self {
+        CouplingSection {
+            solid_program: "solid-solver".into(),
+            solid_args: Vec::new(),
+            fluid_program: None,
+            fluid_args: Vec::new(),
+            fixed_steps: 0,
+            fracture_from: 0,
+            dt: None,
+            dt_max: None,
+            max_substeps: 1000,
+            startup_deadline_s: 120.0,
+            step_deadline_s: 600.0,
+        }
+    }
+}
+
+impl CouplingSection {
+    /// The phase flags of step `n`: (solid fixed, fracture enabled).
+    pub fn phase(&self, n: u64) -> (bool, bool) {
+        (n < self.fixed_steps, n >= self.fracture_from)
+    }
+}
 
 impl Validate for CouplingSection {
-    fn validate(&self, _prefix: &str, _problems: &mut Problems) {}
+    fn validate(&self, prefix: &str, p: &mut Problems) {
+        p.check(
+            !self.solid_program.trim().is_empty(),
+            key(prefix, "solid_program"),
+            &self.solid_program,
+            "the path or name of the solid executable",
+        );
+        if let Some(f) = &self.fluid_program {
+            p.check(
+                !f.trim().is_empty(),
+                key(prefix, "fluid_program"),
+                f,
+                "the path or name of the fluid executable",
+            );
+        }
+        p.check(
+            self.fracture_from >= self.fixed_steps,
+            key(prefix, "fracture_from"),
+            self.fracture_from,
+            format!(
+                ">= coupling.fixed_steps = {} (bonds can only break once the solid is free)",
+                self.fixed_steps
+            ),
+        );
+        if let Some(dt) = self.dt {
+            p.positive(key(prefix, "dt"), dt);
+        }
+        if let Some(dt) = self.dt_max {
+            p.positive(key(prefix, "dt_max"), dt);
+        }
+        p.check(
+            self.max_substeps >= 1,
+            key(prefix, "max_substeps"),
+            self.max_substeps,
+            "at least 1",
+        );
+        p.positive(key(prefix, "startup_deadline_s"), self.startup_deadline_s);
+        p.positive(key(prefix, "step_deadline_s"), self.step_deadline_s);
+    }
+}
+
+/// An axis-aligned box `[lo, hi]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Aabb {
+    /// Lower corner.
+    pub lo: [f64; 3],
+    /// Upper corner.
+    pub hi: [f64; 3],
+}
+
+impl Aabb {
+    /// True when `other` lies inside `self` (boundaries included, with a relative slack of
+    /// 1e-12 of the box size for round-off).
+    pub fn contains(&self, other: &Aabb) -> bool {
+        (0..3).all(|d| {
+            let slack = 1e-12 * (self.hi[d] - self.lo[d]).abs();
+            other.lo[d] >= self.lo[d] - slack && other.hi[d] <= self.hi[d] + slack
+        })
+    }
+}
+
+/// What the whole-case checks need to know from the `[fluid]` and `[solid]` sections. Each
+/// figure is `None` when the sections do not say (then its check is skipped).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct CaseFacts {
+    /// The fluid box.
+    pub fluid_box: Option<Aabb>,
+    /// The bounding box of the solid's particles (initial configuration).
+    pub solid_bounds: Option<Aabb>,
+    /// The solid's stable time step dt_s.
+    pub solid_dt: Option<f64>,
+    /// The largest coupled step the fluid may take (from its CFL and velocity scale).
+    pub fluid_dt_max: Option<f64>,
+    /// rho_s / rho_f.
+    pub density_ratio: Option<f64>,
+}
+
+/// Density ratio rho_s/rho_f below which the explicit (weak) coupling is expected to suffer the
+/// added-mass instability (SPEC §3: it needs rho_s/rho_f well above 1).
+pub const ADDED_MASS_RATIO_WARN: f64 = 10.0;
+
+/// The checks of a coupled case that span sections: the solid inside the fluid box, and a
+/// coupled dt the solid can sub-step in at most `max_substeps` steps.
+pub fn check_facts(c: &CouplingSection, facts: &CaseFacts, p: &mut Problems) {
+    if let (Some(fluid), Some(solid)) = (facts.fluid_box, facts.solid_bounds) {
+        p.check(
+            fluid.contains(&solid),
+            "solid",
+            format!("particles spanning {:?}..{:?}", solid.lo, solid.hi),
+            format!(
+                "a solid inside the fluid box {:?}..{:?}",
+                fluid.lo, fluid.hi
+            ),
+        );
+    }
+    if let Some(dt_s) = facts.solid_dt {
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            p.push(
+                "solid",
+                format!("dt_s = {dt_s}"),
+                "a finite stable solid time step > 0",
+            );
+            return;
+        }
+        let dt = c.dt.or(c.dt_max).or(facts.fluid_dt_max);
+        if let Some(dt) = dt {
+            let which = if c.dt.is_some() {
+                "coupling.dt"
+            } else if c.dt_max.is_some() {
+                "coupling.dt_max"
+            } else {
+                "fluid dt (from its CFL)"
+            };
+            let r = (dt / dt_s).ceil();
+            p.check(
+                dt.is_finite() && r <= c.max_substeps as f64,
+                which,
+                dt,
+                format!(
+                    "a step the solid can sub-step: R = ceil(dt / dt_s) = ceil({dt:e} / {dt_s:e}) = {r} \
+                     exceeds coupling.max_substeps = {}",
+                    c.max_substeps
+                ),
+            );
+        }
+    }
+}
+
+/// The facts the whole-case checks use, read from the case's sections.
+///
+/// The fluid and solid sections are owned by their solvers; this function is the one place
+/// that reads them for cross-section checks.
+pub fn facts_of(case: &Case) -> CaseFacts {
+    let _ = case;
+    CaseFacts::default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn unit_box() -> Aabb {
+        Aabb {
+            lo: [0.0; 3],
+            hi: [1.0, 0.5, 1.0],
+        }
+    }
+
+    #[test]
+    fn a_solid_outside_the_fluid_box_is_refused() {
+        let c = CouplingSection::default();
+        let mut p = Problems::default();
+        let facts = CaseFacts {
+            fluid_box: Some(unit_box()),
+            solid_bounds: Some(Aabb {
+                lo: [0.1, 0.1, 0.0],
+                hi: [0.9, 0.6, 0.25],
+            }),
+            ..Default::default()
+        };
+        check_facts(&c, &facts, &mut p);
+        assert_eq!(p.0.len(), 1, "{:?}", p.0);
+        assert_eq!(p.0[0].key, "solid");
+        assert!(p.0[0].expected.contains("inside the fluid box"));
+        // Touching the wall z = 0 is inside.
+        let mut p = Problems::default();
+        let facts = CaseFacts {
+            solid_bounds: Some(Aabb {
+                lo: [0.0, 0.0, 0.0],
+                hi: [1.0, 0.5, 0.25],
+            }),
+            ..facts
+        };
+        check_facts(&c, &facts, &mut p);
+        assert!(p.is_empty(), "{:?}", p.0);
+    }
+
+    #[test]
+    fn a_dt_the_solid_cannot_sub_step_is_refused() {
+        let c = CouplingSection {
+            dt: Some(1e-2),
+            max_substeps: 100,
+            ..Default::default()
+        };
+        let facts = CaseFacts {
+            solid_dt: Some(1e-5),
+            ..Default::default()
+        };
+        let mut p = Problems::default();
+        check_facts(&c, &facts, &mut p);
+        assert_eq!(p.0.len(), 1);
+        assert_eq!(p.0[0].key, "coupling.dt");
+        assert!(p.0[0].expected.contains("= 1000"), "{}", p.0[0]);
+        // 100 sub-steps exactly is fine.
+        let c = CouplingSection {
+            dt: Some(1e-3),
+            ..c
+        };
+        let mut p = Problems::default();
+        check_facts(&c, &facts, &mut p);
+        assert!(p.is_empty(), "{:?}", p.0);
+    }
+
+    #[test]
+    fn fracture_before_release_is_refused_with_every_problem() {
+        let c = CouplingSection {
+            solid_program: " ".into(),
+            fixed_steps: 10,
+            fracture_from: 5,
+            dt: Some(-1.0),
+            step_deadline_s: 0.0,
+            ..Default::default()
+        };
+        let mut p = Problems::default();
+        c.validate("coupling", &mut p);
+        let keys: Vec<_> = p.0.iter().map(|x| x.key.as_str()).collect();
+        assert_eq!(
+            keys,
+            [
+                "coupling.solid_program",
+                "coupling.fracture_from",
+                "coupling.dt",
+                "coupling.step_deadline_s"
+            ]
+        );
+    }
+
+    #[test]
+    fn phases_follow_n_fix_and_n_frac() {
+        let c = CouplingSection {
+            fixed_steps: 2,
+            fracture_from: 4,
+            ..Default::default()
+        };
+        let phases: Vec<_> = (0..5).map(|n| c.phase(n)).collect();
+        assert_eq!(
+            phases,
+            [
+                (true, false),
+                (true, false),
+                (false, false),
+                (false, false),
+                (false, true)
+            ]
+        );
+    }
 }

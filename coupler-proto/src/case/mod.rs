@@ -37,7 +37,11 @@ pub struct Problem {
 
 impl fmt::Display for Problem {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{} = {}: expected {}", self.key, self.value, self.expected)
+        write!(
+            f,
+            "{} = {}: expected {}",
+            self.key, self.value, self.expected
+        )
     }
 }
 
@@ -186,6 +190,27 @@ impl Case {
         Case::from_toml_str(&text, &path)
     }
 
+    /// Reads and parses `dir/case.toml` (or `dir` itself if it is a file) without validating
+    /// it, so that a caller (the launcher) can add its own problems to [`Validate::validate`]'s
+    /// and list them all at once. Returns the case and the file's path.
+    pub fn load_unvalidated(dir: impl AsRef<Path>) -> Result<(Case, PathBuf), CaseError> {
+        let dir = dir.as_ref();
+        let path = if dir.is_dir() {
+            dir.join(CASE_FILE)
+        } else {
+            dir.to_path_buf()
+        };
+        let text = std::fs::read_to_string(&path).map_err(|source| CaseError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        let case = toml::from_str(&text).map_err(|e| CaseError::Parse {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+        Ok((case, path))
+    }
+
     /// Parses and validates a case from TOML text; `path` is only used in messages.
     pub fn from_toml_str(text: &str, path: &Path) -> Result<Case, CaseError> {
         let case: Case = toml::from_str(text).map_err(|e| CaseError::Parse {
@@ -239,6 +264,8 @@ impl Validate for Case {
                     "present",
                     "both [fluid] and [solid] tables in a coupled case",
                 );
+            } else {
+                coupling::check_facts(c, &coupling::facts_of(self), problems);
             }
         }
         self.run.validate("run", problems);

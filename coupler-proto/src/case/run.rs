@@ -33,7 +33,12 @@ impl Default for RunSection {
 
 impl Validate for RunSection {
     fn validate(&self, prefix: &str, p: &mut Problems) {
-        p.check(self.steps > 0, key(prefix, "steps"), self.steps, "at least 1");
+        p.check(
+            self.steps > 0,
+            key(prefix, "steps"),
+            self.steps,
+            "at least 1",
+        );
         p.check(
             self.check_every > 0,
             key(prefix, "check_every"),

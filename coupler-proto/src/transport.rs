@@ -1,0 +1,985 @@
+//! The two-process transport over iceoryx2 0.10: services, the solver [`Endpoint`] and the
+//! launcher's [`Supervisor`].
+//!
+//! # Isolation
+//!
+//! Every run has a [`RunId`]. [`iox_config`] gives each run its own iceoryx2 root directory
+//! (`/tmp/fsi-iox2/<run id>/`) and file prefix (`fsi<run id>_`), and every service name starts
+//! with `fsi/<run id>/`, so two runs (or two tests) on one machine never see each other.
+//! [`remove_run_files`] deletes what a run left; [`run_files`] lists it.
+//!
+//! # Services (all under `fsi/<run id>/`)
+//!
+//! | name | pattern | payload | user header | from -> to |
+//! | --- | --- | --- | --- | --- |
+//! | `markers` | publish-subscribe | `[Marker]` (dynamic slice) | `Header` | solid -> fluid |
+//! | `tractions` | publish-subscribe | `[Traction]` (dynamic slice) | `Header` | fluid -> solid |
+//! | `control/fluid`, `control/solid` | publish-subscribe | `Control` | none | launcher -> solver |
+//! | `status` | publish-subscribe | `Status` | none | solvers -> launcher |
+//! | `bell/launcher`, `bell/fluid`, `bell/solid` | event | - | - | anyone -> owner |
+//!
+//! Type names (iceoryx2 checks them): `fsi.Marker`, `fsi.Traction`, `fsi.Header`,
+//! `fsi.Control`, `fsi.Status`. Publish-subscribe services: history 0, subscriber buffer
+//! [`BUFFER`], one publisher (two for `status`), one subscriber. After every send the sender
+//! notifies the receiver's bell with [`EVENT_MESSAGE`]; a bell also fires [`EVENT_DEAD`] when a
+//! notifier of a dead process is cleaned up. A receiver wakes on its bell, never spins.
+//!
+//! # Protocol
+//!
+//! 1. The launcher creates its ports, then starts both solvers. Each solver creates all its
+//!    ports (subscribers and listener first), then sends `Status{report: READY}` with its
+//!    protocol version (the handshake: nothing is sent to a port that does not exist yet).
+//!    The launcher refuses a READY of another protocol version.
+//! 2. For each step n the launcher sends `Control{STEP, n, t_n, dt, flags}` to both. The solid
+//!    publishes the markers of step n; the fluid waits for them, advances, publishes the
+//!    tractions of step n; the solid waits for them and advances in R sub-steps. Each answers
+//!    `Status{DONE, answers: STEP}`.
+//! 3. `Control{OUTPUT}` / `CHECKPOINT` between steps; `Control{STOP}` at the end.
+//! 4. A solver that fails sends `Status{FAILED, message}` and exits non-zero.
+//!
+//! Every received message is checked: protocol version, run id, kind, and step number.
+//! Every wait has a deadline, and a solver also notices its launcher's death (its parent pid
+//! changes) within [`POLL`].
+
+use crate::coupling::{Coupling, CouplingError, StepInfo};
+use crate::messages::{
+    Control, Header, Marker, PROTOCOL_VERSION, Status, Traction, command, kind, report, role,
+    role_name,
+};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use std::fmt;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// The iceoryx2 service flavour used: inter-process, single-threaded ports.
+pub type Ipc = ipc::Service;
+
+/// Bell event: a message waits in one of the receiver's subscribers.
+pub const EVENT_MESSAGE: usize = 1;
+/// Bell event: a notifier of a dead process was cleaned up (a peer died).
+pub const EVENT_DEAD: usize = 2;
+/// Subscriber buffer of every publish-subscribe service.
+pub const BUFFER: usize = 4;
+/// The longest a wait sleeps before it checks signals and its parent again.
+pub const POLL: Duration = Duration::from_millis(250);
+/// The root directory under which each run gets its own iceoryx2 root.
+pub const IOX_ROOT: &str = "/tmp/fsi-iox2";
+
+/// The id of one coupled run, shown as 16 hex digits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct RunId(pub u64);
+
+impl RunId {
+    /// A fresh id from the clock and the process id.
+    pub fn new_unique() -> RunId {
+        let t = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos() as u64)
+            .unwrap_or(0);
+        // splitmix64 of time and pid, so that ids of runs started together differ.
+        let mut z = t ^ ((std::process::id() as u64) << 40);
+        z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        RunId(z ^ (z >> 31))
+    }
+
+    /// Parses the 16 hex digit form.
+    pub fn parse(s: &str) -> Result<RunId, String> {
+        if s.len() != 16 {
+            return Err(format!(
+                "run id {s:?}: expected 16 hexadecimal digits, got {} characters",
+                s.len()
+            ));
+        }
+        u64::from_str_radix(s, 16)
+            .map(RunId)
+            .map_err(|e| format!("run id {s:?}: expected 16 hexadecimal digits ({e})"))
+    }
+
+    /// The prefix of every service name of this run.
+    pub fn service_prefix(&self) -> String {
+        format!("fsi/{self}")
+    }
+
+    /// This run's iceoryx2 root directory.
+    pub fn root(&self) -> PathBuf {
+        PathBuf::from(format!("{IOX_ROOT}/{self}"))
+    }
+
+    /// This run's iceoryx2 file prefix.
+    pub fn file_prefix(&self) -> String {
+        format!("fsi{self}_")
+    }
+}
+
+impl fmt::Display for RunId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{:016x}", self.0)
+    }
+}
+
+fn terr(context: &str, e: impl fmt::Debug) -> CouplingError {
+    CouplingError::Transport(format!("{context}: {e:?}"))
+}
+
+/// The iceoryx2 configuration of a run: its own root directory and file prefix.
+pub fn iox_config(run: RunId) -> Result<Config, CouplingError> {
+    let mut c = Config::default();
+    c.global.prefix =
+        FileName::new(run.file_prefix().as_bytes()).map_err(|e| terr("iceoryx2 prefix", e))?;
+    let root = format!("{}/", run.root().display());
+    c.global
+        .set_root_path(&Path::new(root.as_bytes()).map_err(|e| terr("iceoryx2 root", e))?);
+    Ok(c)
+}
+
+fn service_name(run: RunId, tail: &str) -> Result<ServiceName, CouplingError> {
+    ServiceName::new(&format!("{}/{tail}", run.service_prefix()))
+        .map_err(|e| terr("service name", e))
+}
+
+/// Every file this run has in /dev/shm and under its iceoryx2 root.
+pub fn run_files(run: RunId) -> Vec<PathBuf> {
+    let mut files = Vec::new();
+    let prefix = run.file_prefix();
+    if let Ok(dir) = std::fs::read_dir("/dev/shm") {
+        for e in dir.flatten() {
+            if e.file_name().to_string_lossy().starts_with(&prefix) {
+                files.push(e.path());
+            }
+        }
+    }
+    fn walk(p: &std::path::Path, out: &mut Vec<PathBuf>) {
+        if let Ok(dir) = std::fs::read_dir(p) {
+            for e in dir.flatten() {
+                let path = e.path();
+                if path.is_dir() {
+                    walk(&path, out);
+                } else {
+                    out.push(path);
+                }
+            }
+        }
+    }
+    walk(&run.root(), &mut files);
+    files
+}
+
+/// Removes every file of this run (call once all its processes are gone).
+pub fn remove_run_files(run: RunId) {
+    for f in run_files(run) {
+        if f.starts_with("/dev/shm") {
+            let _ = std::fs::remove_file(&f);
+        }
+    }
+    let _ = std::fs::remove_dir_all(run.root());
+}
+
+/// Free bytes in /dev/shm (statvfs).
+pub fn shm_free_bytes() -> Option<u64> {
+    let path = std::ffi::CString::new("/dev/shm").ok()?;
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: `path` is a valid C string and `st` a valid out-pointer.
+    let rc = unsafe { libc::statvfs(path.as_ptr(), &mut st) };
+    if rc != 0 {
+        return None;
+    }
+    Some(st.f_bavail as u64 * st.f_frsize as u64)
+}
+
+/// Bytes of shared memory a run with `markers` interface markers is expected to use: both
+/// slices with their buffers, doubled for growth as cracks open, plus 16 MiB of management.
+pub fn shm_estimate(markers: usize) -> u64 {
+    let per = (std::mem::size_of::<Marker>() + std::mem::size_of::<Traction>()) as u64;
+    2 * (BUFFER as u64 + 3) * per * markers.max(1) as u64 + (16 << 20)
+}
+
+/// Refuses when /dev/shm has less than `needed` bytes free (a Docker container has 64 MB by
+/// default, and a segment that does not fit kills the process with SIGBUS).
+pub fn check_shm(needed: u64) -> Result<(), String> {
+    match shm_free_bytes() {
+        None => Err("/dev/shm is not available: iceoryx2 needs a tmpfs there".into()),
+        Some(free) if free < needed => Err(format!(
+            "/dev/shm has {:.1} MiB free, this run needs about {:.1} MiB: enlarge it \
+             (docker run --shm-size=1g, or mount -o remount,size=1G /dev/shm)",
+            free as f64 / 1048576.0,
+            needed as f64 / 1048576.0
+        )),
+        Some(_) => Ok(()),
+    }
+}
+
+struct Bell {
+    _service: iceoryx2::service::port_factory::event::PortFactory<Ipc>,
+}
+
+fn bell_service(
+    node: &Node<Ipc>,
+    run: RunId,
+    owner: &str,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>, CouplingError> {
+    node.service_builder(&service_name(run, &format!("bell/{owner}"))?)
+        .event()
+        .max_notifiers(4)
+        .max_listeners(2)
+        .max_nodes(4)
+        .event_id_max_value(4)
+        .notifier_dead_event(EventId::new(EVENT_DEAD))
+        .disable_notifier_created_event()
+        .disable_notifier_dropped_event()
+        .open_or_create()
+        .map_err(|e| terr(&format!("bell/{owner}"), e))
+}
+
+fn notifier_to(
+    node: &Node<Ipc>,
+    run: RunId,
+    owner: &str,
+) -> Result<(Notifier<Ipc>, Bell), CouplingError> {
+    let s = bell_service(node, run, owner)?;
+    let n = s
+        .notifier_builder()
+        .default_event_id(EventId::new(EVENT_MESSAGE))
+        .create()
+        .map_err(|e| terr(&format!("notifier of bell/{owner}"), e))?;
+    Ok((n, Bell { _service: s }))
+}
+
+macro_rules! pubsub {
+    ($node:expr, $name:expr, $ty:ty, $pubs:expr) => {
+        $node
+            .service_builder(&$name)
+            .publish_subscribe::<$ty>()
+            .max_publishers($pubs)
+            .max_subscribers(1)
+            .max_nodes(4)
+            .history_size(0)
+            .subscriber_max_buffer_size(BUFFER)
+            .subscriber_max_borrowed_samples(1)
+            .enable_safe_overflow(true)
+            .open_or_create()
+    };
+}
+
+macro_rules! slice_pubsub {
+    ($node:expr, $name:expr, $ty:ty) => {
+        $node
+            .service_builder(&$name)
+            .publish_subscribe::<[$ty]>()
+            .user_header::<Header>()
+            .max_publishers(1)
+            .max_subscribers(1)
+            .max_nodes(4)
+            .history_size(0)
+            .subscriber_max_buffer_size(BUFFER)
+            .subscriber_max_borrowed_samples(1)
+            .enable_safe_overflow(true)
+            .open_or_create()
+    };
+}
+
+fn check_header(h: &Header, run: RunId, expect_kind: u32, what: &str) -> Result<(), CouplingError> {
+    if h.protocol != PROTOCOL_VERSION {
+        return Err(CouplingError::Protocol(format!(
+            "{what} of protocol version {}, this program speaks version {PROTOCOL_VERSION}",
+            h.protocol
+        )));
+    }
+    if h.run_id != run.0 {
+        return Err(CouplingError::Protocol(format!(
+            "{what} of run {:016x} arrived in run {run}",
+            h.run_id
+        )));
+    }
+    if h.kind != expect_kind {
+        return Err(CouplingError::Protocol(format!(
+            "{what}: message kind {} where {expect_kind} was expected",
+            h.kind
+        )));
+    }
+    Ok(())
+}
+
+fn signal_check(node: &Node<Ipc>) -> Result<(), CouplingError> {
+    match node.wait(Duration::ZERO) {
+        Ok(()) => Ok(()),
+        Err(NodeWaitFailure::Interrupt) => Err(CouplingError::Interrupted("SIGINT")),
+        Err(NodeWaitFailure::TerminationRequest) => Err(CouplingError::Interrupted("SIGTERM")),
+    }
+}
+
+use iceoryx2::node::NodeWaitFailure;
+
+/// What a solver endpoint is told at start.
+#[derive(Debug, Clone)]
+pub struct EndpointOptions {
+    /// This run.
+    pub run: RunId,
+    /// [`role::FLUID`] or [`role::SOLID`].
+    pub role: u32,
+    /// Longest wait for any message once running (`coupling.step_deadline_s`).
+    pub deadline: Duration,
+    /// The expected number of interface markers (sizes the slices; more still works, with
+    /// one slow re-allocation).
+    pub expected_markers: usize,
+    /// The protocol version written into this end's headers: [`PROTOCOL_VERSION`] except in
+    /// tests of the refusal.
+    pub protocol: u32,
+}
+
+/// A solver's end of the run: control in, status out, and the data ports of its role. It
+/// implements [`Coupling`].
+pub struct Endpoint {
+    opts: EndpointOptions,
+    node: Node<Ipc>,
+    listener: Listener<Ipc>,
+    to_launcher: Notifier<Ipc>,
+    to_peer: Notifier<Ipc>,
+    control: Subscriber<Ipc, Control, ()>,
+    status: Publisher<Ipc, Status, ()>,
+    markers_pub: Option<Publisher<Ipc, [Marker], Header>>,
+    markers_sub: Option<Subscriber<Ipc, [Marker], Header>>,
+    tractions_pub: Option<Publisher<Ipc, [Traction], Header>>,
+    tractions_sub: Option<Subscriber<Ipc, [Traction], Header>>,
+    _bells: Vec<Bell>,
+    ppid: u32,
+    /// The next step a STEP command may carry (None before the first).
+    next_step: Option<u64>,
+    wait_s: f64,
+    /// The step of the last command received.
+    pub current: StepInfo,
+}
+
+/// Why a wait on the bell ended.
+enum Wake {
+    Message,
+    Timeout,
+    Dead,
+}
+
+impl Endpoint {
+    /// Creates the node and every port of this role, listener and subscribers first. Sends
+    /// nothing: call [`Endpoint::send_ready`] once set up.
+    pub fn connect(opts: EndpointOptions) -> Result<Endpoint, CouplingError> {
+        let run = opts.run;
+        let config = iox_config(run)?;
+        let me = role_name(opts.role);
+        let peer = match opts.role {
+            role::FLUID => "solid",
+            role::SOLID => "fluid",
+            _ => {
+                return Err(CouplingError::Protocol(format!(
+                    "unknown role {}",
+                    opts.role
+                )));
+            }
+        };
+        let node = NodeBuilder::new()
+            .name(&NodeName::new(me).map_err(|e| terr("node name", e))?)
+            .config(&config)
+            .create::<Ipc>()
+            .map_err(|e| terr("node", e))?;
+        // Listener and subscribers first: nothing may be sent to a port that does not exist.
+        let own_bell = bell_service(&node, run, me)?;
+        let listener = own_bell
+            .listener_builder()
+            .create()
+            .map_err(|e| terr("listener", e))?;
+        let control_service = pubsub!(
+            node,
+            service_name(run, &format!("control/{me}"))?,
+            Control,
+            1
+        )
+        .map_err(|e| terr("control service", e))?;
+        let control = control_service
+            .subscriber_builder()
+            .create()
+            .map_err(|e| terr("control subscriber", e))?;
+        let slice_len = opts.expected_markers.max(1).next_power_of_two();
+        let markers_service = slice_pubsub!(node, service_name(run, "markers")?, Marker)
+            .map_err(|e| terr("markers service", e))?;
+        let tractions_service = slice_pubsub!(node, service_name(run, "tractions")?, Traction)
+            .map_err(|e| terr("tractions service", e))?;
+        let (mut markers_pub, mut markers_sub, mut tractions_pub, mut tractions_sub) =
+            (None, None, None, None);
+        if opts.role == role::FLUID {
+            markers_sub = Some(
+                markers_service
+                    .subscriber_builder()
+                    .create()
+                    .map_err(|e| terr("markers subscriber", e))?,
+            );
+            tractions_pub = Some(
+                tractions_service
+                    .publisher_builder()
+                    .initial_max_slice_len(slice_len)
+                    .allocation_strategy(AllocationStrategy::PowerOfTwo)
+                    .max_loaned_samples(1)
+                    .create()
+                    .map_err(|e| terr("tractions publisher", e))?,
+            );
+        } else {
+            tractions_sub = Some(
+                tractions_service
+                    .subscriber_builder()
+                    .create()
+                    .map_err(|e| terr("tractions subscriber", e))?,
+            );
+            markers_pub = Some(
+                markers_service
+                    .publisher_builder()
+                    .initial_max_slice_len(slice_len)
+                    .allocation_strategy(AllocationStrategy::PowerOfTwo)
+                    .max_loaned_samples(1)
+                    .create()
+                    .map_err(|e| terr("markers publisher", e))?,
+            );
+        }
+        let status_service = pubsub!(node, service_name(run, "status")?, Status, 2)
+            .map_err(|e| terr("status service", e))?;
+        let status = status_service
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|e| terr("status publisher", e))?;
+        let (to_launcher, b1) = notifier_to(&node, run, "launcher")?;
+        let (to_peer, b2) = notifier_to(&node, run, peer)?;
+        // Installs iceoryx2's SIGINT/SIGTERM handler now (it is lazy otherwise).
+        signal_check(&node)?;
+        Ok(Endpoint {
+            ppid: std::os::unix::process::parent_id(),
+            opts,
+            node,
+            listener,
+            to_launcher,
+            to_peer,
+            control,
+            status,
+            markers_pub,
+            markers_sub,
+            tractions_pub,
+            tractions_sub,
+            _bells: vec![Bell { _service: own_bell }, b1, b2],
+            next_step: None,
+            wait_s: 0.0,
+            current: StepInfo {
+                step: 0,
+                time: 0.0,
+                dt: 0.0,
+            },
+        })
+    }
+
+    /// The run.
+    pub fn run(&self) -> RunId {
+        self.opts.run
+    }
+
+    /// Seconds spent waiting for messages since the last call (and resets the count).
+    pub fn take_wait_s(&mut self) -> f64 {
+        std::mem::take(&mut self.wait_s)
+    }
+
+    fn header(&self, kind: u32, s: &StepInfo, count: u64) -> Header {
+        Header {
+            protocol: self.opts.protocol,
+            ..Header::new(kind, self.opts.run.0, s.step, s.time, s.dt, count)
+        }
+    }
+
+    /// Sleeps on the own bell until a message, a death, or `timeout`; checks signals and the
+    /// parent first.
+    fn wait_bell(&mut self, timeout: Duration) -> Result<Wake, CouplingError> {
+        signal_check(&self.node)?;
+        if std::os::unix::process::parent_id() != self.ppid {
+            return Err(CouplingError::LauncherGone { ppid: self.ppid });
+        }
+        let mut dead = false;
+        let mut msg = false;
+        let t0 = Instant::now();
+        self.listener
+            .timed_wait(
+                |a| {
+                    if a.id.as_value() == EVENT_DEAD {
+                        dead = true;
+                    } else {
+                        msg = true;
+                    }
+                },
+                timeout.min(POLL),
+            )
+            .map_err(|e| terr("bell wait", e))?;
+        self.wait_s += t0.elapsed().as_secs_f64();
+        Ok(if dead {
+            Wake::Dead
+        } else if msg {
+            Wake::Message
+        } else {
+            Wake::Timeout
+        })
+    }
+
+    fn try_control(&mut self) -> Result<Option<Control>, CouplingError> {
+        let Some(sample) = self
+            .control
+            .receive()
+            .map_err(|e| terr("control receive", e))?
+        else {
+            return Ok(None);
+        };
+        let c = *sample.payload();
+        drop(sample);
+        check_header(&c.header, self.opts.run, kind::CONTROL, "a command")?;
+        Ok(Some(c))
+    }
+
+    /// Waits for the next command of the launcher (with the deadline). A STEP must carry the
+    /// next step number; OUTPUT and CHECKPOINT the step about to be taken.
+    pub fn next_command(&mut self) -> Result<Control, CouplingError> {
+        let t0 = Instant::now();
+        loop {
+            if let Some(c) = self.try_control()? {
+                let expected = self.next_step;
+                match c.command {
+                    command::STEP => {
+                        if let Some(e) = expected
+                            && c.header.step != e
+                        {
+                            return Err(CouplingError::StepMismatch {
+                                what: "a STEP command".into(),
+                                expected: e,
+                                got: c.header.step,
+                            });
+                        }
+                        self.next_step = Some(c.header.step + 1);
+                    }
+                    command::OUTPUT | command::CHECKPOINT => {
+                        if let Some(e) = expected
+                            && c.header.step != e
+                        {
+                            return Err(CouplingError::StepMismatch {
+                                what: "an OUTPUT command".into(),
+                                expected: e,
+                                got: c.header.step,
+                            });
+                        }
+                    }
+                    command::STOP => {}
+                    other => {
+                        return Err(CouplingError::Protocol(format!("unknown command {other}")));
+                    }
+                }
+                self.current = StepInfo {
+                    step: c.header.step,
+                    time: c.header.time,
+                    dt: c.header.dt,
+                };
+                return Ok(c);
+            }
+            self.deadline_left(t0, "a command of the launcher")?;
+            if let Wake::Dead = self.wait_bell(self.deadline_left(t0, "a command")?)? {
+                // The launcher itself may be the one that died; a pending STOP wins.
+                if let Some(c) = self.try_control()? {
+                    self.current = StepInfo {
+                        step: c.header.step,
+                        time: c.header.time,
+                        dt: c.header.dt,
+                    };
+                    return Ok(c);
+                }
+                return Err(CouplingError::PeerDied {
+                    what: "a command of the launcher".into(),
+                });
+            }
+        }
+    }
+
+    fn deadline_left(&self, t0: Instant, what: &str) -> Result<Duration, CouplingError> {
+        let e = t0.elapsed();
+        if e >= self.opts.deadline {
+            return Err(CouplingError::Deadline {
+                what: what.into(),
+                waited_s: e.as_secs_f64(),
+            });
+        }
+        Ok(self.opts.deadline - e)
+    }
+
+    /// Between data waits: a STOP of the launcher ends the wait.
+    fn stop_pending(&mut self, what: &str) -> Result<(), CouplingError> {
+        if let Some(c) = self.try_control()? {
+            if c.command == command::STOP {
+                return Err(CouplingError::Stopped { what: what.into() });
+            }
+            return Err(CouplingError::Protocol(format!(
+                "command {} arrived while waiting for {what}",
+                c.command
+            )));
+        }
+        Ok(())
+    }
+
+    fn send_status(&mut self, mut s: Status) -> Result<(), CouplingError> {
+        s.header = Header {
+            protocol: self.opts.protocol,
+            ..Header::new(
+                kind::STATUS,
+                self.opts.run.0,
+                self.current.step,
+                self.current.time,
+                self.current.dt,
+                0,
+            )
+        };
+        s.role = self.opts.role;
+        self.status
+            .send_copy(s)
+            .map_err(|e| terr("status send", e))?;
+        self.to_launcher
+            .notify()
+            .map_err(|e| terr("notify launcher", e))?;
+        Ok(())
+    }
+
+    /// The start-up handshake: tells the launcher this solver is set up and connected.
+    /// `s` carries the first `dt_limit` and the marker count.
+    pub fn send_ready(&mut self, s: Status) -> Result<(), CouplingError> {
+        self.send_status(Status {
+            report: report::READY,
+            answers: 0,
+            ..s
+        })
+    }
+
+    /// Answers the command `answers` (a [`command`]) of the current step.
+    pub fn send_done(&mut self, answers: u32, s: Status) -> Result<(), CouplingError> {
+        self.send_status(Status {
+            report: report::DONE,
+            answers,
+            ..s
+        })
+    }
+
+    /// Reports a failure (then the solver should exit non-zero).
+    pub fn send_failed(&mut self, message: &str) -> Result<(), CouplingError> {
+        let mut s = Status {
+            report: report::FAILED,
+            ..Default::default()
+        };
+        s.set_message(message);
+        self.send_status(s)
+    }
+
+    fn wrong(&self, call: &'static str) -> CouplingError {
+        CouplingError::WrongRole {
+            role: role_name(self.opts.role),
+            call,
+        }
+    }
+}
+
+impl Coupling for Endpoint {
+    fn send_markers(&mut self, s: &StepInfo, markers: &[Marker]) -> Result<(), CouplingError> {
+        let h = self.header(kind::MARKERS, s, markers.len() as u64);
+        let p = self
+            .markers_pub
+            .as_ref()
+            .ok_or_else(|| self.wrong("send markers"))?;
+        let mut sample = p
+            .loan_slice_uninit(markers.len())
+            .map_err(|e| terr("markers loan", e))?;
+        *sample.user_header_mut() = h;
+        let sample = sample.write_from_slice(markers);
+        let reached = sample.send().map_err(|e| terr("markers send", e))?;
+        if reached == 0 {
+            return Err(CouplingError::Transport(
+                "markers reached no subscriber: the fluid is not connected".into(),
+            ));
+        }
+        self.to_peer.notify().map_err(|e| terr("notify fluid", e))?;
+        Ok(())
+    }
+
+    fn recv_markers(&mut self, s: &StepInfo, out: &mut Vec<Marker>) -> Result<(), CouplingError> {
+        if self.markers_sub.is_none() {
+            return Err(self.wrong("receive markers"));
+        }
+        let t0 = Instant::now();
+        loop {
+            let sub = self.markers_sub.as_ref().expect("checked");
+            if let Some(sample) = sub.receive().map_err(|e| terr("markers receive", e))? {
+                let h = *sample.user_header();
+                check_header(&h, self.opts.run, kind::MARKERS, "markers")?;
+                if h.step != s.step || h.iteration != 0 {
+                    return Err(CouplingError::StepMismatch {
+                        what: "markers".into(),
+                        expected: s.step,
+                        got: h.step,
+                    });
+                }
+                let payload = sample.payload();
+                if payload.len() as u64 != h.count {
+                    return Err(CouplingError::Protocol(format!(
+                        "markers of step {}: header count {} but {} records",
+                        h.step,
+                        h.count,
+                        payload.len()
+                    )));
+                }
+                out.clear();
+                out.extend_from_slice(payload);
+                return Ok(());
+            }
+            self.stop_pending("the markers")?;
+            let left = self.deadline_left(t0, "markers from the solid")?;
+            if let Wake::Dead = self.wait_bell(left)? {
+                self.stop_pending("the markers")?;
+                return Err(CouplingError::PeerDied {
+                    what: "the markers".into(),
+                });
+            }
+        }
+    }
+
+    fn send_tractions(&mut self, s: &StepInfo, t: &[Traction]) -> Result<(), CouplingError> {
+        let h = self.header(kind::TRACTIONS, s, t.len() as u64);
+        let p = self
+            .tractions_pub
+            .as_ref()
+            .ok_or_else(|| self.wrong("send tractions"))?;
+        let mut sample = p
+            .loan_slice_uninit(t.len())
+            .map_err(|e| terr("tractions loan", e))?;
+        *sample.user_header_mut() = h;
+        let sample = sample.write_from_slice(t);
+        let reached = sample.send().map_err(|e| terr("tractions send", e))?;
+        if reached == 0 {
+            return Err(CouplingError::Transport(
+                "tractions reached no subscriber: the solid is not connected".into(),
+            ));
+        }
+        self.to_peer.notify().map_err(|e| terr("notify solid", e))?;
+        Ok(())
+    }
+
+    fn recv_tractions(
+        &mut self,
+        s: &StepInfo,
+        out: &mut Vec<Traction>,
+    ) -> Result<(), CouplingError> {
+        if self.tractions_sub.is_none() {
+            return Err(self.wrong("receive tractions"));
+        }
+        let t0 = Instant::now();
+        loop {
+            let sub = self.tractions_sub.as_ref().expect("checked");
+            if let Some(sample) = sub.receive().map_err(|e| terr("tractions receive", e))? {
+                let h = *sample.user_header();
+                check_header(&h, self.opts.run, kind::TRACTIONS, "tractions")?;
+                if h.step != s.step || h.iteration != 0 {
+                    return Err(CouplingError::StepMismatch {
+                        what: "tractions".into(),
+                        expected: s.step,
+                        got: h.step,
+                    });
+                }
+                let payload = sample.payload();
+                if payload.len() as u64 != h.count {
+                    return Err(CouplingError::Protocol(format!(
+                        "tractions of step {}: header count {} but {} records",
+                        h.step,
+                        h.count,
+                        payload.len()
+                    )));
+                }
+                out.clear();
+                out.extend_from_slice(payload);
+                return Ok(());
+            }
+            self.stop_pending("the tractions")?;
+            let left = self.deadline_left(t0, "tractions from the fluid")?;
+            if let Wake::Dead = self.wait_bell(left)? {
+                self.stop_pending("the tractions")?;
+                return Err(CouplingError::PeerDied {
+                    what: "the tractions".into(),
+                });
+            }
+        }
+    }
+}
+
+/// The launcher's end: a control publisher per solver, the status subscriber, its bell.
+pub struct Supervisor {
+    run: RunId,
+    node: Node<Ipc>,
+    listener: Listener<Ipc>,
+    status: Subscriber<Ipc, Status, ()>,
+    control_fluid: Publisher<Ipc, Control, ()>,
+    control_solid: Publisher<Ipc, Control, ()>,
+    bell_fluid: Notifier<Ipc>,
+    bell_solid: Notifier<Ipc>,
+    _bells: Vec<Bell>,
+    _keep: (
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [Marker], Header>,
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [Traction], Header>,
+    ),
+}
+
+impl Supervisor {
+    /// Creates every service of the run and the launcher's ports (before any solver starts).
+    pub fn create(run: RunId) -> Result<Supervisor, CouplingError> {
+        let config = iox_config(run)?;
+        let node = NodeBuilder::new()
+            .name(&NodeName::new("launcher").map_err(|e| terr("node name", e))?)
+            .config(&config)
+            .create::<Ipc>()
+            .map_err(|e| terr("node", e))?;
+        let own = bell_service(&node, run, "launcher")?;
+        let listener = own
+            .listener_builder()
+            .create()
+            .map_err(|e| terr("listener", e))?;
+        let status = pubsub!(node, service_name(run, "status")?, Status, 2)
+            .map_err(|e| terr("status service", e))?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| terr("status subscriber", e))?;
+        let control_fluid = pubsub!(node, service_name(run, "control/fluid")?, Control, 1)
+            .map_err(|e| terr("control service", e))?
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|e| terr("control publisher", e))?;
+        let control_solid = pubsub!(node, service_name(run, "control/solid")?, Control, 1)
+            .map_err(|e| terr("control service", e))?
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|e| terr("control publisher", e))?;
+        let markers = slice_pubsub!(node, service_name(run, "markers")?, Marker)
+            .map_err(|e| terr("markers service", e))?;
+        let tractions = slice_pubsub!(node, service_name(run, "tractions")?, Traction)
+            .map_err(|e| terr("tractions service", e))?;
+        let (bell_fluid, b1) = notifier_to(&node, run, "fluid")?;
+        let (bell_solid, b2) = notifier_to(&node, run, "solid")?;
+        signal_check(&node)?;
+        Ok(Supervisor {
+            run,
+            node,
+            listener,
+            status,
+            control_fluid,
+            control_solid,
+            bell_fluid,
+            bell_solid,
+            _bells: vec![Bell { _service: own }, b1, b2],
+            _keep: (markers, tractions),
+        })
+    }
+
+    /// The run.
+    pub fn run(&self) -> RunId {
+        self.run
+    }
+
+    /// Sends a command to one solver ([`role::FLUID`] or [`role::SOLID`]) and rings its bell.
+    /// Returns false when the solver's control port is not connected.
+    pub fn send(
+        &self,
+        to: u32,
+        cmd: u32,
+        flags: u32,
+        s: &StepInfo,
+        output_index: u64,
+    ) -> Result<bool, CouplingError> {
+        let c = Control {
+            header: Header::new(kind::CONTROL, self.run.0, s.step, s.time, s.dt, 0),
+            command: cmd,
+            flags,
+            output_index,
+        };
+        let (p, n) = if to == role::FLUID {
+            (&self.control_fluid, &self.bell_fluid)
+        } else {
+            (&self.control_solid, &self.bell_solid)
+        };
+        let reached = p.send_copy(c).map_err(|e| terr("control send", e))?;
+        n.notify().map_err(|e| terr("notify solver", e))?;
+        Ok(reached > 0)
+    }
+
+    /// Waits at most `timeout` for a status; returns at once if one is queued. A status of
+    /// another protocol version is returned as is (the caller refuses it by name); one of
+    /// another run is an error.
+    pub fn wait_status(&self, timeout: Duration) -> Result<Option<Status>, CouplingError> {
+        signal_check(&self.node)?;
+        if let Some(s) = self
+            .status
+            .receive()
+            .map_err(|e| terr("status receive", e))?
+        {
+            return self.checked(*s.payload()).map(Some);
+        }
+        self.listener
+            .timed_wait(|_| {}, timeout)
+            .map_err(|e| terr("bell wait", e))?;
+        signal_check(&self.node)?;
+        match self
+            .status
+            .receive()
+            .map_err(|e| terr("status receive", e))?
+        {
+            Some(s) => self.checked(*s.payload()).map(Some),
+            None => Ok(None),
+        }
+    }
+
+    fn checked(&self, s: Status) -> Result<Status, CouplingError> {
+        if s.header.protocol == PROTOCOL_VERSION {
+            check_header(&s.header, self.run, kind::STATUS, "a status")?;
+        }
+        Ok(s)
+    }
+
+    /// Cleans up the resources of dead processes of this run, which wakes every survivor
+    /// waiting on a bell (with [`EVENT_DEAD`]). Call after `waitpid` reaped a child.
+    pub fn cleanup_dead(&self) -> u64 {
+        self.node.try_cleanup_dead_nodes().cleanups
+    }
+
+    /// True when SIGINT or SIGTERM reached the launcher.
+    pub fn interrupted(&self) -> Option<&'static str> {
+        match signal_check(&self.node) {
+            Err(CouplingError::Interrupted(s)) => Some(s),
+            _ => None,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn run_ids_round_trip_and_differ() {
+        let a = RunId::new_unique();
+        let b = RunId::new_unique();
+        assert_ne!(a, b);
+        assert_eq!(RunId::parse(&a.to_string()).unwrap(), a);
+        assert!(RunId::parse("xyz").unwrap_err().contains("16 hexadecimal"));
+        assert_eq!(RunId(0xab).service_prefix(), "fsi/00000000000000ab");
+    }
+
+    #[test]
+    fn shm_estimate_is_checked_against_free_space() {
+        assert!(check_shm(1).is_ok());
+        let err = check_shm(u64::MAX).unwrap_err();
+        assert!(err.contains("/dev/shm has"), "{err}");
+    }
+}
