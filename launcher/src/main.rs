@@ -1,4 +1,83 @@
-//! The `launcher` binary: runs a coupled case.
-fn main() {
-    println!("launcher: not built yet");
+//! The `launcher` binary: validates a coupled case, starts the fluid and the solid program,
+//! drives the coupled steps in the order of SPEC §3 and supervises both.
+//!
+//! ```text
+//! launcher check CASE_DIR          validate the whole case, list every problem, start nothing
+//! launcher start CASE_DIR          validate, then run (progress bar, summary)
+//! ```
+//!
+//! Exit status: 0 the run finished; 1 a solver failed or died (the message names it);
+//! 2 the case was refused; 130 interrupted (Ctrl-C).
+#![warn(missing_docs)]
+
+mod check;
+mod drive;
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "launcher", version, about = "Runs a coupled fluid-solid case")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Validate the whole case (all sections, the programs, /dev/shm) without running it.
+    Check {
+        /// The case directory (holding case.toml).
+        case_dir: PathBuf,
+    },
+    /// Validate, then run the coupled case.
+    Start {
+        /// The case directory (holding case.toml).
+        case_dir: PathBuf,
+        /// No progress bar; a log line every `run.log_every` steps instead.
+        #[arg(long)]
+        no_progress: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.cmd {
+        Cmd::Check { case_dir } => match check::check(&case_dir) {
+            Ok(c) => {
+                println!(
+                    "{}: ok ({} steps; solid program {}; fluid program {})",
+                    c.case_path.display(),
+                    c.case.run.steps,
+                    c.solid_program.display(),
+                    c.fluid_program.display()
+                );
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("launcher: case refused: {e}");
+                ExitCode::from(2)
+            }
+        },
+        Cmd::Start {
+            case_dir,
+            no_progress,
+        } => {
+            let checked = match check::check(&case_dir) {
+                Ok(c) => c,
+                Err(e) => {
+                    eprintln!("launcher: case refused: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            match drive::start(checked, !no_progress) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(drive::RunFailure { message, code }) => {
+                    eprintln!("launcher: {message}");
+                    ExitCode::from(code)
+                }
+            }
+        }
+    }
 }

@@ -1,0 +1,128 @@
+//! Whole-case validation before any process starts: the case's own checks, the programs, and
+//! /dev/shm. Every problem is listed at once.
+
+use coupler_proto::case::{Case, CaseError, Problems, Validate};
+use coupler_proto::transport;
+use std::path::{Path, PathBuf};
+
+/// A case that passed every check, with its programs resolved.
+pub struct Checked {
+    /// The case directory.
+    pub case_dir: PathBuf,
+    /// Its case.toml.
+    pub case_path: PathBuf,
+    /// The case.
+    pub case: Case,
+    /// The solid executable.
+    pub solid_program: PathBuf,
+    /// The fluid executable.
+    pub fluid_program: PathBuf,
+}
+
+fn is_executable(p: &Path) -> bool {
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::metadata(p)
+        .map(|m| m.is_file() && m.permissions().mode() & 0o111 != 0)
+        .unwrap_or(false)
+}
+
+/// Resolves a program: a name with a `/` is a path (relative to the case directory); a bare
+/// name is looked up beside the launcher, then on PATH.
+pub fn resolve_program(name: &str, case_dir: &Path) -> Result<PathBuf, String> {
+    if name.contains('/') {
+        let p = if Path::new(name).is_absolute() {
+            PathBuf::from(name)
+        } else {
+            case_dir.join(name)
+        };
+        return if is_executable(&p) {
+            Ok(p)
+        } else if p.exists() {
+            Err(format!(
+                "{} exists but is not an executable file",
+                p.display()
+            ))
+        } else {
+            Err(format!("{} does not exist", p.display()))
+        };
+    }
+    let mut looked = Vec::new();
+    if let Ok(exe) = std::env::current_exe()
+        && let Some(dir) = exe.parent()
+    {
+        let p = dir.join(name);
+        if is_executable(&p) {
+            return Ok(p);
+        }
+        looked.push(dir.display().to_string());
+    }
+    if let Some(path) = std::env::var_os("PATH") {
+        for dir in std::env::split_paths(&path) {
+            let p = dir.join(name);
+            if is_executable(&p) {
+                return Ok(p);
+            }
+        }
+        looked.push("$PATH".into());
+    }
+    Err(format!("no executable {name:?} in {}", looked.join(", ")))
+}
+
+/// Loads and checks the case in `case_dir`; `Err` lists every problem found.
+pub fn check(case_dir: &Path) -> Result<Checked, String> {
+    let (case, case_path) = Case::load_unvalidated(case_dir).map_err(|e| e.to_string())?;
+    let case_dir = case_path
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("."));
+    let mut p = Problems::default();
+    case.validate("", &mut p);
+    let mut solid_program = PathBuf::new();
+    let mut fluid_program = PathBuf::new();
+    match &case.coupling {
+        None => p.push(
+            "coupling",
+            "absent",
+            "a [coupling] table: the launcher runs coupled cases only",
+        ),
+        Some(c) => {
+            match resolve_program(&c.solid_program, &case_dir) {
+                Ok(path) => solid_program = path,
+                Err(why) => p.push(
+                    "coupling.solid_program",
+                    format!("{:?}", c.solid_program),
+                    format!(
+                        "an executable (a path, absolute or relative to the case directory, or \
+                         a name on PATH): {why}"
+                    ),
+                ),
+            }
+            let fluid = c.fluid_program.as_deref().unwrap_or("fluid-solver");
+            match resolve_program(fluid, &case_dir) {
+                Ok(path) => fluid_program = path,
+                Err(why) => p.push(
+                    "coupling.fluid_program",
+                    format!("{fluid:?}"),
+                    format!("the fluid executable: {why}"),
+                ),
+            }
+        }
+    }
+    if let Err(why) = transport::check_shm(transport::shm_estimate(1 << 16)) {
+        p.push("/dev/shm", "too small", why);
+    }
+    if !p.is_empty() {
+        return Err(CaseError::Invalid {
+            path: case_path,
+            problems: p.0,
+        }
+        .to_string());
+    }
+    Ok(Checked {
+        case_dir,
+        case_path,
+        case,
+        solid_program,
+        fluid_program,
+    })
+}

@@ -1,0 +1,696 @@
+//! Starting, driving and supervising the two solvers.
+//!
+//! The launcher creates every iceoryx2 service of the run, starts the solid and the fluid
+//! (each in its own process group, so that a Ctrl-C reaches only the launcher), waits for both
+//! READY, then for each step n sends STEP to both and waits for both DONE (the data dependency
+//! markers -> fluid -> tractions -> solid orders the work, SPEC §3). Between waits it reaps its
+//! children (`waitpid`) every [`TICK`], so a solver's death is seen within that time; it then
+//! cleans up the dead node (which wakes the survivor), stops the survivor and names the one that
+//! died.
+
+use crate::check::Checked;
+use coupler_proto::coupling::StepInfo;
+use coupler_proto::messages::{
+    PROTOCOL_VERSION, Status, command, control_flags, report, role, role_name,
+};
+use coupler_proto::transport::{self, RunId, Supervisor};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::io::Write;
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+/// How often the launcher reaps its children and checks for Ctrl-C while it waits.
+pub const TICK: Duration = Duration::from_millis(50);
+/// How long a solver gets to exit after STOP before it is killed.
+pub const STOP_GRACE: Duration = Duration::from_secs(10);
+
+/// Why `launcher start` failed: the message to print and the exit status.
+pub struct RunFailure {
+    /// What happened, naming the program.
+    pub message: String,
+    /// Exit status: 1 failure, 2 refused, 130 interrupted.
+    pub code: u8,
+}
+
+struct Solver {
+    role: u32,
+    program: PathBuf,
+    child: Child,
+    log: PathBuf,
+    exit: Option<ExitStatus>,
+}
+
+impl Solver {
+    fn name(&self) -> &'static str {
+        role_name(self.role)
+    }
+
+    fn describe(&self) -> String {
+        format!(
+            "the {} ({}, pid {})",
+            self.name(),
+            self.program.display(),
+            self.child.id()
+        )
+    }
+
+    /// Reaps the child if it exited (non-blocking waitpid).
+    fn poll(&mut self) -> Option<ExitStatus> {
+        if self.exit.is_none()
+            && let Ok(Some(s)) = self.child.try_wait()
+        {
+            self.exit = Some(s);
+        }
+        self.exit
+    }
+
+    fn log_tail(&self, lines: usize) -> String {
+        let text = std::fs::read_to_string(&self.log).unwrap_or_default();
+        let v: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+        let start = v.len().saturating_sub(lines);
+        v[start..]
+            .iter()
+            .map(|l| format!("    | {l}"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+}
+
+fn describe_exit(s: ExitStatus) -> String {
+    if let Some(sig) = s.signal() {
+        let name = match sig {
+            libc::SIGKILL => "SIGKILL",
+            libc::SIGTERM => "SIGTERM",
+            libc::SIGINT => "SIGINT",
+            libc::SIGSEGV => "SIGSEGV",
+            libc::SIGBUS => "SIGBUS (is /dev/shm too small?)",
+            libc::SIGABRT => "SIGABRT",
+            _ => "",
+        };
+        format!("was killed by signal {sig} {name}")
+    } else {
+        match s.code() {
+            Some(0) => "exited with status 0".into(),
+            Some(c) => format!("exited with status {c}"),
+            None => "exited".into(),
+        }
+    }
+}
+
+enum Stop {
+    Died(usize, ExitStatus),
+    Failed(usize, String),
+    Refused(String),
+    Hung(usize, String),
+    Interrupted(&'static str),
+    Transport(String),
+}
+
+struct Driver<'a> {
+    c: &'a Checked,
+    sup: Supervisor,
+    solvers: Vec<Solver>,
+    step: u64,
+    time: f64,
+}
+
+/// Per-step figures for the summary and the CSV.
+#[derive(Clone, Copy, Default)]
+struct StepRecord {
+    step: u64,
+    time: f64,
+    dt: f64,
+    wall_s: f64,
+    fluid_s: f64,
+    solid_s: f64,
+    substeps: u64,
+    markers: u64,
+    broken: u64,
+}
+
+fn idx_of(role_: u32) -> usize {
+    if role_ == role::SOLID { 0 } else { 1 }
+}
+
+impl Driver<'_> {
+    /// Waits until every solver in `want` has answered `answers` for the current step (or
+    /// READY when `answers == 0`), within `deadline`.
+    fn await_all(
+        &mut self,
+        answers: u32,
+        deadline: Duration,
+        what: &str,
+    ) -> Result<[Status; 2], Stop> {
+        let mut got: [Option<Status>; 2] = [None, None];
+        let t0 = Instant::now();
+        loop {
+            for i in 0..self.solvers.len() {
+                if let Some(s) = self.solvers[i].poll() {
+                    self.sup.cleanup_dead();
+                    return Err(Stop::Died(i, s));
+                }
+            }
+            if let Some(sig) = self.sup.interrupted() {
+                return Err(Stop::Interrupted(sig));
+            }
+            if got.iter().all(Option::is_some) {
+                return Ok([got[0].unwrap(), got[1].unwrap()]);
+            }
+            if t0.elapsed() > deadline {
+                let i = got.iter().position(Option::is_none).unwrap_or(0);
+                return Err(Stop::Hung(
+                    i,
+                    format!(
+                        "sent no answer to {what} within {:.0} s",
+                        deadline.as_secs_f64()
+                    ),
+                ));
+            }
+            let s = match self.sup.wait_status(TICK) {
+                Ok(Some(s)) => s,
+                Ok(None) => continue,
+                Err(coupler_proto::coupling::CouplingError::Interrupted(sig)) => {
+                    return Err(Stop::Interrupted(sig));
+                }
+                Err(e) => return Err(Stop::Transport(e.to_string())),
+            };
+            if s.role != role::FLUID && s.role != role::SOLID {
+                return Err(Stop::Transport(format!(
+                    "a status of unknown role {}",
+                    s.role
+                )));
+            }
+            let i = idx_of(s.role);
+            if s.header.protocol != PROTOCOL_VERSION {
+                return Err(Stop::Refused(format!(
+                    "{} speaks coupler protocol version {}, this launcher speaks version \
+                     {PROTOCOL_VERSION}: refusing to couple them",
+                    self.solvers[i].describe(),
+                    s.header.protocol
+                )));
+            }
+            match s.report {
+                report::FAILED => return Err(Stop::Failed(i, s.message_text())),
+                report::READY if answers == 0 => got[i] = Some(s),
+                report::DONE if answers != 0 && s.answers == answers => {
+                    if s.header.step != self.step {
+                        return Err(Stop::Transport(format!(
+                            "the {} answered step {} while step {} was running",
+                            role_name(s.role),
+                            s.header.step,
+                            self.step
+                        )));
+                    }
+                    got[i] = Some(s);
+                }
+                other => {
+                    return Err(Stop::Transport(format!(
+                        "unexpected report {other} (answers {}) from the {} during {what}",
+                        s.answers,
+                        role_name(s.role)
+                    )));
+                }
+            }
+        }
+    }
+
+    fn send_both(&mut self, cmd: u32, flags: u32, s: &StepInfo, index: u64) -> Result<(), Stop> {
+        for r in [role::SOLID, role::FLUID] {
+            match self.sup.send(r, cmd, flags, s, index) {
+                Ok(true) => {}
+                Ok(false) => {
+                    return Err(Stop::Transport(format!(
+                        "the {}'s control port is not connected",
+                        role_name(r)
+                    )));
+                }
+                Err(e) => return Err(Stop::Transport(e.to_string())),
+            }
+        }
+        Ok(())
+    }
+
+    fn output(&mut self, index: u64, deadline: Duration) -> Result<(), Stop> {
+        let s = StepInfo {
+            step: self.step,
+            time: self.time,
+            dt: 0.0,
+        };
+        self.send_both(command::OUTPUT, 0, &s, index)?;
+        self.await_all(command::OUTPUT, deadline, "OUTPUT")?;
+        Ok(())
+    }
+}
+
+fn spawn(
+    program: &Path,
+    args: &[String],
+    case_dir: &Path,
+    run: RunId,
+    log: &Path,
+) -> std::io::Result<Child> {
+    let out = std::fs::File::create(log)?;
+    let err = out.try_clone()?;
+    Command::new(program)
+        .arg("coupled")
+        .arg(case_dir)
+        .arg("--run-id")
+        .arg(run.to_string())
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(out)
+        .stderr(err)
+        .process_group(0)
+        .spawn()
+}
+
+fn write_atomic(path: &Path, text: &str) -> std::io::Result<()> {
+    let tmp = path.with_extension("tmp");
+    {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(text.as_bytes())?;
+        f.sync_all()?;
+    }
+    std::fs::rename(tmp, path)
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+fn added_mass_hint(c: &Checked, step: u64) -> String {
+    let cpl = c.case.coupling.as_ref().expect("checked");
+    if step < cpl.fixed_steps {
+        return String::new();
+    }
+    let facts = coupler_proto::case::coupling::facts_of(&c.case);
+    let ratio = facts
+        .density_ratio
+        .map(|r| format!(" (rho_s/rho_f = {r})"))
+        .unwrap_or_default();
+    let near = facts
+        .density_ratio
+        .is_none_or(|r| r < coupler_proto::case::coupling::ADDED_MASS_RATIO_WARN);
+    if near {
+        format!(
+            "\n  the solid was free{ratio}: a blow-up here is the added-mass instability of the \
+             explicit (weak) coupling scheme, which needs rho_s/rho_f well above 1 (SPEC §3)"
+        )
+    } else {
+        String::new()
+    }
+}
+
+/// Runs a checked case to its end.
+pub fn start(c: Checked, progress: bool) -> Result<(), RunFailure> {
+    let run = RunId::new_unique();
+    let cpl = c.case.coupling.clone().expect("checked: a coupled case");
+    let out_dir = c.case_dir.join(&c.case.run.output_dir);
+    std::fs::create_dir_all(&out_dir).map_err(|e| RunFailure {
+        message: format!("cannot create the output folder {}: {e}", out_dir.display()),
+        code: 1,
+    })?;
+    let sup = Supervisor::create(run).map_err(|e| {
+        transport::remove_run_files(run);
+        RunFailure {
+            message: format!("cannot set up the run's shared memory: {e}"),
+            code: 1,
+        }
+    })?;
+    println!(
+        "launcher: run {run}: {} ({} steps), output in {}",
+        c.case_path.display(),
+        c.case.run.steps,
+        out_dir.display()
+    );
+    let mut solvers = Vec::new();
+    for (r, program, args) in [
+        (role::SOLID, &c.solid_program, &cpl.solid_args),
+        (role::FLUID, &c.fluid_program, &cpl.fluid_args),
+    ] {
+        let log = out_dir.join(format!("{}.log", role_name(r)));
+        match spawn(program, args, &c.case_dir, run, &log) {
+            Ok(child) => solvers.push(Solver {
+                role: r,
+                program: program.clone(),
+                child,
+                log,
+                exit: None,
+            }),
+            Err(e) => {
+                let message = format!(
+                    "cannot start the {} {}: {e}",
+                    role_name(r),
+                    program.display()
+                );
+                let mut d = Driver {
+                    c: &c,
+                    sup,
+                    solvers,
+                    step: 0,
+                    time: 0.0,
+                };
+                let _ = shutdown(&mut d);
+                drop(d);
+                transport::remove_run_files(run);
+                return Err(RunFailure { message, code: 1 });
+            }
+        }
+    }
+    let mut d = Driver {
+        c: &c,
+        sup,
+        solvers,
+        step: 0,
+        time: 0.0,
+    };
+    let t_run = Instant::now();
+    let mut records = Vec::new();
+    let result = drive(&mut d, &cpl, progress, &mut records);
+    let wall = t_run.elapsed().as_secs_f64();
+    let outcome = match result {
+        Ok(()) => shutdown(&mut d).map_err(|m| RunFailure {
+            message: m,
+            code: 1,
+        }),
+        Err(stop) => Err(report_stop(&mut d, stop)),
+    };
+    let csv = csv_of(&records);
+    let _ = write_atomic(&out_dir.join("coupling-steps.csv"), &csv);
+    let step = d.step;
+    drop(d);
+    transport::remove_run_files(run);
+    let left = transport::run_files(run);
+    if !left.is_empty() {
+        eprintln!("launcher: warning: files of run {run} remain: {left:?}");
+    }
+    if outcome.is_ok() {
+        print_summary(&c, &mut records, wall, &out_dir);
+    } else {
+        eprintln!("launcher: stopped at step {step} after {wall:.1} s");
+    }
+    outcome
+}
+
+fn csv_of(records: &[StepRecord]) -> String {
+    let mut s = String::from(
+        "step,time,dt,wall_s,fluid_s,solid_s,exchange_s,substeps,markers,broken_bonds\n",
+    );
+    for r in records {
+        s.push_str(&format!(
+            "{},{:e},{:e},{:e},{:e},{:e},{:e},{},{},{}\n",
+            r.step,
+            r.time,
+            r.dt,
+            r.wall_s,
+            r.fluid_s,
+            r.solid_s,
+            (r.wall_s - r.fluid_s - r.solid_s).max(0.0),
+            r.substeps,
+            r.markers,
+            r.broken
+        ));
+    }
+    s
+}
+
+fn print_summary(c: &Checked, records: &mut [StepRecord], wall: f64, out_dir: &Path) {
+    let n = records.len();
+    let t_end = records.last().map(|r| r.time + r.dt).unwrap_or(0.0);
+    let mut wall_v: Vec<f64> = records.iter().map(|r| r.wall_s).collect();
+    let mut fl: Vec<f64> = records.iter().map(|r| r.fluid_s).collect();
+    let mut so: Vec<f64> = records.iter().map(|r| r.solid_s).collect();
+    let mut ex: Vec<f64> = records
+        .iter()
+        .map(|r| (r.wall_s - r.fluid_s - r.solid_s).max(0.0))
+        .collect();
+    let sum = |v: &[f64]| v.iter().sum::<f64>();
+    let (tw, tf, ts, te) = (sum(&wall_v), sum(&fl), sum(&so), sum(&ex));
+    let last = records.last().copied().unwrap_or_default();
+    println!(
+        "launcher: run finished: {} steps to t = {t_end:.6e} in {wall:.2} s wall",
+        n
+    );
+    println!(
+        "  per step (median): wall {:.3} ms = fluid {:.3} ms + solid {:.3} ms + exchange {:.3} ms",
+        1e3 * median(&mut wall_v),
+        1e3 * median(&mut fl),
+        1e3 * median(&mut so),
+        1e3 * median(&mut ex)
+    );
+    if tw > 0.0 {
+        println!(
+            "  whole run: fluid {:.1}%, solid {:.1}%, exchange {:.2}% of the stepping time ({tw:.2} s)",
+            100.0 * tf / tw,
+            100.0 * ts / tw,
+            100.0 * te / tw
+        );
+    }
+    println!(
+        "  last step: {} interface markers, {} sub-steps, {} broken bonds",
+        last.markers, last.substeps, last.broken
+    );
+    println!(
+        "  outputs and logs in {} (per-step timings: coupling-steps.csv)",
+        out_dir.display()
+    );
+    let _ = c;
+}
+
+fn drive(
+    d: &mut Driver,
+    cpl: &coupler_proto::case::coupling::CouplingSection,
+    progress: bool,
+    records: &mut Vec<StepRecord>,
+) -> Result<(), Stop> {
+    let startup = Duration::from_secs_f64(cpl.startup_deadline_s);
+    let deadline = Duration::from_secs_f64(cpl.step_deadline_s);
+    let ready = d.await_all(0, startup, "the start-up handshake (READY)")?;
+    let mut fluid_dt = ready[1].dt_limit;
+    let steps = d.c.case.run.steps;
+    let output_every = d.c.case.run.output_every;
+    let log_every = d.c.case.run.log_every.max(1);
+    let pb = if progress {
+        ProgressBar::with_draw_target(Some(steps), ProgressDrawTarget::stderr())
+    } else {
+        ProgressBar::hidden()
+    };
+    pb.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} [{elapsed_precise}, ETA {eta}]")
+            .expect("a valid template"),
+    );
+    let mut out_index = 0;
+    let mut last_output_step = None;
+    if output_every > 0 {
+        d.output(out_index, deadline)?;
+        out_index += 1;
+        last_output_step = Some(0);
+    }
+    for n in 0..steps {
+        d.step = n;
+        let dt = match cpl.dt {
+            Some(dt) => dt,
+            None => {
+                let dt = cpl.dt_max.map_or(fluid_dt, |m| fluid_dt.min(m));
+                if !(dt.is_finite() && dt > 0.0) {
+                    return Err(Stop::Failed(
+                        1,
+                        format!(
+                            "reported no usable dt limit ({fluid_dt}) and the case sets no \
+                             coupling.dt"
+                        ),
+                    ));
+                }
+                dt
+            }
+        };
+        let (fixed, fracture) = cpl.phase(n);
+        let flags = if fixed { control_flags::SOLID_FIXED } else { 0 }
+            | if fracture { control_flags::FRACTURE } else { 0 };
+        let s = StepInfo {
+            step: n,
+            time: d.time,
+            dt,
+        };
+        let t0 = Instant::now();
+        d.send_both(command::STEP, flags, &s, 0)?;
+        let done = d.await_all(command::STEP, deadline, &format!("STEP {n}"))?;
+        let wall = t0.elapsed().as_secs_f64();
+        let [solid, fluid] = done;
+        for (i, st) in done.iter().enumerate() {
+            let finite = st.health.iter().all(|x| x.is_finite()) && !st.dt_limit.is_nan();
+            if !finite {
+                return Err(Stop::Failed(
+                    i,
+                    format!(
+                        "reported a non-finite state after step {n} (health {:?})",
+                        st.health
+                    ),
+                ));
+            }
+        }
+        fluid_dt = fluid.dt_limit;
+        d.time += dt;
+        let rec = StepRecord {
+            step: n,
+            time: s.time,
+            dt,
+            wall_s: wall,
+            fluid_s: fluid.compute_s,
+            solid_s: solid.compute_s,
+            substeps: solid.substeps,
+            markers: solid.markers,
+            broken: solid.broken_bonds,
+        };
+        records.push(rec);
+        let phase = if fixed {
+            "fixed"
+        } else if fracture {
+            "fracture"
+        } else {
+            "free"
+        };
+        let msg = format!(
+            "t={:.4e} dt={:.3e} R={} markers={} broken={} {phase}",
+            d.time, dt, rec.substeps, rec.markers, rec.broken
+        );
+        pb.set_position(n + 1);
+        pb.set_message(msg.clone());
+        if pb.is_hidden() && ((n + 1) % log_every == 0 || n + 1 == steps) {
+            println!("step {}/{steps} {msg}", n + 1);
+        }
+        d.step = n + 1;
+        if output_every > 0 && (n + 1) % output_every == 0 {
+            d.output(out_index, deadline)?;
+            out_index += 1;
+            last_output_step = Some(n + 1);
+        }
+    }
+    if last_output_step != Some(steps) {
+        d.output(out_index, deadline)?;
+    }
+    pb.finish();
+    Ok(())
+}
+
+/// Sends STOP to every live solver and reaps them; kills one that does not exit in time.
+/// Returns an error naming a solver that exited non-zero.
+fn shutdown(d: &mut Driver) -> Result<(), String> {
+    let s = StepInfo {
+        step: d.step,
+        time: d.time,
+        dt: 0.0,
+    };
+    for sv in &d.solvers {
+        if sv.exit.is_none() {
+            let _ = d.sup.send(sv.role, command::STOP, 0, &s, 0);
+        }
+    }
+    let t0 = Instant::now();
+    loop {
+        let mut all = true;
+        for sv in d.solvers.iter_mut() {
+            if sv.poll().is_none() {
+                all = false;
+            }
+        }
+        if all {
+            break;
+        }
+        if t0.elapsed() > STOP_GRACE {
+            for sv in d.solvers.iter_mut() {
+                if sv.exit.is_none() {
+                    let _ = sv.child.kill();
+                    sv.exit = sv.child.wait().ok();
+                }
+            }
+            break;
+        }
+        std::thread::sleep(TICK);
+    }
+    d.sup.cleanup_dead();
+    let bad: Vec<String> = d
+        .solvers
+        .iter()
+        .filter(|sv| sv.exit.is_some_and(|e| !e.success()))
+        .map(|sv| {
+            format!(
+                "{} {} after STOP; its log ends:\n{}",
+                sv.describe(),
+                describe_exit(sv.exit.expect("reaped")),
+                sv.log_tail(5)
+            )
+        })
+        .collect();
+    if bad.is_empty() {
+        Ok(())
+    } else {
+        Err(bad.join("\n"))
+    }
+}
+
+fn report_stop(d: &mut Driver, stop: Stop) -> RunFailure {
+    let step = d.step;
+    let (mut message, code, culprit) = match &stop {
+        Stop::Died(i, s) => (
+            format!(
+                "{} {} during step {step} (t = {:.6e})",
+                d.solvers[*i].describe(),
+                describe_exit(*s),
+                d.time
+            ),
+            1,
+            Some(*i),
+        ),
+        Stop::Failed(i, m) => (
+            format!(
+                "{} failed at step {step} (t = {:.6e}): {m}",
+                d.solvers[*i].describe(),
+                d.time
+            ),
+            1,
+            Some(*i),
+        ),
+        Stop::Hung(i, m) => (
+            format!("{} {m}: stopping the run", d.solvers[*i].describe()),
+            1,
+            Some(*i),
+        ),
+        Stop::Refused(m) => (m.clone(), 2, None),
+        Stop::Interrupted(sig) => (format!("interrupted by {sig} at step {step}"), 130, None),
+        Stop::Transport(m) => (format!("coupling failed at step {step}: {m}"), 1, None),
+    };
+    if matches!(stop, Stop::Died(..) | Stop::Failed(..)) {
+        message.push_str(&added_mass_hint(d.c, step));
+    }
+    if let Some(i) = culprit {
+        if let Stop::Hung(..) = stop {
+            let _ = d.solvers[i].child.kill();
+        }
+        let tail = d.solvers[i].log_tail(5);
+        if !tail.is_empty() {
+            message.push_str(&format!(
+                "\n  its log ({}) ends:\n{tail}",
+                d.solvers[i].log.display()
+            ));
+        }
+    }
+    let _ = shutdown(d);
+    for (i, sv) in d.solvers.iter().enumerate() {
+        if Some(i) == culprit {
+            continue;
+        }
+        let how = sv
+            .exit
+            .map(describe_exit)
+            .unwrap_or_else(|| "is gone".into());
+        message.push_str(&format!("\n  stopped {}: it {how}", sv.describe()));
+    }
+    RunFailure { message, code }
+}
