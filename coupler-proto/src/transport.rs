@@ -305,6 +305,15 @@ fn check_header(h: &Header, run: RunId, expect_kind: u32, what: &str) -> Result<
     Ok(())
 }
 
+fn wait_err(e: iceoryx2::port::listener::ListenerWaitError) -> CouplingError {
+    match e {
+        iceoryx2::port::listener::ListenerWaitError::InterruptSignal => {
+            CouplingError::Interrupted("SIGINT")
+        }
+        other => terr("bell wait", other),
+    }
+}
+
 fn signal_check(node: &Node<Ipc>) -> Result<(), CouplingError> {
     match node.wait(Duration::ZERO) {
         Ok(()) => Ok(()),
@@ -514,7 +523,7 @@ impl Endpoint {
                 },
                 timeout.min(POLL),
             )
-            .map_err(|e| terr("bell wait", e))?;
+            .map_err(wait_err)?;
         self.wait_s += t0.elapsed().as_secs_f64();
         Ok(if dead {
             Wake::Dead
@@ -928,7 +937,7 @@ impl Supervisor {
         }
         self.listener
             .timed_wait(|_| {}, timeout)
-            .map_err(|e| terr("bell wait", e))?;
+            .map_err(wait_err)?;
         signal_check(&self.node)?;
         match self
             .status

@@ -1,0 +1,357 @@
+//! The launcher and the iceoryx2 transport end to end, with the fake solvers of this crate
+//! (they speak the real protocol through coupler-proto's `Endpoint`): runs to completion in
+//! order, deaths noticed and named, no shared memory left, runs in parallel, refusals.
+
+use coupler_proto::transport::{RunId, run_files};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+/// Builds the launcher (once per test binary) with this test's profile and returns its path.
+fn launcher() -> PathBuf {
+    static BUILT: OnceLock<PathBuf> = OnceLock::new();
+    BUILT
+        .get_or_init(|| {
+            let dir = e2e_tests::bin_dir();
+            let profile = if dir.ends_with("release") {
+                vec!["--release"]
+            } else {
+                vec!["--profile", "test"]
+            };
+            let st = Command::new(env!("CARGO"))
+                .args(["build", "-q", "-p", "launcher"])
+                .args(profile)
+                .current_dir(env!("CARGO_MANIFEST_DIR"))
+                .status()
+                .expect("cargo runs");
+            assert!(st.success(), "building the launcher failed");
+            dir.join("launcher")
+        })
+        .clone()
+}
+
+struct Case {
+    dir: PathBuf,
+}
+
+impl Case {
+    /// A fresh case directory with a fake-solver case.
+    fn new(name: &str, steps: u64, solid_args: &[&str], fluid_args: &[&str], extra: &str) -> Case {
+        let dir = std::env::temp_dir().join(format!(
+            "fsi-e2e-{name}-{}-{}",
+            std::process::id(),
+            RunId::new_unique()
+        ));
+        std::fs::create_dir_all(&dir).unwrap();
+        let list = |a: &[&str]| {
+            a.iter()
+                .map(|s| format!("{s:?}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let text = format!(
+            r#"version = 1
+description = "fake solvers: {name}"
+[fluid]
+[solid]
+[coupling]
+solid_program = {solid:?}
+solid_args = [{sa}]
+fluid_program = {fluid:?}
+fluid_args = [{fa}]
+fixed_steps = 3
+fracture_from = 6
+startup_deadline_s = 20
+step_deadline_s = 10
+{extra}
+[run]
+steps = {steps}
+output_every = 5
+"#,
+            solid = env!("CARGO_BIN_EXE_fake-solid"),
+            fluid = env!("CARGO_BIN_EXE_fake-fluid"),
+            sa = list(solid_args),
+            fa = list(fluid_args),
+        );
+        std::fs::write(dir.join("case.toml"), text).unwrap();
+        Case { dir }
+    }
+
+    fn out(&self, f: &str) -> PathBuf {
+        self.dir.join("output").join(f)
+    }
+
+    fn start(&self) -> std::process::Child {
+        Command::new(launcher())
+            .arg("start")
+            .arg(&self.dir)
+            .arg("--no-progress")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    }
+
+    fn run(&self) -> Output {
+        self.start().wait_with_output().unwrap()
+    }
+}
+
+impl Drop for Case {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
+}
+
+fn text(o: &Output) -> (String, String) {
+    (
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+/// The run id the launcher printed.
+fn run_id(stdout: &str) -> RunId {
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("launcher: run "))
+        .unwrap_or_else(|| panic!("no run line in {stdout:?}"));
+    RunId::parse(&line["launcher: run ".len()..][..16]).unwrap()
+}
+
+/// The STEP lines of a fake's record: (n, flags).
+fn steps_seen(path: &Path) -> Vec<(u64, u32)> {
+    std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .lines()
+        .filter(|l| l.starts_with("STEP "))
+        .map(|l| {
+            let w: Vec<&str> = l.split_whitespace().collect();
+            assert_eq!(w.len(), 5, "a complete line: {l:?}");
+            (w[1].parse().unwrap(), w[4].parse().unwrap())
+        })
+        .collect()
+}
+
+#[test]
+fn a_run_completes_with_every_step_in_order_and_the_phases() {
+    let case = Case::new(
+        "complete",
+        12,
+        &["--markers", "500", "--dt", "2.5e-4"],
+        &[],
+        "",
+    );
+    let o = case.run();
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
+    let run = run_id(&out);
+    assert!(out.contains("run finished: 12 steps"), "{out}");
+    for who in ["fluid", "solid"] {
+        let seen = steps_seen(&case.out(&format!("fake-{who}-steps.txt")));
+        let expected: Vec<(u64, u32)> = (0..12)
+            .map(|n| {
+                let fixed = if n < 3 { 1 } else { 0 };
+                let frac = if n >= 6 { 2 } else { 0 };
+                (n, fixed | frac)
+            })
+            .collect();
+        assert_eq!(
+            seen, expected,
+            "{who} saw every step in order with its phase"
+        );
+        // Outputs at t = 0 and after steps 5 and 10, and at the end (12).
+        for k in 0..4 {
+            let f = case.out(&format!("fake-{who}-{k:04}.txt"));
+            let t = std::fs::read_to_string(&f).unwrap();
+            assert!(t.starts_with("step "), "{}: {t:?}", f.display());
+        }
+        assert!(!case.out(&format!("fake-{who}-0004.txt")).exists());
+    }
+    // R = ceil(1e-3 / 2.5e-4) = 4 sub-steps per step, reported in the summary.
+    assert!(out.contains("4 sub-steps"), "{out}");
+    let csv = std::fs::read_to_string(case.out("coupling-steps.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 13);
+    assert!(run_files(run).is_empty(), "{:?}", run_files(run));
+}
+
+fn kill_test(victim: &str) {
+    let die = ["--die-at-step", "8", "--work-ms", "5"];
+    let (sa, fa): (Vec<&str>, Vec<&str>) = if victim == "fluid" {
+        (vec!["--work-ms", "5"], die.to_vec())
+    } else {
+        (die.to_vec(), vec!["--work-ms", "5"])
+    };
+    let case = Case::new(&format!("kill-{victim}"), 1000, &sa, &fa, "");
+    let child = case.start();
+    let o = child.wait_with_output().unwrap();
+    let exited = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos();
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(1), "stdout:\n{out}\nstderr:\n{err}");
+    let died: u128 = std::fs::read_to_string(case.out(&format!("died-at-{victim}")))
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    let after = Duration::from_nanos((exited - died) as u64);
+    // Noticed, the other stopped and reaped, shared memory removed: all within 1 s.
+    assert!(
+        after < Duration::from_secs(1),
+        "launcher exited {after:?} after the death"
+    );
+    assert!(
+        err.contains(&format!("the {victim} (")) && err.contains("killed by signal 9 SIGKILL"),
+        "names the victim and why: {err}"
+    );
+    assert!(err.contains("during step 8"), "{err}");
+    let other = if victim == "fluid" { "solid" } else { "fluid" };
+    assert!(err.contains(&format!("stopped the {other} (")), "{err}");
+    let run = run_id(&out);
+    assert!(run_files(run).is_empty(), "left: {:?}", run_files(run));
+    // Files written so far are complete: every record line parses, outputs 0 and 1 exist.
+    for who in ["fluid", "solid"] {
+        let seen = steps_seen(&case.out(&format!("fake-{who}-steps.txt")));
+        let n: Vec<u64> = seen.iter().map(|s| s.0).collect();
+        assert!(n.len() >= 8 && n.len() <= 9, "{who}: {n:?}");
+        assert!(n.iter().enumerate().all(|(i, &s)| s == i as u64));
+        assert!(case.out(&format!("fake-{who}-0001.txt")).exists());
+    }
+}
+
+#[test]
+fn kill_9_of_the_fluid_is_noticed_named_and_cleaned_up() {
+    kill_test("fluid");
+}
+
+#[test]
+fn kill_9_of_the_solid_is_noticed_named_and_cleaned_up() {
+    kill_test("solid");
+}
+
+#[test]
+fn two_runs_at_once_do_not_interfere() {
+    let a = Case::new(
+        "par-a",
+        40,
+        &["--markers", "300", "--work-ms", "2"],
+        &[],
+        "",
+    );
+    let b = Case::new(
+        "par-b",
+        30,
+        &["--markers", "700", "--work-ms", "2"],
+        &[],
+        "",
+    );
+    let (ca, cb) = (a.start(), b.start());
+    let (oa, ob) = (
+        ca.wait_with_output().unwrap(),
+        cb.wait_with_output().unwrap(),
+    );
+    for (o, c, n, m) in [(&oa, &a, 40, 300), (&ob, &b, 30, 700)] {
+        let (out, err) = text(o);
+        assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
+        assert!(out.contains(&format!("{m} interface markers")), "{out}");
+        for who in ["fluid", "solid"] {
+            let seen = steps_seen(&c.out(&format!("fake-{who}-steps.txt")));
+            assert_eq!(seen.len(), n);
+        }
+        assert!(run_files(run_id(&out)).is_empty());
+    }
+    assert_ne!(run_id(&text(&oa).0), run_id(&text(&ob).0));
+}
+
+#[test]
+fn a_missing_solid_program_is_refused_before_anything_starts() {
+    let case = Case::new("nosolid", 5, &[], &[], "");
+    let toml = std::fs::read_to_string(case.dir.join("case.toml")).unwrap();
+    let toml = toml.replace(env!("CARGO_BIN_EXE_fake-solid"), "./no-such-solver");
+    let toml = toml.replace("fixed_steps = 3", "fixed_steps = 9");
+    std::fs::write(case.dir.join("case.toml"), toml).unwrap();
+    for sub in ["check", "start"] {
+        let o = Command::new(launcher())
+            .arg(sub)
+            .arg(&case.dir)
+            .output()
+            .unwrap();
+        let (out, err) = text(&o);
+        assert_eq!(o.status.code(), Some(2), "{sub}: {out}{err}");
+        // Every problem at once: the program and the phases.
+        assert!(err.contains("2 problem(s)"), "{err}");
+        assert!(
+            err.contains("coupling.solid_program = \"./no-such-solver\"")
+                && err.contains("no-such-solver does not exist"),
+            "{err}"
+        );
+        assert!(err.contains("coupling.fracture_from = 6: expected >= coupling.fixed_steps = 9"));
+        assert!(!case.dir.join("output").exists(), "nothing started");
+    }
+}
+
+#[test]
+fn a_peer_of_another_protocol_version_is_refused_by_name() {
+    let case = Case::new("proto", 5, &["--protocol", "2"], &[], "");
+    let o = case.run();
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(2), "{out}{err}");
+    assert!(
+        err.contains("the solid (")
+            && err.contains("speaks coupler protocol version 2, this launcher speaks version 1"),
+        "{err}"
+    );
+    assert!(run_files(run_id(&out)).is_empty());
+    assert!(
+        !case.out("fake-fluid-steps.txt").exists(),
+        "no step was taken"
+    );
+}
+
+#[test]
+fn a_failing_solver_is_named_with_its_message_and_the_added_mass_hint() {
+    let case = Case::new("fail", 20, &["--fail-at-step", "4"], &[], "");
+    let o = case.run();
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{out}{err}");
+    assert!(
+        err.contains("the solid (") && err.contains("failed at step 4"),
+        "{err}"
+    );
+    assert!(err.contains("fake solid fails at step 4 as asked"), "{err}");
+    assert!(err.contains("added-mass instability"), "{err}");
+    assert!(err.contains("stopped the fluid ("), "{err}");
+    assert!(run_files(run_id(&out)).is_empty());
+}
+
+#[test]
+fn ctrl_c_stops_both_and_leaves_nothing() {
+    let case = Case::new("sigint", 100000, &["--work-ms", "2"], &[], "");
+    let child = case.start();
+    let pid = child.id() as i32;
+    let t0 = Instant::now();
+    while !case.out("fake-solid-0001.txt").exists() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the run did not get going"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(pid, libc::SIGINT) };
+    let o = child.wait_with_output().unwrap();
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(130), "{out}{err}");
+    assert!(err.contains("interrupted by SIGINT"), "{err}");
+    assert!(err.contains("stopped the solid (") && err.contains("stopped the fluid ("));
+    assert!(
+        err.contains("exited with status 0"),
+        "both stopped cleanly: {err}"
+    );
+    assert!(run_files(run_id(&out)).is_empty());
+}
