@@ -19,6 +19,8 @@ pub mod diagnostics;
 pub mod field;
 pub mod forcing;
 pub mod grid;
+pub mod ibm;
+pub mod probe;
 pub mod momentum;
 pub mod operators;
 pub mod output;
