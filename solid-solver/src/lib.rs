@@ -34,6 +34,7 @@
 pub mod bench;
 pub mod bond;
 pub mod contact;
+pub mod coupled;
 pub mod damping;
 pub mod error;
 pub mod family;

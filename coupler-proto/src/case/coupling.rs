@@ -207,10 +207,115 @@ pub fn check_facts(c: &CouplingSection, facts: &CaseFacts, p: &mut Problems) {
 /// The facts the whole-case checks use, read from the case's sections.
 ///
 /// The fluid and solid sections are owned by their solvers; this function is the one place
-/// that reads them for cross-section checks.
+/// that reads them for cross-section checks. The fluid box is `[0, fluid.grid.l]`; the solid's
+/// bounds are the union of its added shapes' boxes (unknown when an image stack is used); dt_s
+/// is `solid.time.cfl * solid.spacing / sqrt(E / rho)`; the fluid's largest step is
+/// `fluid.time.dt` when fixed, else the CFL estimate `cfl * min dx / fluid.checks.u_ref`.
 pub fn facts_of(case: &Case) -> CaseFacts {
-    let _ = case;
-    CaseFacts::default()
+    use super::solid::{Shape, ShapeOp};
+    let mut facts = CaseFacts::default();
+    if let Some(f) = &case.fluid {
+        facts.fluid_box = Some(Aabb {
+            lo: [0.0; 3],
+            hi: f.grid.l,
+        });
+        let dx_min = (0..3)
+            .map(|d| f.grid.l[d] / f.grid.n[d].max(1) as f64)
+            .fold(f64::INFINITY, f64::min);
+        facts.fluid_dt_max = Some(match f.time.dt {
+            Some(dt) => dt,
+            None => (f.time.cfl * dx_min / f.checks.u_ref).min(f.time.dt_max),
+        });
+    }
+    if let Some(s) = &case.solid {
+        let m = &s.material;
+        if m.e > 0.0 && m.rho > 0.0 && s.spacing > 0.0 {
+            facts.solid_dt = Some(s.time.cfl * s.spacing / (m.e / m.rho).sqrt());
+        }
+        facts.density_ratio = Some(m.rho);
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        let mut known = !s.geometry.is_empty();
+        for shape in &s.geometry {
+            let (a, b) = match shape {
+                Shape::Box { min, max, op } => {
+                    if *op == ShapeOp::Subtract {
+                        continue;
+                    }
+                    (*min, *max)
+                }
+                Shape::Fibres { min, max, .. } => (*min, *max),
+                Shape::Sphere { centre, radius, op } => {
+                    if *op == ShapeOp::Subtract {
+                        continue;
+                    }
+                    (centre.map(|c| c - radius), centre.map(|c| c + radius))
+                }
+                Shape::Cylinder {
+                    start,
+                    end,
+                    radius,
+                    op,
+                } => {
+                    if *op == ShapeOp::Subtract {
+                        continue;
+                    }
+                    let mut a = [0.0; 3];
+                    let mut b = [0.0; 3];
+                    for d in 0..3 {
+                        a[d] = start[d].min(end[d]) - radius;
+                        b[d] = start[d].max(end[d]) + radius;
+                    }
+                    (a, b)
+                }
+                Shape::Image { .. } => {
+                    known = false;
+                    continue;
+                }
+            };
+            for d in 0..3 {
+                lo[d] = lo[d].min(a[d]);
+                hi[d] = hi[d].max(b[d]);
+            }
+        }
+        if known && lo.iter().all(|x| x.is_finite()) {
+            facts.solid_bounds = Some(Aabb { lo, hi });
+        }
+    }
+    facts
+}
+
+/// Checks between `[coupling]` and `[fluid]`: the coupled dt is the fluid's, so a fixed
+/// `coupling.dt` must equal `fluid.time.dt`, and a CFL-driven fluid must recompute its dt every
+/// step (`fluid.time.dt_every = 1`) so that the dt it reports is the dt it takes.
+pub fn check_sections(case: &Case, p: &mut Problems) {
+    let (Some(c), Some(f)) = (&case.coupling, &case.fluid) else {
+        return;
+    };
+    if let Some(dt) = c.dt {
+        p.check(
+            f.time.dt == Some(dt),
+            "fluid.time.dt",
+            f.time.dt,
+            format!(
+                "Some({dt}), the same as coupling.dt = {dt} (the fluid takes the coupled step)"
+            ),
+        );
+    }
+    if f.time.dt.is_none() {
+        p.check(
+            f.time.dt_every == 1,
+            "fluid.time.dt_every",
+            f.time.dt_every,
+            "1 in a coupled case (the launcher takes the dt the fluid reports for every step)",
+        );
+    }
+    p.check(
+        c.dt_max.is_none(),
+        "coupling.dt_max",
+        c.dt_max,
+        "absent: bound the coupled step with fluid.time.dt_max",
+    );
 }
 
 #[cfg(test)]

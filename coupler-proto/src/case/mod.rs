@@ -266,6 +266,7 @@ impl Validate for Case {
                 );
             } else {
                 coupling::check_facts(c, &coupling::facts_of(self), problems);
+                coupling::check_sections(self, problems);
             }
         }
         self.run.validate("run", problems);
