@@ -1,0 +1,271 @@
+//! Coupled runs of the real solvers on the tiny case `configs/tests/coupled-tiny.toml`:
+//! through the launcher and two processes, and in one process (the libraries called directly
+//! over `coupling::InProcess`), which must give the same bytes.
+
+use coupler_proto::case::Case;
+use coupler_proto::coupling::{Coupling, InProcess, StepInfo};
+use coupler_proto::messages::{Marker, Traction};
+use coupler_proto::transport::{RunId, run_files};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+fn launcher() -> PathBuf {
+    static BUILT: OnceLock<PathBuf> = OnceLock::new();
+    BUILT
+        .get_or_init(|| {
+            let dir = e2e_tests::bin_dir();
+            let profile = if dir.ends_with("release") {
+                vec!["--release"]
+            } else {
+                vec!["--profile", "test"]
+            };
+            let st = Command::new(env!("CARGO"))
+                .args(["build", "-q", "-p", "launcher"])
+                .args(profile)
+                .current_dir(env!("CARGO_MANIFEST_DIR"))
+                .status()
+                .expect("cargo runs");
+            assert!(st.success(), "building the launcher failed");
+            dir.join("launcher")
+        })
+        .clone()
+}
+
+/// A case directory holding `configs/tests/<name>.toml` with the programs of this build and
+/// `edits` (pairs of exact text to replace) applied.
+fn case_dir(name: &str, tag: &str, edits: &[(&str, &str)]) -> PathBuf {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../configs/tests")
+        .join(format!("{name}.toml"));
+    let mut text = std::fs::read_to_string(&src).unwrap();
+    text = text.replace(
+        "solid_program = \"solid-solver\"",
+        &format!(
+            "solid_program = {:?}\nfluid_program = {:?}",
+            env!("CARGO_BIN_EXE_coupled-solid"),
+            env!("CARGO_BIN_EXE_coupled-fluid")
+        ),
+    );
+    for (a, b) in edits {
+        assert!(text.contains(a), "{a:?} not in {}", src.display());
+        text = text.replace(a, b);
+    }
+    let dir = std::env::temp_dir().join(format!(
+        "fsi-real-{tag}-{}-{}",
+        std::process::id(),
+        RunId::new_unique()
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("case.toml"), text).unwrap();
+    dir
+}
+
+fn launch(sub: &str, dir: &Path) -> (Output, String, String) {
+    let mut cmd = Command::new(launcher());
+    cmd.arg(sub).arg(dir);
+    if sub == "start" {
+        cmd.arg("--no-progress");
+    }
+    let o = cmd.output().unwrap();
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    (o, out, err)
+}
+
+fn run_id(stdout: &str) -> RunId {
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("launcher: run "))
+        .unwrap();
+    RunId::parse(&line["launcher: run ".len()..][..16]).unwrap()
+}
+
+fn pvd_times(path: &Path) -> Vec<String> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .filter_map(|l| l.split("timestep=\"").nth(1))
+        .map(|r| r.split('"').next().unwrap().to_string())
+        .collect()
+}
+
+/// The coupled loop of `fluid-solver/src/coupled.rs` and `solid-solver/src/coupled.rs`, in one
+/// process, writing the same VTK files into `dir/output`.
+fn run_in_process(dir: &Path) {
+    let case = Case::load(dir).unwrap();
+    let cpl = case.coupling.clone().unwrap();
+    let f = case.fluid.as_ref().unwrap();
+    let sec = case.solid.as_ref().unwrap();
+    let out = dir.join(&case.run.output_dir);
+    let mut fluid = fluid_solver::case::solver_from_case(&case).unwrap();
+    let ibm_sec = f.ibm.clone().unwrap_or_default();
+    let mut ibm = fluid_solver::ibm::Ibm::with_markers(
+        fluid.grid(),
+        &[],
+        ibm_sec.iterations as usize,
+        ibm_sec.probe_length,
+        f.viscosity(),
+    );
+    let mut fseries = fluid_solver::output::VtkSeries::new(&out, "fluid").unwrap();
+    let mut solid = solid_solver::Solid::with_base(sec, dir).unwrap();
+    let mut sseries = solid_solver::output::vtk::Series::new(&out, "solid");
+    let (mut solid_end, mut fluid_end) = InProcess::pair();
+    let (mut m_s, mut m_f): (Vec<Marker>, Vec<Marker>) = (Vec::new(), Vec::new());
+    let mut tr: Vec<Traction> = Vec::new();
+    let next_dt = |s: &fluid_solver::Solver| s.params().dt_fixed.unwrap_or_else(|| s.stable_dt().0);
+    let mut write = |n: u64, fluid: &fluid_solver::Solver, solid: &mut solid_solver::Solid| {
+        fseries
+            .write(
+                fluid.grid(),
+                fluid.velocity(),
+                fluid.pressure(),
+                fluid.time(),
+                fluid.steps(),
+            )
+            .unwrap();
+        let t = solid.time();
+        sseries.write(solid, n, t).unwrap();
+    };
+    write(0, &fluid, &mut solid);
+    let mut fixed = None;
+    let mut time = 0.0;
+    for n in 0..case.run.steps {
+        let s = StepInfo {
+            step: n,
+            time,
+            dt: next_dt(&fluid),
+        };
+        let (want_fixed, frac) = cpl.phase(n);
+        if fixed != Some(want_fixed) {
+            solid.set_fixed(want_fixed);
+            fixed = Some(want_fixed);
+        }
+        let frac = frac && sec.material.fracture;
+        if frac != solid.fracture() {
+            solid.set_fracture(frac);
+        }
+        solid.interface_markers(&mut m_s);
+        solid_end.send_markers(&s, &m_s).unwrap();
+        fluid_end.recv_markers(&s, &mut m_f).unwrap();
+        ibm.set_markers(fluid.grid(), &m_f);
+        let r = fluid.step(&mut ibm).unwrap();
+        assert_eq!(r.dt, s.dt);
+        fluid_end.send_tractions(&s, &ibm.tractions).unwrap();
+        solid_end.recv_tractions(&s, &mut tr).unwrap();
+        solid.set_external_forces(&tr);
+        solid.advance(s.dt).unwrap();
+        time += s.dt;
+        if (n + 1) % case.run.output_every == 0 {
+            write(n + 1, &fluid, &mut solid);
+        }
+    }
+}
+
+#[test]
+fn tiny_real_case_runs_to_completion_with_outputs_at_the_same_times() {
+    let dir = case_dir("coupled-tiny", "e2e", &[]);
+    let (o, out, err) = launch("start", &dir);
+    assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
+    assert!(out.contains("run finished: 12 steps"), "{out}");
+    let o_dir = dir.join("output");
+    for k in [0, 4, 8, 12] {
+        for f in [format!("fluid_{k:08}.vti"), format!("solid_{k:06}.vtp")] {
+            let bytes = std::fs::read(o_dir.join(&f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+            assert!(bytes.starts_with(b"<?xml"), "{f}");
+            let tail = String::from_utf8_lossy(&bytes[bytes.len() - 40..]).into_owned();
+            assert!(tail.contains("</VTKFile>"), "{f} is complete: {tail:?}");
+        }
+    }
+    let (tf, ts) = (
+        pvd_times(&o_dir.join("fluid.pvd")),
+        pvd_times(&o_dir.join("solid.pvd")),
+    );
+    assert_eq!(tf.len(), 4);
+    let (tf, ts): (Vec<f64>, Vec<f64>) = (
+        tf.iter().map(|t| t.parse().unwrap()).collect(),
+        ts.iter().map(|t| t.parse().unwrap()).collect(),
+    );
+    for (a, b) in tf.iter().zip(&ts) {
+        assert!(
+            (a - b).abs() <= 1e-12 * a.abs().max(1.0),
+            "{tf:?} vs {ts:?}"
+        );
+    }
+    // The solid saw every step in order.
+    let csv = std::fs::read_to_string(o_dir.join("broken_bonds.csv")).unwrap();
+    let steps: Vec<u64> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(steps, (1..=12).collect::<Vec<_>>());
+    // Held fixed for N_fix = 4 steps (R = 0), then sub-stepped.
+    let subs: Vec<u64> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(2).unwrap().parse().unwrap())
+        .collect();
+    assert!(
+        subs[..4].iter().all(|&r| r == 0) && subs[4..].iter().all(|&r| r >= 1),
+        "{subs:?}"
+    );
+    assert!(run_files(run_id(&out)).is_empty());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn in_process_and_two_process_runs_give_the_same_bytes() {
+    let two = case_dir("coupled-tiny", "two", &[]);
+    let (o, out, err) = launch("start", &two);
+    assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
+    let one = case_dir("coupled-tiny", "one", &[]);
+    run_in_process(&one);
+    for f in [
+        "fluid_00000004.vti",
+        "fluid_00000012.vti",
+        "solid_000008.vtp",
+        "solid_000012.vtp",
+    ] {
+        let a = std::fs::read(two.join("output").join(f)).unwrap();
+        let b = std::fs::read(one.join("output").join(f)).unwrap();
+        assert!(
+            a == b,
+            "{f}: the two-process run differs from the in-process run"
+        );
+    }
+    // The solid really moved (otherwise equality would say little).
+    let a = std::fs::read(two.join("output/solid_000000.vtp")).unwrap();
+    let b = std::fs::read(two.join("output/solid_000012.vtp")).unwrap();
+    assert!(a != b);
+    let _ = std::fs::remove_dir_all(&two);
+    let _ = std::fs::remove_dir_all(&one);
+}
+
+#[test]
+fn a_solid_outside_the_fluid_box_and_a_dt_it_cannot_sub_step_are_refused() {
+    let dir = case_dir(
+        "coupled-tiny",
+        "refuse",
+        &[
+            ("max = [0.5, 0.35, 0.1]", "max = [0.5, 0.6, 0.1]"),
+            ("fracture_from = 8", "fracture_from = 8\nmax_substeps = 2"),
+        ],
+    );
+    for sub in ["check", "start"] {
+        let (o, out, err) = launch(sub, &dir);
+        assert_eq!(o.status.code(), Some(2), "{sub}: {out}{err}");
+        assert!(err.contains("2 problem(s)"), "{err}");
+        assert!(
+            err.contains("solid = \"particles spanning [0.3, 0.15, 0.0]..[0.5, 0.6, 0.1]\": expected a solid inside the fluid box [0.0, 0.0, 0.0]..[1.0, 0.5, 0.5]"),
+            "{err}"
+        );
+        assert!(
+            err.contains("a step the solid can sub-step")
+                && err.contains("exceeds coupling.max_substeps = 2"),
+            "{err}"
+        );
+        assert!(!dir.join("output").exists());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
