@@ -169,6 +169,8 @@ fn fake_loop(
     .map_err(|e| e.to_string())?;
     loop {
         let c = ep.next_command().map_err(|e| e.to_string())?;
+        let t_cmd = Instant::now();
+        let _ = ep.take_wait_s();
         let s = ep.current;
         match c.command {
             command::STEP => {
@@ -237,13 +239,16 @@ fn fake_loop(
                     status.markers = markers.len() as u64;
                     status.dt_limit = a.dt;
                 }
-                status.wait_s = ep.take_wait_s();
                 let _ = t0;
                 log.push_str(&format!(
                     "STEP {} {:e} {:e} {}\n",
                     s.step, s.time, s.dt, c.flags
                 ));
                 write_atomic(&steps_file, &log).map_err(|e| e.to_string())?;
+                // Everything but the waits is the fake's own work (file writes included), so
+                // that the launcher's "exchange" is the transport alone.
+                status.wait_s = ep.take_wait_s();
+                status.compute_s = t_cmd.elapsed().as_secs_f64() - status.wait_s;
                 ep.send_done(command::STEP, status)
                     .map_err(|e| e.to_string())?;
             }

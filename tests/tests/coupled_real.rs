@@ -269,3 +269,52 @@ fn a_solid_outside_the_fluid_box_and_a_dt_it_cannot_sub_step_are_refused() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The added-mass study of the issue: the tiny case with a stiff solid (E = 2e4) free from step
+/// 2, for rho_s/rho_f = 800, 10, 2, 1 (rho_f = 1). Each run either stays stable or stops with a
+/// message naming the added-mass instability. Prints one line per ratio.
+/// `cargo test --release -p e2e-tests --test coupled_real -- --ignored --nocapture stability`
+#[test]
+#[ignore]
+fn stability_study_density_ratios() {
+    let mut lines = Vec::new();
+    for rho in ["800.0", "10.0", "2.0", "1.0"] {
+        let dir = case_dir(
+            "coupled-tiny",
+            &format!("rho{rho}"),
+            &[
+                ("rho = 800.0", &format!("rho = {rho}")),
+                ("E = 2000.0", "E = 20000.0"),
+                ("fracture = true", "fracture = false"),
+                ("fixed_steps = 4", "fixed_steps = 2"),
+                ("steps = 12", "steps = 80"),
+                ("output_every = 4", "output_every = 20"),
+            ],
+        );
+        let t0 = std::time::Instant::now();
+        let (o, out, err) = launch("start", &dir);
+        let wall = t0.elapsed().as_secs_f64();
+        let line = if o.status.success() {
+            let last = out
+                .lines()
+                .find(|l| l.contains("run finished"))
+                .unwrap_or("");
+            format!("rho_s/rho_f = {rho}: stable, {last} ({wall:.1} s)")
+        } else {
+            assert_eq!(o.status.code(), Some(1), "{err}");
+            assert!(err.contains("added-mass instability"), "{err}");
+            let first = err.lines().next().unwrap_or("");
+            format!("rho_s/rho_f = {rho}: STOPPED: {first}")
+        };
+        if rho == "800.0" {
+            assert!(
+                o.status.success(),
+                "rho_s/rho_f = 800 must be stable: {err}"
+            );
+        }
+        println!("{line}");
+        lines.push(line);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    let _ = lines;
+}

@@ -355,3 +355,22 @@ fn ctrl_c_stops_both_and_leaves_nothing() {
     );
     assert!(run_files(run_id(&out)).is_empty());
 }
+
+/// The cost of the exchange alone: fake solvers that do no work, n markers each way, 300 steps.
+/// Prints the launcher's per-step medians (wall = fluid + solid + exchange).
+/// `cargo test --release -p e2e-tests --test launcher_fakes -- --ignored --nocapture exchange`
+#[test]
+#[ignore]
+fn exchange_cost_per_step() {
+    for n in ["1", "1000", "100000"] {
+        let case = Case::new(&format!("bench{n}"), 300, &["--markers", n], &[], "");
+        let o = case.run();
+        let (out, err) = text(&o);
+        assert!(o.status.success(), "{out}{err}");
+        let line = out
+            .lines()
+            .find(|l| l.contains("per step (median)"))
+            .unwrap();
+        println!("markers {n:>6}: {}", line.trim());
+    }
+}
