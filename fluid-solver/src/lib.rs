@@ -15,6 +15,7 @@
 pub mod bench;
 pub mod boundary;
 pub mod case;
+pub mod coupled;
 pub mod diagnostics;
 pub mod field;
 pub mod forcing;
