@@ -233,22 +233,31 @@ fn fake_loop(
                         ..Default::default()
                     }));
                     std::thread::sleep(a.work);
+                    log.push_str(&format!(
+                        "STEP {} {:e} {:e} {}\n",
+                        s.step, s.time, s.dt, c.flags
+                    ));
+                    write_atomic(&steps_file, &log).map_err(|e| e.to_string())?;
+                    // The fluid's work lies between the markers and the tractions.
                     status.compute_s = c0.elapsed().as_secs_f64();
                     ep.send_tractions(&s, &tractions)
                         .map_err(|e| e.to_string())?;
+                    status.wait_s = ep.take_wait_s();
                     status.markers = markers.len() as u64;
                     status.dt_limit = a.dt;
                 }
                 let _ = t0;
-                log.push_str(&format!(
-                    "STEP {} {:e} {:e} {}\n",
-                    s.step, s.time, s.dt, c.flags
-                ));
-                write_atomic(&steps_file, &log).map_err(|e| e.to_string())?;
-                // Everything but the waits is the fake's own work (file writes included), so
-                // that the launcher's "exchange" is the transport alone.
-                status.wait_s = ep.take_wait_s();
-                status.compute_s = t_cmd.elapsed().as_secs_f64() - status.wait_s;
+                if role_ == role::SOLID {
+                    log.push_str(&format!(
+                        "STEP {} {:e} {:e} {}\n",
+                        s.step, s.time, s.dt, c.flags
+                    ));
+                    write_atomic(&steps_file, &log).map_err(|e| e.to_string())?;
+                    // Everything but the waits is the solid's own work (file writes included),
+                    // so that the launcher's "exchange" is the transport alone.
+                    status.wait_s = ep.take_wait_s();
+                    status.compute_s = t_cmd.elapsed().as_secs_f64() - status.wait_s;
+                }
                 ep.send_done(command::STEP, status)
                     .map_err(|e| e.to_string())?;
             }

@@ -54,7 +54,29 @@ impl Case {
             r#"version = 1
 description = "fake solvers: {name}"
 [fluid]
+re = 100.0
+[fluid.grid]
+n = [8, 8, 8]
+l = [1.0, 1.0, 1.0]
+[fluid.bc]
+x_lo = {{ type = "periodic" }}
+x_hi = {{ type = "periodic" }}
+y_lo = {{ type = "periodic" }}
+y_hi = {{ type = "periodic" }}
+z_lo = {{ type = "periodic" }}
+z_hi = {{ type = "periodic" }}
+[fluid.time]
+dt = 1e-3
 [solid]
+spacing = 0.1
+[[solid.geometry]]
+kind = "box"
+min = [0.2, 0.2, 0.2]
+max = [0.6, 0.6, 0.6]
+[solid.material]
+E = 1.0
+rho = 800.0
+s0 = 0.01
 [coupling]
 solid_program = {solid:?}
 solid_args = [{sa}]
@@ -315,18 +337,28 @@ fn a_peer_of_another_protocol_version_is_refused_by_name() {
 
 #[test]
 fn a_failing_solver_is_named_with_its_message_and_the_added_mass_hint() {
-    let case = Case::new("fail", 20, &["--fail-at-step", "4"], &[], "");
-    let o = case.run();
-    let (out, err) = text(&o);
-    assert_eq!(o.status.code(), Some(1), "{out}{err}");
-    assert!(
-        err.contains("the solid (") && err.contains("failed at step 4"),
-        "{err}"
-    );
-    assert!(err.contains("fake solid fails at step 4 as asked"), "{err}");
-    assert!(err.contains("added-mass instability"), "{err}");
-    assert!(err.contains("stopped the fluid ("), "{err}");
-    assert!(run_files(run_id(&out)).is_empty());
+    for rho in ["800.0", "2.0"] {
+        let case = Case::new("fail", 20, &["--fail-at-step", "4"], &[], "");
+        let toml = std::fs::read_to_string(case.dir.join("case.toml")).unwrap();
+        let toml = toml.replace("rho = 800.0", &format!("rho = {rho}"));
+        std::fs::write(case.dir.join("case.toml"), toml).unwrap();
+        let o = case.run();
+        let (out, err) = text(&o);
+        assert_eq!(o.status.code(), Some(1), "{out}{err}");
+        assert!(
+            err.contains("the solid (") && err.contains("failed at step 4"),
+            "{err}"
+        );
+        assert!(err.contains("fake solid fails at step 4 as asked"), "{err}");
+        // The hint only where the density ratio is low enough for the added-mass instability.
+        assert_eq!(
+            err.contains("added-mass instability"),
+            rho == "2.0",
+            "rho_s/rho_f = {rho}: {err}"
+        );
+        assert!(err.contains("stopped the fluid ("), "{err}");
+        assert!(run_files(run_id(&out)).is_empty());
+    }
 }
 
 #[test]
