@@ -292,19 +292,25 @@ fn stability_study_density_ratios() {
             ],
         );
         let t0 = std::time::Instant::now();
-        let (o, out, err) = launch("start", &dir);
+        let (o, _out, err) = launch("start", &dir);
         let wall = t0.elapsed().as_secs_f64();
         let line = if o.status.success() {
-            let last = out
+            let csv = std::fs::read_to_string(dir.join("output/broken_bonds.csv")).unwrap();
+            let ke: Vec<f64> = csv
                 .lines()
-                .find(|l| l.contains("run finished"))
-                .unwrap_or("");
-            format!("rho_s/rho_f = {rho}: stable, {last} ({wall:.1} s)")
+                .skip(1)
+                .map(|l| l.split(',').nth(5).unwrap().parse().unwrap())
+                .collect();
+            let max = ke.iter().cloned().fold(0.0, f64::max);
+            format!(
+                "rho_s/rho_f = {rho}: stable for 80 steps ({wall:.1} s), solid kinetic energy \
+                 max {max:.3e}, last {:.3e}",
+                ke.last().unwrap()
+            )
         } else {
             assert_eq!(o.status.code(), Some(1), "{err}");
             assert!(err.contains("added-mass instability"), "{err}");
-            let first = err.lines().next().unwrap_or("");
-            format!("rho_s/rho_f = {rho}: STOPPED: {first}")
+            format!("rho_s/rho_f = {rho}: STOPPED:\n{err}")
         };
         if rho == "800.0" {
             assert!(
