@@ -823,6 +823,9 @@ impl Coupling for Endpoint {
     }
 }
 
+type SliceService<T> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [T], Header>;
+
 /// The launcher's end: a control publisher per solver, the status subscriber, its bell.
 pub struct Supervisor {
     run: RunId,
@@ -834,10 +837,7 @@ pub struct Supervisor {
     bell_fluid: Notifier<Ipc>,
     bell_solid: Notifier<Ipc>,
     _bells: Vec<Bell>,
-    _keep: (
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [Marker], Header>,
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [Traction], Header>,
-    ),
+    _keep: (SliceService<Marker>, SliceService<Traction>),
 }
 
 impl Supervisor {

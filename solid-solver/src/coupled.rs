@@ -123,13 +123,13 @@ fn coupled_loop(
                 solid.set_external_forces(&tractions);
                 let r = solid.advance(s.dt)?;
                 let step = s.step + 1;
-                if hs.enabled && step % hs.sample_every == 0 {
+                if hs.enabled && step.is_multiple_of(hs.sample_every) {
                     for p in 0..solid.len() {
                         solid.for_each_stretch(p, |x| h_stretch.add(x));
                         h_vm.add(von_mises(&solid.stress(p)));
                     }
                 }
-                if hs.enabled && step % hs.window == 0 {
+                if hs.enabled && step.is_multiple_of(hs.window) {
                     let w = step / hs.window;
                     h_stretch.write(out, &format!("stretch_w{w:04}"), "bond stretch")?;
                     h_vm.write(out, &format!("von_mises_w{w:04}"), "von Mises stress")?;
