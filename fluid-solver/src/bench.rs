@@ -4,10 +4,13 @@
 use crate::boundary::FaceBc;
 use crate::case::solver_from_section;
 use crate::forcing::NoForcing;
-use coupler_proto::case::fluid::{AxisName, BcSpec, DriveSpec, FluidSection, GridSpec, InitSpec};
+use coupler_proto::case::fluid::{
+    AxisName, BcSpec, DriveSpec, FluidSection, GridSpec, InitSpec, TimeSpec,
+};
 use std::time::Instant;
 
-/// The bench's case on `n` cells with `threads` workers.
+/// The bench's case on `n` cells with `threads` workers. Like CaNS's default input (icheck =
+/// 10), dt and the health checks are evaluated every 10 steps.
 pub fn channel_section(n: [usize; 3], threads: usize) -> FluidSection {
     FluidSection {
         grid: GridSpec {
@@ -31,6 +34,10 @@ pub fn channel_section(n: [usize; 3], threads: usize) -> FluidSection {
             velocity: 1.0,
             noise: 0.05,
         },
+        time: TimeSpec {
+            dt_every: 10,
+            ..TimeSpec::default()
+        },
         threads,
         ..FluidSection::default()
     }
@@ -50,6 +57,17 @@ pub fn memory() -> (u64, u64) {
     (get("VmRSS:"), get("VmHWM:"))
 }
 
+/// CPU seconds used so far by this process, all threads (utime + stime from /proc; 0 where
+/// unavailable). Less sensitive than wall time to other processes sharing the cores.
+pub fn cpu_seconds() -> f64 {
+    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // Fields after the parenthesised command name: state is field 3; utime, stime are 14, 15.
+    let rest = s.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let tick = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    (tick(11) + tick(12)) / 100.0
+}
+
 /// Result of a bench run.
 #[derive(Debug, Clone)]
 pub struct BenchResult {
@@ -61,19 +79,23 @@ pub struct BenchResult {
     pub bytes_per_cell: f64,
     /// Per-step seconds.
     pub step_seconds: Vec<f64>,
+    /// CPU time per cell per step, summed over threads (ns).
+    pub cpu_ns_per_cell_step: f64,
 }
 
 /// Times `steps` steps (after one warm-up step) of the channel on `n` cells.
 pub fn run(n: [usize; 3], steps: u64, threads: usize) -> BenchResult {
     let (rss0, _) = memory();
-    let mut s = solver_from_section(&channel_section(n, threads), 1_000_000).unwrap();
+    let mut s = solver_from_section(&channel_section(n, threads), 10).unwrap();
     s.step(&mut NoForcing).unwrap();
     let mut times = Vec::with_capacity(steps as usize);
+    let cpu0 = cpu_seconds();
     for _ in 0..steps {
         let t0 = Instant::now();
         s.step(&mut NoForcing).unwrap();
         times.push(t0.elapsed().as_secs_f64());
     }
+    let cpu = cpu_seconds() - cpu0;
     let (_, peak) = memory();
     let mut sorted = times.clone();
     sorted.sort_by(|a, b| a.partial_cmp(b).unwrap());
@@ -84,5 +106,6 @@ pub fn run(n: [usize; 3], steps: u64, threads: usize) -> BenchResult {
         threads: s.threads(),
         bytes_per_cell: peak.saturating_sub(rss0) as f64 / cells,
         step_seconds: times,
+        cpu_ns_per_cell_step: cpu * 1e9 / cells / steps as f64,
     }
 }

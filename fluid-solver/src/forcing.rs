@@ -31,6 +31,12 @@ pub trait Forcing {
     /// u^ = u* + gamma_r dt f. The caller fills the ghost layers again afterwards.
     fn apply(&mut self, grid: &Grid, vel: &mut Velocity, info: &SubstepInfo);
 
+    /// Whether [`Forcing::apply`] does anything; when false the substep skips the call and the
+    /// ghost refill after it. The default is true.
+    fn is_active(&self) -> bool {
+        true
+    }
+
     /// Called once at the end of a full step with u^{n+1} and p^{n+1} (ghosts filled), e.g. to
     /// evaluate probe tractions. The default does nothing.
     fn end_of_step(&mut self, _grid: &Grid, _vel: &Velocity, _p: &Field, _time: f64, _dt: f64) {}
@@ -41,6 +47,10 @@ pub trait Forcing {
 pub struct NoForcing;
 
 impl Forcing for NoForcing {
+    fn is_active(&self) -> bool {
+        false
+    }
+
     #[inline]
     fn apply(&mut self, _grid: &Grid, _vel: &mut Velocity, _info: &SubstepInfo) {}
 }

@@ -193,12 +193,13 @@ fn main() -> Result<()> {
             }
             let r = bench::run(n, steps, threads);
             println!(
-                "grid={}x{}x{} steps={} median_step_s={:.4e}",
+                "grid={}x{}x{} steps={} median_step_s={:.4e} cpu_ns_per_cell_step={:.1} (all threads)",
                 n[0],
                 n[1],
                 n[2],
                 steps,
-                r.ns_per_cell_step * 1e-9 * (n[0] * n[1] * n[2]) as f64
+                r.ns_per_cell_step * 1e-9 * (n[0] * n[1] * n[2]) as f64,
+                r.cpu_ns_per_cell_step
             );
             println!(
                 "ns_per_cell_step={:.1} threads={} bytes_per_cell={:.1}",

@@ -160,7 +160,6 @@ pub struct Solver {
     phi: Field,
     poisson: Poisson,
     pool: rayon::ThreadPool,
-    slabs: Vec<f64>,
     time: f64,
     step: u64,
     dt: f64,
@@ -185,7 +184,6 @@ impl Solver {
             ustar: Velocity::zeros(&grid),
             rhs: Velocity::zeros(&grid),
             phi: Field::zeros(&grid, Location::Center),
-            slabs: vec![0.0; grid.n[2]],
             poisson,
             pool,
             grid,
@@ -264,7 +262,7 @@ impl Solver {
             ..
         } = self;
         pool.install(|| {
-            poisson.solve_div(grid, vel, 1.0, phi);
+            poisson.solve_div(grid, vel, 1.0, phi, None);
             bc.fill_pressure(grid, phi);
             let mut dummy = Field::zeros(grid, Location::Center);
             operators::correct(grid, vel, &mut dummy, phi, 1.0, [0.0; 3]);
@@ -373,9 +371,11 @@ impl Solver {
                 dt,
                 gamma_dt,
             };
-            forcing.apply(&self.grid, &mut self.ustar, &info);
-            self.bc
-                .fill_velocity(&self.grid, &mut self.ustar, Stage::Predicted);
+            if forcing.is_active() {
+                forcing.apply(&self.grid, &mut self.ustar, &info);
+                self.bc
+                    .fill_velocity(&self.grid, &mut self.ustar, Stage::Predicted);
+            }
             let Solver {
                 grid,
                 bc,
@@ -385,14 +385,19 @@ impl Solver {
                 phi,
                 poisson,
                 pool,
-                slabs,
                 ..
             } = self;
             pool.install(|| {
                 let mut shift = [0.0; 3];
+                let mean_of = match self.params.drive {
+                    Drive::BulkVelocity { axis, .. } => Some(axis),
+                    _ => None,
+                };
+                // The divergence does not see a uniform shift along a periodic axis, so the
+                // bulk correction is computed in the same pass and applied with the projection.
+                let mean = poisson.solve_div(grid, ustar, 1.0 / gamma_dt, phi, mean_of);
                 match self.params.drive {
                     Drive::BulkVelocity { axis, velocity } => {
-                        let mean = diagnostics::interior_mean(grid, &ustar.0[axis], slabs);
                         shift[axis] = velocity - mean;
                         drive_force[axis] += shift[axis] / dt;
                     }
@@ -403,7 +408,6 @@ impl Solver {
                     }
                     Drive::None => {}
                 }
-                poisson.solve_div(grid, ustar, 1.0 / gamma_dt, phi);
                 bc.fill_pressure(grid, phi);
                 operators::correct(grid, ustar, p, phi, gamma_dt, shift);
                 for a in 0..3 {

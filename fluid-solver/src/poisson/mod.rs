@@ -53,6 +53,7 @@ pub struct Poisson {
     kc: usize,
     z: Vec<ZScratch>,
     mc: usize,
+    slab_sums: Vec<f64>,
 }
 
 /// The pair of an axis from its two face conditions.
@@ -133,6 +134,7 @@ impl Poisson {
             kc,
             z,
             mc,
+            slab_sums: vec![0.0; n[2]],
         }
     }
 
@@ -154,6 +156,7 @@ impl Poisson {
             for (l, v) in line.iter_mut().zip(&b[o..o + nx]) {
                 *l = v * s;
             }
+            0.0
         });
         self.solve_z();
         let mut out = vec![0.0; b.len()];
@@ -161,9 +164,19 @@ impl Poisson {
         self.rhs = out;
     }
 
-    /// Solves `lap phi = factor div u` with `factor` multiplied by [`Poisson::scale`] here;
-    /// writes phi into the interior of `phi` (ghosts untouched). Allocates nothing.
-    pub fn solve_div(&mut self, grid: &Grid, vel: &Velocity, factor: f64, phi: &mut Field) {
+    /// Solves `lap phi = factor div u` (the transforms' [`Poisson::scale`] is applied here);
+    /// writes phi into the interior of `phi` (ghosts untouched). Allocates nothing. Returns
+    /// the volume mean of velocity component `mean_of` over its interior faces `0..n` (read in
+    /// the same pass; summed per slab in index order, so independent of the thread count), or
+    /// 0 when `mean_of` is `None`.
+    pub fn solve_div(
+        &mut self,
+        grid: &Grid,
+        vel: &Velocity,
+        factor: f64,
+        phi: &mut Field,
+        mean_of: Option<usize>,
+    ) -> f64 {
         let [nx, _, _] = self.n;
         let st = grid.strides();
         let (sy, sz) = (st[1], st[2]);
@@ -178,13 +191,22 @@ impl Poisson {
             for i in 0..nx {
                 line[i] = (u0[i] - uw[i]) * fx + (v0[i] - vs[i]) * fy + (w0[i] - wb[i]) * fz;
             }
+            match mean_of {
+                Some(0) => u0.iter().sum(),
+                Some(1) => v0.iter().sum(),
+                Some(_) => w0.iter().sum(),
+                None => 0.0,
+            }
         });
+        let mean = self.slab_sums.iter().sum::<f64>() / grid.cells() as f64;
         self.solve_z();
         self.inverse(&mut phi.data, sz, sz, grid.idx(0, 0, -1), sy);
+        if mean_of.is_some() { mean } else { 0.0 }
     }
 
     /// Forward x (from `src(j, k, line)`) and y transforms, into the transposed layout.
-    fn forward<F: Fn(usize, usize, &mut [f64]) + Sync>(&mut self, src: &F) {
+    /// `src` also returns a number per row, summed per slab in row order into `slab_sums`.
+    fn forward<F: Fn(usize, usize, &mut [f64]) -> f64 + Sync>(&mut self, src: &F) {
         let [nx, ny, _] = self.n;
         let slab = nx * ny;
         let kc = self.kc;
@@ -192,14 +214,17 @@ impl Poisson {
         self.rhs
             .par_chunks_mut(slab * kc)
             .zip(self.xy.par_iter_mut())
+            .zip(self.slab_sums.par_chunks_mut(kc))
             .enumerate()
-            .for_each(|(g, (group, s))| {
-                for (kk, sl) in group.chunks_mut(slab).enumerate() {
+            .for_each(|(g, ((group, s), sums))| {
+                for (kk, (sl, sum)) in group.chunks_mut(slab).zip(sums.iter_mut()).enumerate() {
                     let k = g * kc + kk;
+                    let mut acc = 0.0;
                     for j in 0..ny {
-                        src(j, k, &mut s.line);
+                        acc += src(j, k, &mut s.line);
                         tx.forward_scatter(&mut s.line, &mut sl[j..], ny, &mut s.sx);
                     }
+                    *sum = acc;
                     if !ty.is_identity() {
                         for line in sl.chunks_mut(ny) {
                             ty.forward(line, &mut s.sy);
