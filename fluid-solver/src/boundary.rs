@@ -152,8 +152,7 @@ fn fill_axis(grid: &Grid, data: &mut [f64], axis: Axis, lo: Rule, hi: Rule) {
         _ => (0, 1),
     };
     let off = |m: isize| ((m + 1) as usize) * st[axis];
-    let (g_lo, f0, f_nm1, g_hi, f_nm2) =
-        (off(-1), off(0), off(n - 1), off(n), off((n - 2).max(-1)));
+    let (g_lo, f0, f_nm1, g_hi) = (off(-1), off(0), off(n - 1), off(n));
     for q in 0..s[c] {
         for pp in 0..s[b] {
             let base = pp * st[b] + q * st[c];
@@ -177,7 +176,6 @@ fn fill_axis(grid: &Grid, data: &mut [f64], axis: Axis, lo: Rule, hi: Rule) {
             }
         }
     }
-    let _ = f_nm2;
 }
 
 #[cfg(test)]

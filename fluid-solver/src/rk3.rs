@@ -312,7 +312,8 @@ impl Solver {
     /// and its ghosts and the pressure's are filled.
     pub fn step(&mut self, forcing: &mut dyn Forcing) -> Result<StepReport, StepError> {
         let first = self.step == 0;
-        if first || self.step % self.params.dt_every == 0 || self.params.dt_fixed.is_some() {
+        if first || self.step.is_multiple_of(self.params.dt_every) || self.params.dt_fixed.is_some()
+        {
             let (dt_cfl, rate) = self.stable_dt();
             if !rate.is_finite() {
                 return Err(StepError::NonFinite {
@@ -430,7 +431,7 @@ impl Solver {
             div: None,
             drive_force,
         };
-        if self.step % self.params.check_every == 0 {
+        if self.step.is_multiple_of(self.params.check_every) {
             let finite = self
                 .pool
                 .install(|| diagnostics::all_finite(&self.grid, &self.vel, &self.p));
@@ -441,6 +442,8 @@ impl Solver {
                 });
             }
             let div = self.divergence();
+            // Written so that a NaN divergence fails too.
+            #[allow(clippy::neg_cmp_op_on_partial_ord)]
             if !(div <= self.params.div_tol) {
                 return Err(StepError::Divergence {
                     step: self.step,

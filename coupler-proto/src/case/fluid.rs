@@ -368,17 +368,17 @@ impl Validate for FluidSection {
             for s in 0..2 {
                 let k = key(prefix, &format!("bc.{}.velocity", names[a][s]));
                 match faces[a][s] {
-                    FaceBcSpec::Wall { velocity } => {
-                        if p.check(vec_finite(&velocity), &k, velocity, "three finite numbers") {
-                            p.check(
-                                velocity[a] == 0.0,
-                                &k,
-                                velocity,
-                                format!(
-                                    "a tangential wall velocity: component {a} (normal to the face) = 0"
-                                ),
-                            );
-                        }
+                    FaceBcSpec::Wall { velocity }
+                        if p.check(vec_finite(&velocity), &k, velocity, "three finite numbers") =>
+                    {
+                        p.check(
+                            velocity[a] == 0.0,
+                            &k,
+                            velocity,
+                            format!(
+                                "a tangential wall velocity: component {a} (normal to the face) = 0"
+                            ),
+                        );
                     }
                     FaceBcSpec::Inflow { velocity } => {
                         p.check(vec_finite(&velocity), &k, velocity, "three finite numbers");

@@ -292,6 +292,8 @@ impl Poisson {
         let (lam_x, lam_y, bz, a) = (&self.lam_x, &self.lam_y, &self.bz, self.a);
         let (z_periodic, singular) = (self.z_periodic, self.singular);
         self.z.par_iter_mut().enumerate().for_each(|(g, s)| {
+            // Capture the whole Send wrapper, not its raw-pointer field.
+            #[allow(clippy::redundant_locals)]
             let ptr = ptr;
             for m in g * mc..((g + 1) * mc).min(nx) {
                 // Rows (k, m) for k = 0..nz, distinct from every other m's. The singular mode

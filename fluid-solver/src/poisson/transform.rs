@@ -162,7 +162,7 @@ impl LineTransform {
                     out[(2 * k - 1) * stride] = c[k].re;
                     out[2 * k * stride] = c[k].im;
                 }
-                if n % 2 == 0 {
+                if n.is_multiple_of(2) {
                     out[(n - 1) * stride] = c[n / 2].re;
                 }
             }
@@ -192,7 +192,7 @@ impl LineTransform {
                 for k in 1..n.div_ceil(2) {
                     c[k] = Complex::new(src[(2 * k - 1) * stride], src[2 * k * stride]);
                 }
-                if n % 2 == 0 {
+                if n.is_multiple_of(2) {
                     c[n / 2] = Complex::new(src[(n - 1) * stride], 0.0);
                 }
                 let _ = i.process_with_scratch(c, line, &mut s.cscr);
@@ -216,7 +216,7 @@ fn pack(c: &[Complex<f64>], line: &mut [f64]) {
         line[2 * k - 1] = c[k].re;
         line[2 * k] = c[k].im;
     }
-    if n % 2 == 0 {
+    if n.is_multiple_of(2) {
         line[n - 1] = c[n / 2].re;
     }
 }
@@ -228,7 +228,7 @@ fn unpack(line: &[f64], c: &mut [Complex<f64>]) {
     for k in 1..n.div_ceil(2) {
         c[k] = Complex::new(line[2 * k - 1], line[2 * k]);
     }
-    if n % 2 == 0 {
+    if n.is_multiple_of(2) {
         c[n / 2] = Complex::new(line[n - 1], 0.0);
     }
 }
