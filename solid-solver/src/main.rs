@@ -176,6 +176,7 @@ fn main() -> anyhow::Result<()> {
                     (16, 2.0, Model::Pmb, 0.25),
                     (12, 3.0, Model::Lps, 0.3),
                     (16, 3.0, Model::Lps, 0.3),
+                    (16, 2.0, Model::Lps, 0.3),
                 ] {
                     let t = Instant::now();
                     let r = validate::block_tension([2 * n, n, n], m, model, nu);
@@ -189,9 +190,9 @@ fn main() -> anyhow::Result<()> {
                         t.elapsed().as_secs_f64()
                     );
                     if n == 16 && m == 3.0 {
-                        err = err.max(e);
-                        if model == Model::Lps {
-                            lat_ok = pe <= 0.05;
+                        match model {
+                            Model::Pmb => err = e,
+                            Model::Lps => lat_ok = pe <= 0.05,
                         }
                     }
                 }

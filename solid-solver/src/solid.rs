@@ -142,9 +142,10 @@ impl Solid {
                 }
             }
         }
-        // Surface correction (PMB, energy method per direction): under the uniaxial strain
-        // u = ε x_d every bond stretches by s = ε n_d², so W_d,h = Σ_l c0 ε² n_d⁴ |ξ| Γ dV / 4,
-        // while the continuum gives (λ + 2μ) ε²/2 = 0.6 E ε² (ν = 1/4). S_d,h = 0.6 E / W_d,h,
+        // Surface correction (PMB, energy method per direction): under the uniaxial *stress*
+        // deformation along d (strain ε along d, −ν ε across) a bond stretches by
+        // s = ε (n_d² (1 + ν) − ν), so W_d,h = Σ_l c0 s² |ξ| Γ dV / 4, while the continuum gives
+        // E ε²/2. S_d,h = (E/2) / W_d,h (ε = 1),
         // and a bond's factor is g_hl = (Σ_d n_d² / G_d²)^(−1/2) with G_d = (S_d,h + S_d,l)/2
         // (Madenci & Oterkus 2014, sec. 4.2). The bond stiffness c0 g_hl Γ dV is stored per bond.
         let mut g_pad = [vec![0.0; npad], vec![0.0; npad], vec![0.0; npad]];
@@ -155,7 +156,9 @@ impl Solid {
             for (o, b) in bonds.iter().enumerate() {
                 if intact[layout.state_index(c, o)] == 1 {
                     for d in 0..3 {
-                        w[d] += mat.c0 * (b.xi[d] / b.len).powi(4) * b.len * b.gamma_dv / 4.0;
+                        let n2 = (b.xi[d] / b.len).powi(2);
+                        let stretch = n2 * (1.0 + mat.nu) - mat.nu;
+                        w[d] += mat.c0 * stretch * stretch * b.len * b.gamma_dv / 4.0;
                     }
                     mh += b.len * b.len * b.gamma_dv;
                 }
@@ -164,7 +167,7 @@ impl Solid {
                 g_pad[d][p] = if !m.surface_correction || w[d] == 0.0 {
                     1.0
                 } else {
-                    0.6 * mat.e / w[d]
+                    0.5 * mat.e / w[d]
                 };
             }
             inv_m_pad[p] = if mh > 0.0 { 1.0 / mh } else { 0.0 };
@@ -514,6 +517,47 @@ impl Solid {
             broken_total: self.broken_total,
             max_damage: self.max_damage(),
         })
+    }
+
+    /// Recomputes every force density (and the acceleration) at the current state without
+    /// breaking bonds; on return [`Solid::force_density`] and the energies are current.
+    pub fn evaluate_forces(&mut self) {
+        self.sync_padded();
+        self.compute_forces(false);
+    }
+
+    /// Breaks every bond that crosses the plane `x_axis = value` (reference configuration), as
+    /// a cut would; returns the directed bonds broken.
+    pub fn cut(&mut self, axis: usize, value: f64) -> u64 {
+        let mut n = 0;
+        for c in 0..self.len() {
+            let a = self.x0[c][axis];
+            for o in 0..self.bonds.len() {
+                let b = a + self.bonds[o].xi[axis];
+                if (a - value) * (b - value) < 0.0 && self.is_intact(c, o) {
+                    let i = self.layout.state_index(c, o);
+                    self.intact[i] = 0;
+                    n += 1;
+                }
+            }
+        }
+        self.broken_total += n;
+        self.iface.dirty = true;
+        self.forces_stale = true;
+        n
+    }
+
+    /// Dilatational energy density of particle `c` under an isotropic stretch ε (every bond
+    /// s = ε) over the continuum's 9Kε²/2 = 3Eε² (PMB): (without, with) surface correction.
+    pub fn dilatation_energy_ratio(&self, c: usize) -> (f64, f64) {
+        let (mut raw, mut corrected) = (0.0, 0.0);
+        for (o, b) in self.bonds.iter().enumerate() {
+            if self.has_neighbour(c, o) {
+                raw += self.mat.c0 * b.gamma_dv * b.len / 4.0;
+                corrected += self.stiffness(c, o) * b.len / 4.0;
+            }
+        }
+        (raw / (3.0 * self.mat.e), corrected / (3.0 * self.mat.e))
     }
 
     /// Errors when any particle's state is NaN or infinite.

@@ -20,7 +20,6 @@ pub fn block_section(n: [usize; 3], m: f64, model: Model, nu: f64) -> SolidSecti
     s.material.fracture = false;
     s.material.s0 = Some(1.0);
     s.threads = 0;
-    s.material.surface_correction = std::env::var("NOSC").is_err();
     s
 }
 
@@ -28,7 +27,9 @@ pub fn block_section(n: [usize; 3], m: f64, model: Model, nu: f64) -> SolidSecti
 /// particles in its first longitudinal mode u_x = A cos(π x / L); the period T comes from two
 /// zero crossings of the end-to-end displacement difference, c = 2L/T.
 pub fn bar_wave(nx: usize, w: usize, m: f64, model: Model) -> f64 {
-    let sec = block_section([nx, w, w], m, model, 0.25);
+    let mut sec = block_section([nx, w, w], m, model, 0.25);
+    // CFL 0.3 (the PD bound is near 0.8 here): Verlet's phase error (ω dt)²/24 stays ~1e-6.
+    sec.time.cfl = 0.3;
     let mut s = Solid::new(&sec).expect("bar set-up");
     let l = nx as f64;
     let a = 1e-4;
@@ -106,6 +107,8 @@ pub fn block_tension(n: [usize; 3], m: f64, model: Model, nu: f64) -> Tension {
     ];
     let omega1 = std::f64::consts::PI / l; // c = 1
     sec.damping.global = 2.0 * omega1;
+    // Only the end state matters: CFL 0.5, within the PD bound (about 0.8 on this lattice).
+    sec.time.cfl = 0.5;
     let mut s = Solid::new(&sec).expect("block set-up");
     let dt = s.stable_dt();
     let steps = (14.0 / omega1 / dt).ceil() as usize;
@@ -119,8 +122,14 @@ pub fn block_tension(n: [usize; 3], m: f64, model: Model, nu: f64) -> Tension {
     };
     let eps_x = (plane(ib) - plane(ia)) / (ib - ia) as f64;
     // Lateral strain: least-squares slope of u_y against y (and u_z against z) in the middle half.
+    // Only the core, at least one horizon inside the lateral faces (the skin's own strain
+    // differs; the core's is the continuum's uniaxial state).
+    let core = |c: usize, d: usize| {
+        let x = s.reference_position(c)[d];
+        x > m && x < n[d] as f64 - m
+    };
     let mid: Vec<usize> = (0..s.len())
-        .filter(|&c| (ia..=ib).contains(&s.site(c)[0]))
+        .filter(|&c| (ia..=ib).contains(&s.site(c)[0]) && core(c, 1) && core(c, 2))
         .collect();
     let slope = |d: usize| {
         let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);

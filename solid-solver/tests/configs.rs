@@ -1,0 +1,66 @@
+//! The case files: the four solid cases build, every bad `configs/tests/solid-*.toml` is refused
+//! with the message written on its first line (`# expect: ...`).
+
+use coupler_proto::case::Case;
+use solid_solver::Solid;
+use std::path::{Path, PathBuf};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join("configs")
+}
+
+/// Loads and sets up a case; the error text of whichever stage fails.
+fn setup(path: &Path) -> Result<Solid, String> {
+    let case = Case::load(path).map_err(|e| e.to_string())?;
+    let sec = case.solid.as_ref().ok_or("no [solid]")?;
+    let base = if path.is_dir() {
+        path.to_path_buf()
+    } else {
+        path.parent().unwrap().to_path_buf()
+    };
+    Solid::with_base(sec, &base).map_err(|e| e.to_string())
+}
+
+#[test]
+fn solid_cases_build() {
+    for name in ["bar-wave", "block-tension", "notched-plate", "fibre-block"] {
+        let s = setup(&root().join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(s.len() > 1000, "{name}: {} particles", s.len());
+        assert!(s.stable_dt() < s.dt_limit());
+    }
+}
+
+#[test]
+fn fibre_block_reaches_its_solid_fraction() {
+    let s = setup(&root().join("fibre-block")).unwrap();
+    // 0.2 x 0.1 x 0.06 box at Δs = 4.12e-3: 49 x 25 x 15 sites, target fraction 0.3.
+    let sites = 49.0 * 25.0 * 15.0;
+    let frac = s.len() as f64 / sites;
+    assert!((frac - 0.3).abs() < 0.02, "solid fraction {frac}");
+}
+
+#[test]
+fn bad_solid_configs_are_refused_with_their_message() {
+    let mut n = 0;
+    for entry in std::fs::read_dir(root().join("tests")).unwrap() {
+        let path = entry.unwrap().path();
+        let name = path.file_name().unwrap().to_string_lossy().to_string();
+        if !(name.starts_with("solid-") && name.ends_with(".toml")) {
+            continue;
+        }
+        let text = std::fs::read_to_string(&path).unwrap();
+        let expect = text
+            .lines()
+            .next()
+            .and_then(|l| l.strip_prefix("# expect: "))
+            .unwrap_or_else(|| panic!("{name}: no '# expect:' line"));
+        match setup(&path) {
+            Ok(_) => panic!("{name}: accepted"),
+            Err(e) => assert!(e.contains(expect), "{name}: message {e:?} lacks {expect:?}"),
+        }
+        n += 1;
+    }
+    assert!(n >= 8, "only {n} bad configs found");
+}

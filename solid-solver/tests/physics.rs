@@ -1,0 +1,393 @@
+//! Invariants and validations of the peridynamic solid (issue 3's default-suite tests).
+
+use coupler_proto::case::Case;
+use coupler_proto::case::solid::{Model, SolidSection};
+use coupler_proto::messages::{MARKER_CRACK_SURFACE, MARKER_FORCED, Marker};
+use solid_solver::{Solid, validate};
+
+/// A `[solid]` section from TOML (the table's body, without the header).
+fn section(body: &str) -> SolidSection {
+    let text = format!("version = 1\n[solid]\n{body}");
+    Case::from_toml_str(&text, "test.toml".as_ref())
+        .unwrap()
+        .solid
+        .unwrap()
+}
+
+fn block(n: [usize; 3], model: &str, extra: &str) -> SolidSection {
+    let nu = if model == "lps" { 0.3 } else { 0.25 };
+    section(&format!(
+        "spacing = 1.0\n{extra}\n[[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [{}, {}, {}]\n[solid.material]\nmodel = \"{model}\"\nE = 1.0\nnu = {nu}\nrho = 1.0\ns0 = 1.0\nfracture = false\n",
+        n[0] as f64, n[1] as f64, n[2] as f64
+    ))
+}
+
+/// A smooth displacement field with all gradients non-zero.
+fn smooth(x: [f64; 3], a: f64) -> [f64; 3] {
+    [
+        a * (0.3 * x[1]).sin() + a * 0.1 * x[0],
+        a * (0.2 * x[2] + 0.1 * x[0]).cos(),
+        a * (0.25 * x[0] * x[1] / 5.0).sin(),
+    ]
+}
+
+#[test]
+fn internal_forces_sum_to_zero_and_vanish_under_rigid_motion() {
+    for model in ["pmb", "lps"] {
+        let mut s = Solid::new(&block([7, 5, 4], model, "")).unwrap();
+        for c in 0..s.len() {
+            let x = s.reference_position(c);
+            s.set_state(c, smooth(x, 1e-3), [0.0; 3]);
+        }
+        s.evaluate_forces();
+        let (mut sum, mut scale) = ([0.0f64; 3], 0.0f64);
+        for c in 0..s.len() {
+            let f = s.force_density(c);
+            for d in 0..3 {
+                sum[d] += f[d] * s.volume();
+                scale += f[d].abs() * s.volume();
+            }
+        }
+        let tol = f64::EPSILON * 200.0 * scale;
+        assert!(
+            scale > 0.0 && sum.iter().all(|v| v.abs() < tol),
+            "{model}: sum {sum:?} scale {scale}"
+        );
+        // Rigid translation plus a finite rotation (0.3 rad about a tilted axis).
+        let (ang, ax) = (0.3f64, [0.48f64, 0.6, 0.64]);
+        let (c_, s_) = (ang.cos(), ang.sin());
+        for c in 0..s.len() {
+            let x = s.reference_position(c);
+            let dot = ax[0] * x[0] + ax[1] * x[1] + ax[2] * x[2];
+            let cr = [
+                ax[1] * x[2] - ax[2] * x[1],
+                ax[2] * x[0] - ax[0] * x[2],
+                ax[0] * x[1] - ax[1] * x[0],
+            ];
+            let rx: [f64; 3] =
+                std::array::from_fn(|d| x[d] * c_ + cr[d] * s_ + ax[d] * dot * (1.0 - c_));
+            s.set_state(
+                c,
+                std::array::from_fn(|d| rx[d] - x[d] + [0.7, -1.3, 2.1][d]),
+                [0.0; 3],
+            );
+        }
+        s.evaluate_forces();
+        // A unit stretch of one bond gives a force density of order c0 Γ dV; round-off in |ζ| is
+        // ~1e-16 |ξ| per bond, summed over ~200 bonds.
+        let unit = s.constants().c0 * s.volume();
+        for c in 0..s.len() {
+            let f = s.force_density(c);
+            assert!(
+                f.iter().all(|v| v.abs() < 1e-12 * unit),
+                "{model}: rigid motion force {f:?} at {c}"
+            );
+        }
+    }
+}
+
+#[test]
+fn energy_is_conserved_over_ten_thousand_steps() {
+    for model in ["pmb", "lps"] {
+        let mut s = Solid::new(&block([6, 6, 6], model, "")).unwrap();
+        for c in 0..s.len() {
+            let x = s.reference_position(c);
+            s.set_state(c, smooth(x, 1e-4), [0.0; 3]);
+        }
+        s.evaluate_forces();
+        let e0 = s.kinetic_energy() + s.elastic_energy();
+        let dt = s.stable_dt();
+        let mut worst = 0.0f64;
+        for k in 0..10_000 {
+            s.advance(dt).unwrap();
+            if k % 50 == 0 {
+                let e = s.kinetic_energy() + s.elastic_energy();
+                worst = worst.max((e - e0).abs() / e0);
+            }
+        }
+        assert!(
+            s.kinetic_energy() > 1e-3 * e0,
+            "{model}: the block should vibrate"
+        );
+        assert!(worst < 1e-4, "{model}: relative energy drift {worst:e}");
+    }
+}
+
+#[test]
+fn rk3_also_conserves_energy_closely() {
+    let mut s = Solid::new(&block(
+        [5, 5, 5],
+        "pmb",
+        "[solid.time]\nintegrator = \"rk3\"",
+    ))
+    .unwrap();
+    for c in 0..s.len() {
+        let x = s.reference_position(c);
+        s.set_state(c, smooth(x, 1e-4), [0.0; 3]);
+    }
+    s.evaluate_forces();
+    let e0 = s.kinetic_energy() + s.elastic_energy();
+    let dt = s.stable_dt();
+    for _ in 0..2000 {
+        s.advance(dt).unwrap();
+    }
+    let e = s.kinetic_energy() + s.elastic_energy();
+    // RK3 is dissipative at O(dt^4) per unit time: a small loss, no gain.
+    assert!(e <= e0 * (1.0 + 1e-6) && e > 0.99 * e0, "{e} vs {e0}");
+}
+
+#[test]
+fn bar_wave_speed_within_two_percent() {
+    // Free-free bar 48 x 12 x 12, m = 3: measured 1.7 % (validate prints the series).
+    let c = validate::bar_wave(48, 12, 3.0, Model::Pmb);
+    assert!((c - 1.0).abs() < 0.02, "bar velocity {c}");
+}
+
+#[test]
+fn interior_bulk_modulus_matches_continuum() {
+    // Before correction, an interior particle's dilatational energy with partial volumes is
+    // within 3 % of 9Kε²/2 (measured 1.6 %); corrected, within 0.5 % (measured 0.14 %).
+    let s = Solid::new(&block([11, 11, 11], "pmb", "")).unwrap();
+    let c = s.particle_at([5, 5, 5]).unwrap();
+    let (raw, corrected) = s.dilatation_energy_ratio(c);
+    assert!((raw - 1.0).abs() < 0.03, "raw {raw}");
+    // The correction matches the uniaxial-stress energy along each axis exactly; the
+    // dilatational energy then agrees up to the lattice stencil's angular-moment error.
+    assert!(
+        (corrected - 1.0).abs() < 5e-3,
+        "corrected {corrected} raw {raw}"
+    );
+}
+
+#[test]
+fn notched_plate_cracks_from_the_notch_tip_along_its_plane() {
+    // 40 x 40 x 3 plate, notch from x = 0 to x = 12 along y = 20, pulled apart in y by ghost
+    // layers moving at ±v.
+    let sec = section(
+        r#"spacing = 1.0
+horizon = 3.0
+[[solid.geometry]]
+kind = "box"
+min = [0.0, 0.0, 0.0]
+max = [40.0, 40.0, 3.0]
+[[solid.geometry]]
+kind = "box"
+op = "subtract"
+min = [-1.0, 19.6, -1.0]
+max = [12.0, 20.4, 4.0]
+[solid.material]
+E = 1.0
+rho = 1.0
+s0 = 0.01
+[[solid.boundary]]
+min = [-1.0, -1.0, -1.0]
+max = [41.0, 3.0, 4.0]
+velocity = [0.0, -0.004, 0.0]
+[[solid.boundary]]
+min = [-1.0, 37.0, -1.0]
+max = [41.0, 41.0, 4.0]
+velocity = [0.0, 0.004, 0.0]
+"#,
+    );
+    let mut s = Solid::new(&sec).unwrap();
+    let dt = s.stable_dt();
+    let mut steps = 0;
+    while s.broken_total() == 0 || steps < 1500 {
+        s.advance(dt).unwrap();
+        steps += 1;
+        assert!(steps < 6000, "no crack");
+    }
+    // The first damage is at the notch tip, and it runs along y = 20.
+    let damaged: Vec<usize> = (0..s.len()).filter(|&c| s.damage(c) > 0.3).collect();
+    assert!(!damaged.is_empty());
+    for &c in &damaged {
+        let x = s.reference_position(c);
+        assert!(
+            (x[1] - 20.0).abs() < 4.0,
+            "damage off the notch plane at {x:?}"
+        );
+        assert!(x[0] > 9.0, "damage behind the notch tip at {x:?}");
+    }
+    let reach = damaged
+        .iter()
+        .map(|&c| s.reference_position(c)[0])
+        .fold(0.0, f64::max);
+    assert!(reach > 16.0, "crack did not grow beyond the tip: {reach}");
+}
+
+fn markers(s: &mut Solid) -> Vec<Marker> {
+    let mut m = Vec::new();
+    s.interface_markers(&mut m);
+    m
+}
+
+#[test]
+fn interface_particles_of_a_cube_and_a_sphere() {
+    // Cube 10^3: interface = the outer layer exactly.
+    let mut s = Solid::new(&block([10, 10, 10], "pmb", "")).unwrap();
+    let m = markers(&mut s);
+    assert_eq!(m.len(), 1000 - 512);
+    for mk in &m {
+        let site = s.site(mk.id as usize);
+        assert!(
+            site.iter().any(|&v| v == 0 || v == 9),
+            "interior particle {site:?} flagged"
+        );
+        assert!(mk.flags & MARKER_FORCED != 0 && mk.flags & MARKER_CRACK_SURFACE == 0);
+    }
+    // Sphere of radius 8: every particle missing a face neighbour is found, none at depth >= 2,
+    // and normals within 10 degrees of the inward radial direction.
+    let sec = section(
+        "spacing = 1.0\n[[solid.geometry]]\nkind = \"sphere\"\ncentre = [0.0, 0.0, 0.0]\nradius = 8.0\n[solid.material]\nE = 1.0\nrho = 1.0\ns0 = 1.0\n",
+    );
+    let mut s = Solid::new(&sec).unwrap();
+    let m = markers(&mut s);
+    let on: std::collections::HashSet<usize> = m.iter().map(|mk| mk.id as usize).collect();
+    let present = |s: &Solid, site: [i64; 3], d: [i64; 3]| {
+        s.particle_at([site[0] + d[0], site[1] + d[1], site[2] + d[2]])
+            .is_some()
+    };
+    let faces = [
+        [1, 0, 0],
+        [-1, 0, 0],
+        [0, 1, 0],
+        [0, -1, 0],
+        [0, 0, 1],
+        [0, 0, -1],
+    ];
+    for c in 0..s.len() {
+        let site = s.site(c);
+        let surface = faces.iter().any(|&d| !present(&s, site, d));
+        let deep =
+            (-2..=2).all(|i| (-2..=2).all(|j| (-2..=2).all(|k| present(&s, site, [i, j, k]))));
+        if surface {
+            assert!(on.contains(&c), "surface particle {site:?} missed");
+        }
+        if deep {
+            assert!(!on.contains(&c), "interior particle {site:?} flagged");
+        }
+    }
+    for mk in &m {
+        let x = mk.position;
+        let r = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
+        let cos = -(mk.normal[0] * x[0] + mk.normal[1] * x[1] + mk.normal[2] * x[2]) / r;
+        assert!(
+            cos > 10f64.to_radians().cos(),
+            "normal {:?} at {x:?}: {} deg",
+            mk.normal,
+            cos.acos().to_degrees()
+        );
+        // Orthonormal frame.
+        let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+        assert!(
+            dot(mk.normal, mk.tangent).abs() < 1e-12
+                && (dot(mk.tangent, mk.tangent) - 1.0).abs() < 1e-12
+        );
+        assert!(
+            dot(mk.binormal, mk.normal).abs() < 1e-12 && dot(mk.binormal, mk.tangent).abs() < 1e-12
+        );
+        assert_eq!(mk.area, 1.0);
+    }
+}
+
+#[test]
+fn a_cut_exposes_new_faces_and_the_gap_rule_holds_their_force() {
+    let mut s = Solid::new(&block(
+        [12, 6, 6],
+        "pmb",
+        "[solid.interface]\ngap_factor = 1.0",
+    ))
+    .unwrap();
+    let before = markers(&mut s).len();
+    assert!(s.cut(0, 6.0) > 0);
+    let m = markers(&mut s);
+    let fresh: Vec<&Marker> = m
+        .iter()
+        .filter(|mk| mk.flags & MARKER_CRACK_SURFACE != 0)
+        .collect();
+    // The two new faces are 4 x 4 interior particles each (their rims were surface already).
+    assert_eq!(
+        fresh.len(),
+        2 * 16,
+        "{} new of {} (before {before})",
+        fresh.len(),
+        m.len()
+    );
+    for mk in &fresh {
+        let x = s.reference_position(mk.id as usize)[0];
+        assert!(x == 5.5 || x == 6.5, "fresh face at x = {x}");
+        // Closed crack: no force yet. Normal points into its own half.
+        assert_eq!(mk.flags & MARKER_FORCED, 0);
+        assert!(mk.normal[0] * (x - 6.0) > 0.9);
+    }
+    // Open the crack by 2 Δs (beyond gap_factor · Δf = 1): the faces get forces.
+    for c in 0..s.len() {
+        let x = s.reference_position(c);
+        s.set_state(c, [if x[0] > 6.0 { 2.0 } else { 0.0 }, 0.0, 0.0], [0.0; 3]);
+    }
+    let m = markers(&mut s);
+    let fresh: Vec<&Marker> = m
+        .iter()
+        .filter(|mk| mk.flags & MARKER_CRACK_SURFACE != 0)
+        .collect();
+    assert_eq!(fresh.len(), 32);
+    assert!(fresh.iter().all(|mk| mk.flags & MARKER_FORCED != 0));
+}
+
+fn run_threads(threads: usize) -> Vec<[f64; 3]> {
+    let extra = format!(
+        "threads = {threads}\n[solid.damping]\npair = 0.05\n[solid.contact]\nenabled = true"
+    );
+    let mut sec = block([14, 9, 7], "pmb", &extra);
+    sec.material.s0 = Some(2e-3);
+    sec.material.fracture = true;
+    let mut s = Solid::new(&sec).unwrap();
+    for c in 0..s.len() {
+        let x = s.reference_position(c);
+        s.set_state(
+            c,
+            [0.0; 3],
+            [0.05 * (x[0] - 7.0).signum(), 0.01 * (x[1] * 0.7).sin(), 0.0],
+        );
+    }
+    let dt = s.stable_dt();
+    let mut broken = 0;
+    for _ in 0..300 {
+        broken = s.advance(dt).unwrap().broken_total;
+    }
+    assert!(broken > 0, "the test should break bonds");
+    (0..s.len())
+        .flat_map(|c| [s.position(c), s.velocity(c)])
+        .collect()
+}
+
+#[test]
+fn one_and_two_threads_give_identical_bits() {
+    let a = run_threads(1);
+    let b = run_threads(2);
+    assert!(
+        a.iter()
+            .zip(&b)
+            .all(|(x, y)| x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits()))
+    );
+}
+
+#[test]
+fn lps_uniaxial_tension_lateral_contraction() {
+    let r = validate::block_tension([24, 12, 12], 3.0, Model::Lps, 0.3);
+    assert!(
+        (r.poisson - 0.3).abs() / 0.3 < 0.05,
+        "nu_measured {}",
+        r.poisson
+    );
+}
+
+#[test]
+fn pmb_uniaxial_tension_matches_linear_elasticity() {
+    let r = validate::block_tension([28, 14, 14], 3.0, Model::Pmb, 0.25);
+    assert!(
+        (r.axial_ratio - 1.0).abs() < 0.03,
+        "axial strain / (σ/E) = {}",
+        r.axial_ratio
+    );
+}
