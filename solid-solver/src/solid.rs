@@ -46,8 +46,8 @@ pub struct Solid {
     pub(crate) sec: SolidSection,
     /// dV = Δs³.
     pub(crate) dv: f64,
-    /// Padded surface-correction factors (PMB).
-    pub(crate) g_pad: Vec<f64>,
+    /// c0 g_hl Γ dV per bond (PMB), laid out like `intact`.
+    pub(crate) stiff: Vec<f32>,
     /// Padded 1/m_h (LPS).
     pub(crate) inv_m_pad: Vec<f64>,
     /// Padded particle index (u32::MAX where none).
@@ -124,14 +124,14 @@ impl Solid {
                 len: o.len,
                 inv_len: 1.0 / o.len,
                 gamma_dv: o.volume_fraction * dv,
-                coef: 0.5 * mat.c0 * o.volume_fraction * dv,
                 break_len2: (o.len * (1.0 + mat.s0)).powi(2),
             })
             .collect();
         let layout = Layout::new(&lat, bonds.len());
         let occ = lat.occupancy();
         let np = lat.len();
-        let npad = lat.padded_len();
+        // Slack after the end: a tail block of the PMB kernel reads up to BLOCK sites past it.
+        let npad = lat.padded_len() + pmb::SLACK;
         // Bond state: 1 where the neighbour exists.
         let mut intact = vec![0u8; layout.state_len()];
         for c in 0..np {
@@ -142,26 +142,53 @@ impl Solid {
                 }
             }
         }
-        // Surface correction (PMB): g_h = W_continuum / W_h under an isotropic stretch ε,
-        // W_h = Σ_l c0 ε² |ξ| Γ dV / 4 and W_continuum = 9 K ε² / 2 = 3 E ε² (ν = 1/4).
-        let mut g_pad = vec![0.0; npad];
+        // Surface correction (PMB, energy method per direction): under the uniaxial *stress*
+        // deformation along d (strain ε along d, −ν ε across) a bond stretches by
+        // s = ε (n_d² (1 + ν) − ν), so W_d,h = Σ_l c0 s² |ξ| Γ dV / 4, while the continuum gives
+        // E ε²/2. S_d,h = (E/2) / W_d,h (ε = 1),
+        // and a bond's factor is g_hl = (Σ_d n_d² / G_d²)^(−1/2) with G_d = (S_d,h + S_d,l)/2
+        // (Madenci & Oterkus 2014, sec. 4.2). The bond stiffness c0 g_hl Γ dV is stored per bond.
+        let mut g_pad = [vec![0.0; npad], vec![0.0; npad], vec![0.0; npad]];
         let mut inv_m_pad = vec![0.0; npad];
         for c in 0..np {
             let p = lat.pad_of[c];
-            let (mut w, mut mh) = (0.0, 0.0);
+            let (mut w, mut mh) = ([0.0; 3], 0.0);
             for (o, b) in bonds.iter().enumerate() {
                 if intact[layout.state_index(c, o)] == 1 {
-                    w += mat.c0 * b.len * b.gamma_dv / 4.0;
+                    for d in 0..3 {
+                        let n2 = (b.xi[d] / b.len).powi(2);
+                        let stretch = n2 * (1.0 + mat.nu) - mat.nu;
+                        w[d] += mat.c0 * stretch * stretch * b.len * b.gamma_dv / 4.0;
+                    }
                     mh += b.len * b.len * b.gamma_dv;
                 }
             }
-            g_pad[p] = if !m.surface_correction || w == 0.0 {
-                1.0
-            } else {
-                3.0 * mat.e / w
-            };
+            for d in 0..3 {
+                g_pad[d][p] = if !m.surface_correction || w[d] == 0.0 {
+                    1.0
+                } else {
+                    0.5 * mat.e / w[d]
+                };
+            }
             inv_m_pad[p] = if mh > 0.0 { 1.0 / mh } else { 0.0 };
         }
+        let mut stiff = vec![0f32; layout.state_len()];
+        for c in 0..np {
+            let p = lat.pad_of[c];
+            for (o, b) in bonds.iter().enumerate() {
+                let i = layout.state_index(c, o);
+                if intact[i] == 1 {
+                    let q = (p as isize + b.delta) as usize;
+                    let inv2: f64 = (0..3)
+                        .map(|d| {
+                            (b.xi[d] / b.len).powi(2) / (0.5 * (g_pad[d][p] + g_pad[d][q])).powi(2)
+                        })
+                        .sum();
+                    stiff[i] = (mat.c0 * b.gamma_dv / inv2.sqrt()) as f32;
+                }
+            }
+        }
+        drop(g_pad);
         let x0: Vec<[f64; 3]> = lat.sites.iter().map(|&s| lat.position(s)).collect();
         // Ghost regions: the first region containing a particle owns it.
         let mut motion = vec![Motion::Free; np];
@@ -210,7 +237,7 @@ impl Solid {
             layout,
             mat,
             dv,
-            g_pad,
+            stiff,
             inv_m_pad,
             occ,
             motion,
@@ -264,8 +291,9 @@ impl Solid {
             for (o, b) in solid.bonds.iter().enumerate() {
                 if solid.intact[solid.layout.state_index(c, o)] == 1 {
                     let q = (p as isize + b.delta) as usize;
+                    let _ = q;
                     let g = if m.model == Model::Pmb {
-                        0.5 * (solid.g_pad[p] + solid.g_pad[q])
+                        solid.stiff[solid.layout.state_index(c, o)] as f64 / (mat.c0 * b.gamma_dv)
                     } else {
                         1.0
                     };
@@ -491,6 +519,47 @@ impl Solid {
         })
     }
 
+    /// Recomputes every force density (and the acceleration) at the current state without
+    /// breaking bonds; on return [`Solid::force_density`] and the energies are current.
+    pub fn evaluate_forces(&mut self) {
+        self.sync_padded();
+        self.compute_forces(false);
+    }
+
+    /// Breaks every bond that crosses the plane `x_axis = value` (reference configuration), as
+    /// a cut would; returns the directed bonds broken.
+    pub fn cut(&mut self, axis: usize, value: f64) -> u64 {
+        let mut n = 0;
+        for c in 0..self.len() {
+            let a = self.x0[c][axis];
+            for o in 0..self.bonds.len() {
+                let b = a + self.bonds[o].xi[axis];
+                if (a - value) * (b - value) < 0.0 && self.is_intact(c, o) {
+                    let i = self.layout.state_index(c, o);
+                    self.intact[i] = 0;
+                    n += 1;
+                }
+            }
+        }
+        self.broken_total += n;
+        self.iface.dirty = true;
+        self.forces_stale = true;
+        n
+    }
+
+    /// Dilatational energy density of particle `c` under an isotropic stretch ε (every bond
+    /// s = ε) over the continuum's 9Kε²/2 = 3Eε² (PMB): (without, with) surface correction.
+    pub fn dilatation_energy_ratio(&self, c: usize) -> (f64, f64) {
+        let (mut raw, mut corrected) = (0.0, 0.0);
+        for (o, b) in self.bonds.iter().enumerate() {
+            if self.has_neighbour(c, o) {
+                raw += self.mat.c0 * b.gamma_dv * b.len / 4.0;
+                corrected += self.stiffness(c, o) * b.len / 4.0;
+            }
+        }
+        (raw / (3.0 * self.mat.e), corrected / (3.0 * self.mat.e))
+    }
+
     /// Errors when any particle's state is NaN or infinite.
     pub fn check_finite(&self) -> Result<(), StepError> {
         for c in 0..self.len() {
@@ -598,19 +667,20 @@ impl Solid {
             Model::Pmb => {
                 let inp = pmb::PmbInput {
                     u: [&self.u_pad[0], &self.u_pad[1], &self.u_pad[2]],
-                    g: &self.g_pad,
                     bonds: &self.bonds,
                     fracture,
                 };
                 let intact = &mut self.intact;
+                let stiff = &self.stiff;
                 self.pool.install(|| {
                     fx.par_chunks_mut(CHUNK)
                         .zip(fy.par_chunks_mut(CHUNK))
                         .zip(fz.par_chunks_mut(CHUNK))
                         .zip(intact.par_chunks_mut(state_chunk))
+                        .zip(stiff.par_chunks(state_chunk))
                         .enumerate()
-                        .map(|(ch, (((fx, fy), fz), st))| {
-                            pmb::chunk(&inp, layout.chunk_pieces(ch), st, [fx, fy, fz])
+                        .map(|(ch, ((((fx, fy), fz), st), k))| {
+                            pmb::chunk(&inp, layout.chunk_pieces(ch), k, st, [fx, fy, fz])
                         })
                         .sum::<u64>()
                 })
@@ -660,6 +730,11 @@ impl Solid {
                 broken
             }
         }
+    }
+
+    /// c0 g_hl Γ dV of bond (particle `c`, offset `o`) (PMB).
+    pub(crate) fn stiffness(&self, c: usize, o: usize) -> f64 {
+        self.stiff[self.layout.state_index(c, o)] as f64
     }
 
     /// Whether the bond (particle `c`, offset `o`) is intact.
@@ -726,7 +801,7 @@ impl Solid {
                             b.xi[d] + (self.u_pad[d][q] - self.u_pad[d][p])
                         });
                         let s = (z.iter().map(|x| x * x).sum::<f64>().sqrt() - b.len) * b.inv_len;
-                        e += b.coef * (self.g_pad[p] + self.g_pad[q]) * s * s * b.len / 4.0;
+                        e += self.stiffness(c, o) * s * s * b.len / 4.0;
                     }
                 }
                 Model::Lps => {
