@@ -21,6 +21,7 @@
 pub mod body;
 pub mod kernel;
 pub mod reference;
+pub mod sphere_drag;
 
 use crate::field::{Field, Velocity};
 use crate::forcing::{Forcing, SubstepInfo};

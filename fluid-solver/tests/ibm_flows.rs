@@ -1,0 +1,336 @@
+//! Immersed-boundary flows with the full solver: a channel whose walls are IBM planes
+//! (Poiseuille, Couette) and a sphere seen from two frames.
+
+use fluid_solver::boundary::{Boundary, FaceBc};
+use fluid_solver::field::{Field, Velocity};
+use fluid_solver::grid::{Grid, Location};
+use fluid_solver::ibm::Ibm;
+use fluid_solver::ibm::body::{Motion, RigidBody, Shape};
+use fluid_solver::rk3::{Drive, Params, Solver};
+
+fn params(nu: f64, drive: Drive, dt_fixed: Option<f64>) -> Params {
+    Params {
+        nu,
+        drive,
+        cfl: 0.5,
+        dt_fixed,
+        dt_max: 1.0,
+        dt_every: 1,
+        dt_min: 1e-12,
+        div_tol: 1e-8,
+        u_ref: 1.0,
+        check_every: 100,
+        threads: 2,
+    }
+}
+
+/// Lower plane offset in cells (a generic position relative to the grid, the same at every
+/// resolution), cells between the planes = `n`, cells of solid beyond each plane = 4.
+const OFFSET: f64 = 4.3;
+
+/// A periodic-x/y, walled-z box holding a channel of height 1 between two IBM planes at
+/// z_lo = OFFSET dx and z_lo + 1. Returns (grid, lower-plane z).
+fn channel_grid(n: usize) -> (Grid, f64) {
+    let dx = 1.0 / n as f64;
+    let nz = n + 9;
+    let g = Grid::new(
+        [2, 2, nz],
+        [2.0 * dx, 2.0 * dx, nz as f64 * dx],
+        [true, true, false],
+    );
+    (g, OFFSET * dx)
+}
+
+fn planes(g: &Grid, z_lo: f64, top_velocity: f64, retraction: f64) -> Vec<RigidBody> {
+    let lower = RigidBody::new(
+        "lower".into(),
+        Shape::Plane {
+            normal: [0.0, 0.0, -1.0],
+        },
+        [0.0, 0.0, z_lo],
+        Motion::Fixed,
+        [0.0; 3],
+        g,
+        retraction,
+    );
+    let upper = RigidBody::new(
+        "upper".into(),
+        Shape::Plane {
+            normal: [0.0, 0.0, 1.0],
+        },
+        [0.0, 0.0, z_lo + 1.0],
+        Motion::Fixed,
+        [top_velocity, 0.0, 0.0],
+        g,
+        retraction,
+    );
+    vec![lower, upper]
+}
+
+/// Domain walls in z; the upper one moves with the upper plane so that the fluid on the solid
+/// side of each plane moves with that plane, as the fluid inside a rigid body does.
+fn walls(top_velocity: f64) -> Boundary {
+    let lower = FaceBc::Wall { velocity: [0.0; 3] };
+    let upper = FaceBc::Wall {
+        velocity: [top_velocity, 0.0, 0.0],
+    };
+    Boundary::new([[FaceBc::Periodic; 2], [FaceBc::Periodic; 2], [lower, upper]])
+}
+
+/// Runs the channel to t nu / H^2 = `t_visc`; returns (solver, ibm).
+fn run_channel(
+    n: usize,
+    retraction: f64,
+    gradient: f64,
+    top_velocity: f64,
+    init: impl Fn(f64) -> f64,
+    t_visc: f64,
+) -> (Solver, Ibm, f64) {
+    let nu = 1.0;
+    let (g, z_lo) = channel_grid(n);
+    let mut ibm = Ibm::with_bodies(
+        &g,
+        planes(&g, z_lo, top_velocity, retraction),
+        2,
+        retraction,
+        2.0,
+        nu,
+    );
+    let mut s = Solver::new(
+        g.clone(),
+        walls(top_velocity),
+        params(nu, Drive::PressureGradient([gradient, 0.0, 0.0]), None),
+    )
+    .unwrap();
+    let mut vel = Velocity::zeros(&g);
+    for k in 0..g.n[2] as isize {
+        for j in 0..2 {
+            for i in 0..2 {
+                let z = g.position(Location::FaceX, i, j, k)[2];
+                vel.0[0].data[g.idx(i, j, k)] = init(z - z_lo);
+            }
+        }
+    }
+    s.set_state(vel, Field::zeros(&g, Location::Center));
+    while s.time() < t_visc {
+        s.step(&mut ibm).unwrap();
+    }
+    (s, ibm, z_lo)
+}
+
+/// Max |u - u_exact| / max u_exact over the u points strictly between the planes.
+fn channel_error(s: &Solver, z_lo: f64, exact: impl Fn(f64) -> f64, umax: f64) -> f64 {
+    let g = s.grid();
+    let u = &s.velocity().0[0];
+    let mut e: f64 = 0.0;
+    for k in 0..g.n[2] as isize {
+        let z = g.position(Location::FaceX, 0, 0, k)[2] - z_lo;
+        if z > 0.0 && z < 1.0 {
+            e = e.max((u.at(g, 0, 0, k) - exact(z)).abs());
+        }
+    }
+    e / umax
+}
+
+fn slope(n: &[usize], e: &[f64]) -> f64 {
+    let k = n.len() - 1;
+    -(e[k] / e[0]).ln() / (n[k] as f64 / n[0] as f64).ln()
+}
+
+/// Poiseuille between IBM planes, G = 8 nu so that u_max = 1: u = 4 z (1 - z).
+#[test]
+fn ibm_plane_channel_converges_to_poiseuille() {
+    let exact = |z: f64| 4.0 * z * (1.0 - z);
+    let ns = [8, 16, 32];
+    for (retraction, lo, hi) in [(0.0, 0.9, 1.4), (0.3, 1.5, 2.8)] {
+        let errs: Vec<f64> = ns
+            .iter()
+            .map(|&n| {
+                let (s, _, z_lo) = run_channel(n, retraction, 8.0, 0.0, exact, 0.8);
+                channel_error(&s, z_lo, exact, 1.0)
+            })
+            .collect();
+        let p = slope(&ns, &errs);
+        println!("retraction {retraction}: errors {errs:?}, order {p:.2}");
+        assert!(p > lo && p < hi, "order {p} not in ({lo}, {hi}): {errs:?}");
+    }
+}
+
+/// Couette between a fixed and a sliding IBM plane (markers retracted 0.3 dx): the probes' wall
+/// shear is mu U / H within 2%, and so is the forcing integral once the shear that the domain
+/// wall exerts on the fluid behind the plane is added back (momentum balance of that fluid).
+#[test]
+fn ibm_couette_wall_shear_from_probes() {
+    let (s, ibm, _) = run_channel(16, 0.3, 0.0, 1.0, |z| z.clamp(0.0, 1.0), 0.6);
+    let g = s.grid();
+    let exact = 1.0; // mu U / H with mu = 1, U = 1, H = 1
+    let area = g.l[0] * g.l[1];
+    let u = &s.velocity().0[0];
+    let nz = g.n[2] as isize;
+    // Shear of the domain walls on the fluid behind each plane (mu = 1).
+    let behind = [
+        u.at(g, 0, 0, 0) / (0.5 * g.d[2]),
+        (1.0 - u.at(g, 0, 0, nz - 1)) / (0.5 * g.d[2]),
+    ];
+    for (b, sign) in [(0, 1.0), (1, -1.0)] {
+        let tau = sign * ibm.loads[b].force_probe[0] / area;
+        let tau_f = sign * ibm.loads[b].force_forcing[0] / area + behind[b];
+        println!("plane {b}: wall shear from probes {tau:.5}, from the forcing {tau_f:.5}");
+        assert!(
+            (tau - exact).abs() < 0.02 * exact,
+            "plane {b}: probe shear {tau}"
+        );
+        assert!(
+            (tau_f - exact).abs() < 0.02 * exact,
+            "plane {b}: forcing shear {tau_f}"
+        );
+    }
+}
+
+/// A sphere (D = 1, D/dx = 8, Re = 20) in a periodic box: fixed in a fluid moving at U = 1, and
+/// moving at -U through fluid at rest, from the same impulsive start. The two are the same flow
+/// in frames a constant velocity apart, so the drag histories must agree.
+#[test]
+fn moving_sphere_and_fixed_sphere_give_the_same_drag() {
+    let n = [32, 24, 24];
+    let l = [4.0, 3.0, 3.0];
+    let nu = 1.0 / 20.0;
+    let dt = 0.02;
+    let steps = 50;
+    let run = |fluid: f64, sphere: f64| -> (Vec<f64>, Vec<f64>) {
+        let g = Grid::new(n, l, [true; 3]);
+        let motion = if sphere == 0.0 {
+            Motion::Fixed
+        } else {
+            Motion::Translate([sphere, 0.0, 0.0])
+        };
+        let body = RigidBody::new(
+            "sphere".into(),
+            Shape::Sphere { diameter: 1.0 },
+            [2.0, 1.5, 1.5],
+            motion,
+            [0.0; 3],
+            &g,
+            0.3,
+        );
+        let mut ibm = Ibm::with_bodies(&g, vec![body], 2, 0.3, 2.0, nu);
+        let bc = Boundary::new([[FaceBc::Periodic; 2]; 3]);
+        let mut s = Solver::new(g.clone(), bc, params(nu, Drive::None, Some(dt))).unwrap();
+        let mut vel = Velocity::zeros(&g);
+        vel.0[0].data.iter_mut().for_each(|u| *u = fluid);
+        s.set_state(vel, Field::zeros(&g, Location::Center));
+        let (mut probe, mut forcing) = (Vec::new(), Vec::new());
+        for _ in 0..steps {
+            s.step(&mut ibm).unwrap();
+            // Drag along the relative flow (+x for the fluid past the sphere).
+            probe.push(ibm.loads[0].force_probe[0]);
+            forcing.push(ibm.loads[0].force_forcing[0]);
+        }
+        (probe, forcing)
+    };
+    let (fixed_p, fixed_f) = run(1.0, 0.0);
+    let (moving_p, moving_f) = run(0.0, -1.0);
+    // Mean over the second half (t = 0.5 .. 1), past the impulsive start; the moving sphere
+    // crosses the grid, which makes its drag fluctuate a little.
+    let mean = |v: &[f64]| v[steps / 2..].iter().sum::<f64>() / (steps - steps / 2) as f64;
+    let (a, b) = (mean(&fixed_p), mean(&moving_p));
+    let (c, d) = (mean(&fixed_f), mean(&moving_f));
+    println!("drag, probes: fixed {a:.4}, moving {b:.4}; forcing: fixed {c:.4}, moving {d:.4}");
+    assert!(a > 0.0 && b > 0.0);
+    assert!(
+        (a - b).abs() < 0.02 * a,
+        "probe drag: fixed {a}, moving {b}"
+    );
+    assert!(
+        (c - d).abs() < 0.02 * c,
+        "forcing drag: fixed {c}, moving {d}"
+    );
+}
+
+#[test]
+#[ignore]
+fn explore_couette() {
+    for r in [0.0, 0.3, 0.5, 0.7] {
+        for n in [16, 32, 64] {
+            let (s, ibm, z_lo) = run_channel(n, r, 0.0, 1.0, |z| z.clamp(0.0, 1.0), 0.5);
+            let g = s.grid();
+            let u = &s.velocity().0[0];
+            // Slope between two points near the middle.
+            let k0 = (g.n[2] / 2) as isize;
+            let slope = (u.at(g, 0, 0, k0 + 1) - u.at(g, 0, 0, k0)) * g.inv_d[2];
+            let zmid = g.position(Location::FaceX, 0, 0, k0)[2] - z_lo;
+            let z0 = zmid - u.at(g, 0, 0, k0) / slope; // effective lower wall
+            let area = g.l[0] * g.l[1];
+            println!(
+                "r {r} n {n}: slope {slope:.5} eff lower wall {:.3} dx probe {:.5} {:.5} forcing {:.5} {:.5}",
+                z0 / g.d[2],
+                ibm.loads[0].force_probe[0] / area,
+                -ibm.loads[1].force_probe[0] / area,
+                ibm.loads[0].force_forcing[0] / area,
+                -ibm.loads[1].force_forcing[0] / area
+            );
+        }
+    }
+}
+
+#[test]
+#[ignore]
+fn explore_sphere() {
+    let r: usize = std::env::var("RES")
+        .map(|v| v.parse().unwrap())
+        .unwrap_or(8);
+    let n = [4 * r, 3 * r, 3 * r];
+    let l = [4.0, 3.0, 3.0];
+    let nu = 1.0 / 20.0;
+    let g = Grid::new(n, l, [true; 3]);
+    let body = RigidBody::new(
+        "s".into(),
+        Shape::Sphere { diameter: 1.0 },
+        [2.0, 1.5, 1.5],
+        Motion::Fixed,
+        [0.0; 3],
+        &g,
+        0.3,
+    );
+    let mut ibm = Ibm::with_bodies(&g, vec![body], 2, 0.3, 2.0, nu);
+    if std::env::var("QUAD").is_ok() {
+        ibm.wall_gradient = fluid_solver::probe::WallGradient::Quadratic;
+    }
+    let bc = Boundary::new([[FaceBc::Periodic; 2]; 3]);
+    let mut s = Solver::new(
+        g.clone(),
+        bc,
+        params(
+            nu,
+            Drive::BulkVelocity {
+                axis: 0,
+                velocity: 1.0,
+            },
+            Some(0.16 / r as f64),
+        ),
+    )
+    .unwrap();
+    let mut vel = Velocity::zeros(&g);
+    vel.0[0].data.iter_mut().for_each(|u| *u = 1.0);
+    s.set_state(vel, Field::zeros(&g, Location::Center));
+    for st in 0..25 * r {
+        let rep = s.step(&mut ibm).unwrap();
+        if st % (5 * r) == 5 * r - 1 {
+            let (mut fp, mut fv) = (0.0, 0.0);
+            for (m, t) in ibm.markers.iter().zip(&ibm.tractions) {
+                let nrm = m.normal.map(|c| -c);
+                fp += -t.pressure * nrm[0] * m.area;
+                fv += (t.traction[0] + t.pressure * nrm[0]) * m.area;
+            }
+            let l = ibm.loads[0];
+            println!(
+                "t {:.2} probe {:.4} (p {fp:.4} visc {fv:.4}) forcing {:.4} rate {:.4} drive {:.4}",
+                s.time(),
+                l.force_probe[0],
+                l.force_forcing[0],
+                l.momentum_rate[0],
+                rep.drive_force[0] * 36.0
+            );
+        }
+    }
+}
