@@ -55,8 +55,11 @@ pub enum Shape {
     },
     /// Markers from a file: (offset from the reference point, normal into the solid, area,
     /// volume).
-    Markers(Vec<([f64; 3], [f64; 3], f64, f64)>),
+    Markers(Vec<MarkerSpec>),
 }
+
+/// One marker of a template or file: (position, normal into the solid, area, volume).
+pub type MarkerSpec = ([f64; 3], [f64; 3], f64, f64);
 
 /// A prescribed rigid motion (no rotation of the geometry).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -110,7 +113,7 @@ pub struct RigidBody {
     /// A velocity added to every marker without moving it (sliding wall).
     pub surface_velocity: [f64; 3],
     /// Markers at t = 0 relative to `center`, on the surface: (offset, n_in, area, volume).
-    template: Vec<([f64; 3], [f64; 3], f64, f64)>,
+    template: Vec<MarkerSpec>,
 }
 
 fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
@@ -363,7 +366,7 @@ impl RigidBody {
 }
 
 /// Reads `x y z nx ny nz area volume` lines (`#` comments, blank lines skipped).
-pub fn read_marker_file(path: &Path) -> Result<Vec<([f64; 3], [f64; 3], f64, f64)>, BodyError> {
+pub fn read_marker_file(path: &Path) -> Result<Vec<MarkerSpec>, BodyError> {
     let text = std::fs::read_to_string(path).map_err(|source| BodyError::Io {
         path: path.to_path_buf(),
         source,
@@ -393,7 +396,7 @@ pub fn read_marker_file(path: &Path) -> Result<Vec<([f64; 3], [f64; 3], f64, f64
             )));
         }
         let n2 = v[3] * v[3] + v[4] * v[4] + v[5] * v[5];
-        if !(n2 > 0.0) || !v.iter().all(|x| x.is_finite()) || v[6] <= 0.0 || v[7] <= 0.0 {
+        if n2 <= 0.0 || !v.iter().all(|x| x.is_finite()) || v[6] <= 0.0 || v[7] <= 0.0 {
             return Err(err(
                 "expected finite values, a non-zero normal, area > 0 and volume > 0".into(),
             ));
@@ -441,6 +444,38 @@ mod tests {
             let dot: f64 = (0..3).map(|a| m.normal[a] * (1.0 - m.position[a])).sum();
             assert!((dot - r).abs() < 1e-12);
         }
+    }
+
+    #[test]
+    fn marker_files_are_read_and_bad_lines_named() {
+        let dir = std::env::temp_dir().join(format!("ibm-markers-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let good = dir.join("good.txt");
+        std::fs::write(&good, "# x y z nx ny nz area volume\n0.1 0 0  -2 0 0  0.5 0.01\n\n0 0.1 0 0 -1 0 0.5 0.01 # c\n").unwrap();
+        let m = read_marker_file(&good).unwrap();
+        assert_eq!(m.len(), 2);
+        let g = Grid::new([8; 3], [1.0; 3], [true; 3]);
+        let b = RigidBody::new(
+            "f".into(),
+            Shape::Markers(m),
+            [0.5; 3],
+            Motion::Fixed,
+            [0.0; 3],
+            &g,
+            0.3,
+        );
+        let mut out = vec![Marker::default(); 2];
+        b.markers_at(0.0, 10, &mut out);
+        assert_eq!(out[0].normal, [-1.0, 0.0, 0.0]);
+        assert_eq!(out[0].position, [0.6, 0.5, 0.5]);
+        assert_eq!(out[1].id, 11);
+        let bad = dir.join("bad.txt");
+        std::fs::write(&bad, "0 0 0 1 0 0 0.5\n").unwrap();
+        let e = read_marker_file(&bad).unwrap_err().to_string();
+        assert!(e.contains("bad.txt:1: 7 columns, expected 8"), "{e}");
+        std::fs::write(&bad, "0 0 0 0 0 0 0.5 0.1\n").unwrap();
+        let e = read_marker_file(&bad).unwrap_err().to_string();
+        assert!(e.contains("non-zero normal"), "{e}");
     }
 
     #[test]

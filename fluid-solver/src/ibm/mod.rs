@@ -213,7 +213,8 @@ impl Ibm {
         self.spread_weight.resize(n, [0.0; 3]);
         self.u_marker.resize(n, [0.0; 3]);
         self.force.resize(n, [0.0; 3]);
-        self.ranges = vec![0..n];
+        self.ranges.clear();
+        self.ranges.push(0..n);
         self.build_stencils(grid);
     }
 
