@@ -175,6 +175,7 @@ fn main() -> Result<()> {
             let (line, pass) = match which.as_str() {
                 "taylor-green" => validate::validate_taylor_green(&mut print),
                 "poiseuille" => validate::validate_poiseuille(&mut print),
+                "sphere-drag" => fluid_solver::ibm::sphere_drag::validate_cli(&mut print),
                 other => bail!("validate {other:?}: expected taylor-green or poiseuille"),
             };
             println!("{line}");
