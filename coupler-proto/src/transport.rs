@@ -318,7 +318,9 @@ fn signal_check(node: &Node<Ipc>) -> Result<(), CouplingError> {
     match node.wait(Duration::ZERO) {
         Ok(()) => Ok(()),
         Err(NodeWaitFailure::Interrupt) => Err(CouplingError::Interrupted("SIGINT")),
-        Err(NodeWaitFailure::TerminationRequest) => Err(CouplingError::Interrupted("SIGTERM")),
+        Err(NodeWaitFailure::TerminationRequest) => {
+            Err(CouplingError::Interrupted("SIGINT or SIGTERM"))
+        }
     }
 }
 

@@ -56,6 +56,7 @@ pub fn run_coupled(case_dir: &Path, run_id: &str) -> Result<()> {
             solver.grid(),
             &[],
             section.iterations as usize,
+            section.retraction,
             section.probe_length,
             f.viscosity(),
         );
@@ -69,10 +70,23 @@ pub fn run_coupled(case_dir: &Path, run_id: &str) -> Result<()> {
             .with_context(|| format!("cannot create {}", out.display()))?;
         coupled_loop(&mut ep, solver, ibm, series)
     })();
-    if let Err(e) = &result {
-        let _ = ep.send_failed(&format!("{e:#}"));
+    match result {
+        // A STOP while waiting for the peer (it died, or Ctrl-C) is a clean stop.
+        Err(e)
+            if matches!(
+                e.downcast_ref::<coupler_proto::coupling::CouplingError>(),
+                Some(coupler_proto::coupling::CouplingError::Stopped { .. })
+            ) =>
+        {
+            tracing::info!("{e}");
+            Ok(())
+        }
+        Err(e) => {
+            let _ = ep.send_failed(&format!("{e:#}"));
+            Err(e)
+        }
+        Ok(()) => Ok(()),
     }
-    result
 }
 
 fn coupled_loop(

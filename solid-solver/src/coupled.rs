@@ -55,10 +55,23 @@ pub fn run_coupled(case_dir: &Path, run_id: &str) -> Result<()> {
     let result = std::fs::create_dir_all(&out)
         .with_context(|| format!("cannot create {}", out.display()))
         .and_then(|()| coupled_loop(&mut ep, &case, &mut solid, markers, &out));
-    if let Err(e) = &result {
-        let _ = ep.send_failed(&format!("{e:#}"));
+    match result {
+        // A STOP while waiting for the peer (it died, or Ctrl-C) is a clean stop.
+        Err(e)
+            if matches!(
+                e.downcast_ref::<coupler_proto::coupling::CouplingError>(),
+                Some(coupler_proto::coupling::CouplingError::Stopped { .. })
+            ) =>
+        {
+            tracing::info!("{e}");
+            Ok(())
+        }
+        Err(e) => {
+            let _ = ep.send_failed(&format!("{e:#}"));
+            Err(e)
+        }
+        Ok(()) => Ok(()),
     }
-    result
 }
 
 fn coupled_loop(

@@ -130,7 +130,11 @@ pub fn run_fake(role_: u32, a: &FakeArgs) -> Result<(), String> {
         protocol: a.protocol,
     })
     .map_err(|e| e.to_string())?;
-    let result = fake_loop(role_, a, &mut ep, &out, name);
+    let result = match fake_loop(role_, a, &mut ep, &out, name) {
+        // A STOP while waiting for the peer (the peer died, or Ctrl-C) is a clean stop.
+        Err(msg) if msg.starts_with("stopped by the launcher") => Ok(()),
+        other => other,
+    };
     if let Err(msg) = &result {
         let _ = ep.send_failed(msg);
     }

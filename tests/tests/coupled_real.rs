@@ -104,6 +104,7 @@ fn run_in_process(dir: &Path) {
         fluid.grid(),
         &[],
         ibm_sec.iterations as usize,
+        ibm_sec.retraction,
         ibm_sec.probe_length,
         f.viscosity(),
     );

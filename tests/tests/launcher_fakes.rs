@@ -380,6 +380,7 @@ fn ctrl_c_stops_both_and_leaves_nothing() {
     let (out, err) = text(&o);
     assert_eq!(o.status.code(), Some(130), "{out}{err}");
     assert!(err.contains("interrupted by SIGINT"), "{err}");
+    assert!(err.contains("at step "), "{err}");
     assert!(err.contains("stopped the solid (") && err.contains("stopped the fluid ("));
     assert!(
         err.contains("exited with status 0"),
