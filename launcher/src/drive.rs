@@ -336,13 +336,22 @@ pub fn start(c: Checked, progress: bool) -> Result<(), RunFailure> {
     ] {
         let log = out_dir.join(format!("{}.log", role_name(r)));
         match spawn(program, args, &c.case_dir, run, &log) {
-            Ok(child) => solvers.push(Solver {
-                role: r,
-                program: program.clone(),
-                child,
-                log,
-                exit: None,
-            }),
+            Ok(child) => {
+                println!(
+                    "launcher: started the {} {} (pid {}), log {}",
+                    role_name(r),
+                    program.display(),
+                    child.id(),
+                    log.display()
+                );
+                solvers.push(Solver {
+                    role: r,
+                    program: program.clone(),
+                    child,
+                    log,
+                    exit: None,
+                })
+            }
             Err(e) => {
                 let message = format!(
                     "cannot start the {} {}: {e}",

@@ -407,3 +407,68 @@ fn exchange_cost_per_step() {
         println!("markers {n:>6}: {}", line.trim());
     }
 }
+
+#[test]
+fn solvers_stop_on_their_own_when_the_launcher_is_killed() {
+    let case = Case::new("orphans", 100000, &["--work-ms", "2"], &[], "");
+    let mut child = case.start();
+    let t0 = Instant::now();
+    while !case.out("fake-solid-0001.txt").exists() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the run did not get going"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGKILL) };
+    let o = {
+        let _ = child.wait();
+        let mut s = String::new();
+        use std::io::Read;
+        child.stdout.take().unwrap().read_to_string(&mut s).unwrap();
+        s
+    };
+    let pids: Vec<i32> = o
+        .lines()
+        .filter(|l| l.starts_with("launcher: started the "))
+        .map(|l| {
+            let p = l.split("(pid ").nth(1).unwrap();
+            p[..p.find(')').unwrap()].parse().unwrap()
+        })
+        .collect();
+    assert_eq!(pids.len(), 2, "{o}");
+    let killed = Instant::now();
+    // Each solver notices its parent is gone within POLL (250 ms) and exits.
+    for pid in pids {
+        loop {
+            // Running, not a zombie (an orphan's zombie waits for init to reap it).
+            let alive = std::fs::read_to_string(format!("/proc/{pid}/stat"))
+                .map(|st| {
+                    let state = st.rsplit(") ").next().unwrap_or("").chars().next();
+                    state != Some('Z')
+                })
+                .unwrap_or(false);
+            if !alive {
+                break;
+            }
+            assert!(
+                killed.elapsed() < Duration::from_secs(2),
+                "solver pid {pid} still runs {:?} after the launcher died",
+                killed.elapsed()
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+    for who in ["solid", "fluid"] {
+        let log = std::fs::read_to_string(case.out(&format!("{who}.log"))).unwrap();
+        // Either it saw its parent change, or the other solver's exit cleaned up the dead
+        // launcher's node first, which rang its bell.
+        assert!(
+            (log.contains("the launcher (pid") && log.contains("is gone"))
+                || log.contains("a peer of this run died"),
+            "{who}: {log}"
+        );
+    }
+    coupler_proto::transport::remove_run_files(run_id(&o));
+}
