@@ -325,3 +325,55 @@ fn stability_study_density_ratios() {
     }
     let _ = lines;
 }
+
+/// The default case `configs/channel-fibres` end to end (about 3-7 min on 2 cores): it runs to
+/// completion, bonds break once fracture is enabled, both VTK series have the same times, and the
+/// histograms of the windows before and after fracture exist.
+/// `cargo test --release -p e2e-tests --test coupled_real -- --ignored --nocapture channel_fibres`
+#[test]
+#[ignore]
+fn channel_fibres_default_case() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/channel-fibres/case.toml");
+    let text = std::fs::read_to_string(src).unwrap().replace(
+        "solid_program = \"solid-solver\"",
+        &format!(
+            "solid_program = {:?}\nfluid_program = {:?}",
+            env!("CARGO_BIN_EXE_coupled-solid"),
+            env!("CARGO_BIN_EXE_coupled-fluid")
+        ),
+    );
+    let dir = std::env::temp_dir().join(format!("fsi-channel-fibres-{}", RunId::new_unique()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("case.toml"), text).unwrap();
+    let (o, out, err) = launch("start", &dir);
+    println!("{out}");
+    assert!(o.status.success(), "{err}");
+    let broken: u64 = out
+        .lines()
+        .find(|l| l.contains("broken bonds"))
+        .and_then(|l| l.split(", ").last())
+        .and_then(|w| w.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap();
+    assert!(broken > 0, "fracture happened: {out}");
+    let o_dir = dir.join("output");
+    let (tf, ts) = (
+        pvd_times(&o_dir.join("fluid.pvd")),
+        pvd_times(&o_dir.join("solid.pvd")),
+    );
+    assert_eq!(tf.len(), 10);
+    assert_eq!(ts.len(), 10);
+    for (a, b) in tf.iter().zip(&ts) {
+        let (a, b): (f64, f64) = (a.parse().unwrap(), b.parse().unwrap());
+        assert!(
+            (a - b).abs() <= 1e-9 * a.abs().max(1.0),
+            "same times: {tf:?} vs {ts:?}"
+        );
+    }
+    for w in ["w0004", "w0009"] {
+        for h in ["stretch", "von_mises"] {
+            assert!(o_dir.join(format!("{h}_{w}.csv")).exists(), "{h}_{w}");
+        }
+    }
+    println!("output kept in {}", o_dir.display());
+}
