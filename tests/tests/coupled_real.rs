@@ -377,3 +377,19 @@ fn channel_fibres_default_case() {
     }
     println!("output kept in {}", o_dir.display());
 }
+
+#[test]
+fn the_default_case_validates() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/channel-fibres");
+    let case = Case::load(&dir).unwrap_or_else(|e| panic!("{e}"));
+    let c = case.coupling.as_ref().unwrap();
+    assert!(c.fixed_steps < c.fracture_from && c.fracture_from < case.run.steps);
+    let facts = coupler_proto::case::coupling::facts_of(&case);
+    assert!(
+        facts
+            .fluid_box
+            .unwrap()
+            .contains(&facts.solid_bounds.unwrap())
+    );
+    assert_eq!(facts.density_ratio, Some(800.0));
+}
