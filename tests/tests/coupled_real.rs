@@ -393,3 +393,82 @@ fn the_default_case_validates() {
     );
     assert_eq!(facts.density_ratio, Some(800.0));
 }
+
+#[test]
+fn kill_9_of_the_real_fluid_mid_run_is_noticed_and_named() {
+    use std::io::BufRead;
+    let dir = case_dir(
+        "coupled-tiny",
+        "kill",
+        &[
+            ("steps = 12", "steps = 100000"),
+            ("output_every = 4", "output_every = 50"),
+        ],
+    );
+    let mut child = Command::new(launcher())
+        .arg("start")
+        .arg(&dir)
+        .arg("--no-progress")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdout = std::io::BufReader::new(child.stdout.take().unwrap());
+    let mut fluid_pid = None;
+    let mut line = String::new();
+    let mut text = String::new();
+    while fluid_pid.is_none() {
+        line.clear();
+        assert!(
+            stdout.read_line(&mut line).unwrap() > 0,
+            "launcher ended: {text}"
+        );
+        text.push_str(&line);
+        if line.starts_with("launcher: started the fluid ") {
+            let p = line.split("(pid ").nth(1).unwrap();
+            fluid_pid = Some(p[..p.find(')').unwrap()].parse::<i32>().unwrap());
+        }
+    }
+    let t0 = std::time::Instant::now();
+    while !dir.join("output/fluid_00000050.vti").exists() {
+        assert!(t0.elapsed().as_secs() < 60, "the run did not get going");
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    // SAFETY: kill(2) on a grandchild we started.
+    unsafe { libc::kill(fluid_pid.unwrap(), libc::SIGKILL) };
+    let killed = std::time::Instant::now();
+    let status = child.wait().unwrap();
+    let after = killed.elapsed();
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut stdout, &mut rest).unwrap();
+    text.push_str(&rest);
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    assert_eq!(status.code(), Some(1), "{err}");
+    assert!(
+        after < std::time::Duration::from_secs(1),
+        "exited {after:?} after the kill"
+    );
+    assert!(
+        err.contains("the fluid (") && err.contains("killed by signal 9 SIGKILL"),
+        "{err}"
+    );
+    assert!(err.contains("stopped the solid ("), "{err}");
+    assert!(
+        run_files(run_id(&text)).is_empty(),
+        "{:?}",
+        run_files(run_id(&text))
+    );
+    // Every output written so far is complete.
+    for entry in std::fs::read_dir(dir.join("output")).unwrap() {
+        let p = entry.unwrap().path();
+        let name = p.file_name().unwrap().to_string_lossy().into_owned();
+        assert!(!name.ends_with(".tmp"), "a temporary file is left: {name}");
+        if name.ends_with(".vti") || name.ends_with(".vtp") || name.ends_with(".pvd") {
+            let b = std::fs::read(&p).unwrap();
+            let tail = String::from_utf8_lossy(&b[b.len().saturating_sub(40)..]).into_owned();
+            assert!(tail.contains("</VTKFile>"), "{name} is complete");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
