@@ -326,7 +326,7 @@ fn stability_study_density_ratios() {
     let _ = lines;
 }
 
-/// The default case `configs/channel-fibres` end to end (about 3-7 min on 2 cores): it runs to
+/// The default case `configs/channel-fibres` end to end (about 6.5 min on 2 busy cores): it runs to
 /// completion, bonds break once fracture is enabled, both VTK series have the same times, and the
 /// histograms of the windows before and after fracture exist.
 /// `cargo test --release -p e2e-tests --test coupled_real -- --ignored --nocapture channel_fibres`
