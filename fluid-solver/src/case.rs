@@ -130,3 +130,16 @@ pub fn initial_state(grid: &Grid, bc: &Boundary, init: &InitSpec) -> (Velocity, 
     }
     (vel, p)
 }
+
+impl Solver {
+    /// A solver for a loaded case with a `[fluid]` table (see [`solver_from_case`]).
+    pub fn from_case(case: &Case) -> Result<Solver, SetupError> {
+        solver_from_case(case)
+    }
+
+    /// A solver for a validated `[fluid]` section, checks every `check_every` steps (see
+    /// [`solver_from_section`]).
+    pub fn from_section(f: &FluidSection, check_every: u64) -> Result<Solver, SetupError> {
+        solver_from_section(f, check_every)
+    }
+}
