@@ -18,6 +18,7 @@ pub fn section(n: usize, horizon: f64, threads: usize) -> SolidSection {
             max: [n as f64; 3],
             op: ShapeOp::Add,
         }],
+        precrack: vec![],
         material: Material {
             model: Model::Pmb,
             e: 1.0,

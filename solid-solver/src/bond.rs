@@ -2,8 +2,8 @@
 //!
 //! Particles are grouped into chunks of [`CHUNK`] consecutive compact indices (a fixed size,
 //! independent of the thread count). Inside a chunk the bond state is offset-major:
-//! `intact[chunk · CHUNK · n_off + o · CHUNK + local]`, one byte per bond (1 intact, 0 broken or
-//! absent), so that one offset's bonds of consecutive particles are contiguous.
+//! `intact[chunk · CHUNK · n_off + o · CHUNK + local]`, one byte per bond (0 broken or absent,
+//! 1 intact, 3 intact and unbreakable: a bond of a ghost layer, the clamps' no-fail zone), so that one offset's bonds of consecutive particles are contiguous.
 
 use crate::lattice::Lattice;
 

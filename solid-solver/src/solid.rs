@@ -78,7 +78,7 @@ pub struct Solid {
     pub(crate) contact: Option<crate::contact::CellList>,
     /// Interface state.
     pub(crate) iface: crate::interface::InterfaceState,
-    pub(crate) pool: rayon::ThreadPool,
+    pub(crate) pool: std::sync::Arc<rayon::ThreadPool>,
     pub(crate) time: f64,
     pub(crate) substeps: u64,
     pub(crate) fixed: bool,
@@ -201,6 +201,40 @@ impl Solid {
                 motion[c] = Motion::Ghost(r);
             }
         }
+        // The clamps' no-fail zone: bonds (both directions) of ghost particles and of the
+        // particles within one horizon of them never break, so that the grips' corners do not
+        // crack (a common practice, e.g. Madenci & Oterkus 2014, sec. 6).
+        let opposite: Vec<usize> = stencil
+            .iter()
+            .map(|o| {
+                stencil
+                    .iter()
+                    .position(|q| q.d == o.d.map(|v| -v))
+                    .expect("stencils are symmetric")
+            })
+            .collect();
+        let near_ghost: Vec<bool> = (0..np)
+            .map(|c| {
+                motion[c] != Motion::Free
+                    || bonds.iter().any(|b| {
+                        let l = occ[(lat.pad_of[c] as isize + b.delta) as usize];
+                        l != u32::MAX && motion[l as usize] != Motion::Free
+                    })
+            })
+            .collect();
+        for c in 0..np {
+            if !near_ghost[c] {
+                continue;
+            }
+            let p = lat.pad_of[c];
+            for (o, b) in bonds.iter().enumerate() {
+                let l = occ[(p as isize + b.delta) as usize];
+                if l != u32::MAX {
+                    intact[layout.state_index(c, o)] = 3;
+                    intact[layout.state_index(l as usize, opposite[o])] = 3;
+                }
+            }
+        }
         let mut loads = Vec::new();
         for t in &sec.loads.traction {
             for (c, x) in x0.iter().enumerate() {
@@ -222,6 +256,7 @@ impl Solid {
                 value: sec.threads.to_string(),
                 expected: format!("a thread count the OS grants ({e})"),
             })?;
+        let pool = std::sync::Arc::new(pool);
         let zeros = || vec![0.0; np];
         let zp = || vec![0.0; npad];
         let damping = sec.damping.pair > 0.0;
@@ -289,7 +324,7 @@ impl Solid {
             let p = solid.lat.pad_of[c];
             let mut sum = 0.0;
             for (o, b) in solid.bonds.iter().enumerate() {
-                if solid.intact[solid.layout.state_index(c, o)] == 1 {
+                if solid.intact[solid.layout.state_index(c, o)] != 0 {
                     let q = (p as isize + b.delta) as usize;
                     let _ = q;
                     let g = if m.model == Model::Pmb {
@@ -315,6 +350,10 @@ impl Solid {
             });
         }
         solid.iface = crate::interface::InterfaceState::new(&solid);
+        // Pre-cracks after the interface detection: their faces are crack surfaces.
+        for c in &sec.precrack {
+            solid.pre_crack(c.axis, c.at, c.min, c.max);
+        }
         solid.apply_ghosts(0.0);
         solid.compute_forces(false);
         Ok(solid)
@@ -497,14 +536,19 @@ impl Solid {
             self.sync_padded();
             self.compute_forces(false);
         }
-        for k in 0..r {
-            broken += match self.sec.time.integrator {
-                Integrator::Verlet => self.verlet_step(dt),
-                Integrator::Rk3 => self.rk3_step(dt),
-            };
-            self.time = t0 + (k + 1) as f64 * dt;
-            self.substeps += 1;
-        }
+        // One entry into the pool per advance: the kernels' own `install` calls then run on its
+        // worker directly (rayon's injector allocates a block per 63 entries from outside).
+        let pool = self.pool.clone();
+        pool.install(|| {
+            for k in 0..r {
+                broken += match self.sec.time.integrator {
+                    Integrator::Verlet => self.verlet_step(dt),
+                    Integrator::Rk3 => self.rk3_step(dt),
+                };
+                self.time = t0 + (k + 1) as f64 * dt;
+                self.substeps += 1;
+            }
+        });
         self.broken_total += broken;
         if broken > 0 {
             self.iface.dirty = true;
@@ -529,12 +573,22 @@ impl Solid {
     /// Breaks every bond that crosses the plane `x_axis = value` (reference configuration), as
     /// a cut would; returns the directed bonds broken.
     pub fn cut(&mut self, axis: usize, value: f64) -> u64 {
+        self.pre_crack(axis, value, [f64::NEG_INFINITY; 3], [f64::INFINITY; 3])
+    }
+
+    /// Breaks the bonds that cross the plane `x_axis = value` and whose midpoint lies in the
+    /// box `min..max` (reference configuration): a zero-width pre-crack. Returns the directed
+    /// bonds broken.
+    pub fn pre_crack(&mut self, axis: usize, value: f64, min: [f64; 3], max: [f64; 3]) -> u64 {
         let mut n = 0;
         for c in 0..self.len() {
             let a = self.x0[c][axis];
             for o in 0..self.bonds.len() {
                 let b = a + self.bonds[o].xi[axis];
-                if (a - value) * (b - value) < 0.0 && self.is_intact(c, o) {
+                let mid: [f64; 3] =
+                    std::array::from_fn(|d| self.x0[c][d] + 0.5 * self.bonds[o].xi[d]);
+                let inside = (0..3).all(|d| mid[d] >= min[d] && mid[d] <= max[d]);
+                if inside && (a - value) * (b - value) < 0.0 && self.is_intact(c, o) {
                     let i = self.layout.state_index(c, o);
                     self.intact[i] = 0;
                     n += 1;
@@ -599,11 +653,12 @@ impl Solid {
                 let b = &self.sec.boundary[r];
                 let (u, v) = match (b.displacement, b.velocity) {
                     (Some(d), _) => {
-                        let f = Self::ramp(t, b.ramp_time);
-                        let rate = if b.ramp_time > 0.0 && t < b.ramp_time {
-                            1.0 / b.ramp_time
+                        // Smooth ramp u = d (1 − cos(π t/T))/2 for t < T: starts at rest.
+                        let (f, rate) = if b.ramp_time > 0.0 && t < b.ramp_time {
+                            let w = std::f64::consts::PI / b.ramp_time;
+                            (0.5 * (1.0 - (w * t).cos()), 0.5 * w * (w * t).sin())
                         } else {
-                            0.0
+                            (1.0, 0.0)
                         };
                         (d.map(|x| x * f), d.map(|x| x * rate))
                     }

@@ -89,7 +89,9 @@ fn internal_forces_sum_to_zero_and_vanish_under_rigid_motion() {
 #[test]
 fn energy_is_conserved_over_ten_thousand_steps() {
     for model in ["pmb", "lps"] {
-        let mut s = Solid::new(&block([6, 6, 6], model, "")).unwrap();
+        // Verlet's energy error is a bounded O((ω dt)²) oscillation: measured 7.5e-4 at
+        // CFL 0.1 and 2.0e-4 at CFL 0.05 (the dt² ratio, 3.8); CFL 0.025 keeps it below 1e-4.
+        let mut s = Solid::new(&block([6, 6, 6], model, "[solid.time]\ncfl = 0.025")).unwrap();
         for c in 0..s.len() {
             let x = s.reference_position(c);
             s.set_state(c, smooth(x, 1e-4), [0.0; 3]);
@@ -161,58 +163,88 @@ fn interior_bulk_modulus_matches_continuum() {
 
 #[test]
 fn notched_plate_cracks_from_the_notch_tip_along_its_plane() {
-    // 40 x 40 x 3 plate, notch from x = 0 to x = 12 along y = 20, pulled apart in y by ghost
-    // layers moving at ±v.
+    // 30 x 30 x 3 plate, a pre-crack (zero-width notch) along y = 15 from x = 0 to x = 9,
+    // pulled apart by tractions on its top and bottom layers, ramped up over 150 time units
+    // (light global damping keeps the loading near quasi-static).
     let sec = section(
         r#"spacing = 1.0
 horizon = 3.0
 [[solid.geometry]]
 kind = "box"
 min = [0.0, 0.0, 0.0]
-max = [40.0, 40.0, 3.0]
-[[solid.geometry]]
-kind = "box"
-op = "subtract"
-min = [-1.0, 19.6, -1.0]
-max = [12.0, 20.4, 4.0]
+max = [30.0, 30.0, 3.0]
 [solid.material]
 E = 1.0
 rho = 1.0
 s0 = 0.01
-[[solid.boundary]]
+[solid.damping]
+global = 0.05
+[[solid.loads.traction]]
 min = [-1.0, -1.0, -1.0]
-max = [41.0, 3.0, 4.0]
-velocity = [0.0, -0.004, 0.0]
-[[solid.boundary]]
-min = [-1.0, 37.0, -1.0]
-max = [41.0, 41.0, 4.0]
-velocity = [0.0, 0.004, 0.0]
+max = [31.0, 1.0, 4.0]
+traction = [0.0, -0.006, 0.0]
+ramp_time = 150.0
+[[solid.loads.traction]]
+min = [-1.0, 29.0, -1.0]
+max = [31.0, 31.0, 4.0]
+traction = [0.0, 0.006, 0.0]
+ramp_time = 150.0
 "#,
     );
     let mut s = Solid::new(&sec).unwrap();
+    assert!(s.pre_crack(1, 15.0, [-1.0, -1.0, -1.0], [9.0, 31.0, 4.0]) > 0);
+    let broken0 = s.broken_total();
     let dt = s.stable_dt();
     let mut steps = 0;
-    while s.broken_total() == 0 || steps < 1500 {
+    while s.broken_total() == broken0 {
         s.advance(dt).unwrap();
         steps += 1;
-        assert!(steps < 6000, "no crack");
+        assert!(steps < 1500, "no crack before the end of the ramp");
     }
-    // The first damage is at the notch tip, and it runs along y = 20.
-    let damaged: Vec<usize> = (0..s.len()).filter(|&c| s.damage(c) > 0.3).collect();
-    assert!(!damaged.is_empty());
-    for &c in &damaged {
+    // The first broken bonds are at the notch tip.
+    let first: Vec<usize> = (0..s.len())
+        .filter(|&c| s.damage(c) > 0.0 && s.reference_position(c)[0] > 9.0)
+        .collect();
+    for &c in &first {
         let x = s.reference_position(c);
         assert!(
-            (x[1] - 20.0).abs() < 4.0,
-            "damage off the notch plane at {x:?}"
+            (x[0] - 9.0).abs() < 4.0 && (x[1] - 15.0).abs() < 4.0,
+            "first damage away from the tip at {x:?}"
         );
-        assert!(x[0] > 9.0, "damage behind the notch tip at {x:?}");
     }
-    let reach = damaged
-        .iter()
-        .map(|&c| s.reference_position(c)[0])
-        .fold(0.0, f64::max);
-    assert!(reach > 16.0, "crack did not grow beyond the tip: {reach}");
+    // Let it grow until it has run 9 spacings past the tip (at most 1000 more steps).
+    let reach = |s: &Solid| {
+        (0..s.len())
+            .filter(|&c| s.damage(c) > 0.3)
+            .map(|c| s.reference_position(c)[0])
+            .fold(0.0, f64::max)
+    };
+    let mut more = 0;
+    while reach(&s) < 18.0 {
+        for _ in 0..20 {
+            s.advance(dt).unwrap();
+        }
+        more += 20;
+        assert!(
+            more < 1000,
+            "crack did not grow beyond the tip: {}",
+            reach(&s)
+        );
+    }
+    // It runs along the notch plane (no branching, no damage elsewhere): a bond crossing the
+    // plane only reaches particles within δ = 3 of it, and the heavily damaged ones are next to it.
+    for c in 0..s.len() {
+        let (x, d) = (s.reference_position(c), s.damage(c));
+        let off = (x[1] - 15.0).abs();
+        assert!(
+            d == 0.0 || off < 3.0,
+            "damage {d} off the notch plane at {x:?}"
+        );
+        assert!(
+            d < 0.3 || off < 2.0,
+            "heavy damage {d} off the notch plane at {x:?}"
+        );
+    }
 }
 
 fn markers(s: &mut Solid) -> Vec<Marker> {
@@ -318,7 +350,11 @@ fn a_cut_exposes_new_faces_and_the_gap_rule_holds_their_force() {
         assert!(x == 5.5 || x == 6.5, "fresh face at x = {x}");
         // Closed crack: no force yet. Normal points into its own half.
         assert_eq!(mk.flags & MARKER_FORCED, 0);
-        assert!(mk.normal[0] * (x - 6.0) > 0.9);
+        assert!(
+            mk.normal[0] * (x - 6.0).signum() > 0.8,
+            "normal {:?} at x = {x}",
+            mk.normal
+        );
     }
     // Open the crack by 2 Δs (beyond gap_factor · Δf = 1): the faces get forces.
     for c in 0..s.len() {

@@ -39,6 +39,9 @@ pub struct SolidSection {
     pub origin: [f64; 3],
     /// The shapes whose union (minus the `subtract` ones) is the body, in order.
     pub geometry: Vec<Shape>,
+    /// Zero-width pre-cracks (bonds crossing a plane inside a box broken at set-up).
+    #[serde(default)]
+    pub precrack: Vec<PreCrack>,
     /// Constitutive model and fracture.
     pub material: Material,
     /// Pairwise (bond) damping and an optional global (mass) damping.
@@ -180,6 +183,21 @@ fn default_threshold() -> f64 {
     0.5
 }
 
+/// A zero-width pre-crack: the bonds crossing the plane `x[axis] = at` whose midpoints lie in
+/// the box `min..max` are broken at set-up (a sharp notch).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PreCrack {
+    /// Normal axis of the plane: 0 (x), 1 (y) or 2 (z).
+    pub axis: usize,
+    /// Position of the plane along the axis.
+    pub at: f64,
+    /// Lower corner of the box holding the crack.
+    pub min: [f64; 3],
+    /// Upper corner.
+    pub max: [f64; 3],
+}
+
 /// Constitutive model.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -277,7 +295,8 @@ pub struct BoundaryRegion {
     pub min: [f64; 3],
     /// Upper corner.
     pub max: [f64; 3],
-    /// Prescribed displacement (reached linearly over `ramp_time`, then held).
+    /// Prescribed displacement, reached smoothly over `ramp_time` (u = d (1 − cos(π t/T))/2, so
+    /// the region starts at rest), then held.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub displacement: Option<[f64; 3]>,
     /// Prescribed constant velocity (u = V t).
@@ -568,6 +587,12 @@ impl Validate for SolidSection {
                     }
                 }
             }
+        }
+        for (n, c) in self.precrack.iter().enumerate() {
+            let k = |name: &str| key(prefix, &format!("precrack[{n}].{name}"));
+            p.check(c.axis < 3, k("axis"), c.axis, "0, 1 or 2");
+            p.check(c.at.is_finite(), k("at"), c.at, "a finite coordinate");
+            check_box(p, &k("min/max"), c.min, c.max);
         }
         let m = &self.material;
         let mk = |name: &str| key(prefix, &format!("material.{name}"));

@@ -55,7 +55,7 @@ pub fn dilatation_chunk(
                     continue;
                 }
                 let (_, r2) = zeta(inp, b, p, q);
-                if inp.fracture && r2 > b.break_len2 {
+                if inp.fracture && r2 > b.break_len2 && *st & 2 == 0 {
                     *st = 0;
                     broken += 1;
                     continue;

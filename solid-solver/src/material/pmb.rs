@@ -71,12 +71,13 @@ fn block<const FRACTURE: bool>(
             let r2 = zx * zx + zy * zy + zz * zz;
             let mut lam = st[i];
             if FRACTURE {
-                let keep = lam & ((r2 <= br2) as u8);
+                // Bit 0: intact; bit 1: no-fail (a bond of a ghost layer), kept whatever s is.
+                let keep = lam & (((r2 <= br2) as u8) | (lam >> 1) | 2);
                 nb[i] += (lam - keep) as u32;
                 st[i] = keep;
                 lam = keep;
             }
-            w[i] = kb[i] as f64 * lam as f64;
+            w[i] = kb[i] as f64 * (lam & 1) as f64;
             zxa[i] = zx;
             zya[i] = zy;
             zza[i] = zz;
@@ -114,12 +115,12 @@ fn single<const FRACTURE: bool>(
         let r2 = zx * zx + zy * zy + zz * zz;
         let mut lam = *st;
         if FRACTURE {
-            let keep = lam & ((r2 <= b.break_len2) as u8);
+            let keep = lam & (((r2 <= b.break_len2) as u8) | (lam >> 1) | 2);
             nb += (lam - keep) as u32;
             *st = keep;
             lam = keep;
         }
-        let w = stiff[o * CHUNK + l] as f64 * lam as f64;
+        let w = stiff[o * CHUNK + l] as f64 * (lam & 1) as f64;
         let s = w * (b.inv_len - 1.0 / r2.sqrt());
         acc[0] += s * zx;
         acc[1] += s * zy;

@@ -1,0 +1,55 @@
+//! A time step allocates nothing: all scratch is built at set-up (STYLE §1).
+
+use coupler_proto::case::Case;
+use solid_solver::Solid;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+struct Counting;
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+}
+
+#[global_allocator]
+static A: Counting = Counting;
+
+#[test]
+fn advance_allocates_nothing() {
+    for (model, integrator) in [("pmb", "verlet"), ("lps", "rk3")] {
+        let nu = if model == "lps" { 0.3 } else { 0.25 };
+        let text = format!(
+            "version = 1\n[solid]\nspacing = 1.0\nthreads = 2\n[[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [9.0, 6.0, 5.0]\n[solid.material]\nmodel = \"{model}\"\nE = 1.0\nnu = {nu}\nrho = 1.0\ns0 = 0.001\n[solid.damping]\npair = 0.1\n[solid.contact]\nenabled = true\n[solid.time]\nintegrator = \"{integrator}\"\n[solid.loads]\ninitial_velocity = [0.0, 0.0, 0.01]\n"
+        );
+        let case = Case::from_toml_str(&text, "alloc.toml".as_ref()).unwrap();
+        let mut s = Solid::new(case.solid.as_ref().unwrap()).unwrap();
+        for c in 0..s.len() {
+            let x = s.reference_position(c);
+            s.set_state(c, [0.0; 3], [0.02 * (x[0] - 4.5).signum(), 0.0, 0.0]);
+        }
+        let dt = s.stable_dt();
+        // Warm-up: rayon's pool starts its threads and sets up its sleep state lazily.
+        for _ in 0..5 {
+            s.advance(2.5 * dt).unwrap();
+        }
+        let before = ALLOCS.load(Ordering::Relaxed);
+        for _ in 0..20 {
+            s.advance(2.5 * dt).unwrap();
+        }
+        let n = ALLOCS.load(Ordering::Relaxed) - before;
+        assert!(s.broken_total() > 0, "{model}: the test should break bonds");
+        // rayon's injector (crossbeam) allocates one block per 63 entries into the pool from
+        // outside; `advance` enters it once, so 20 advances may see at most one such block.
+        assert!(
+            n <= 1,
+            "{model}/{integrator}: {n} allocations in 20 advances"
+        );
+    }
+}
