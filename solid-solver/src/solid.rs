@@ -101,6 +101,7 @@ impl Solid {
     /// On return: families, Γ, surface factors, bond states and the stable dt are set, the
     /// initial interface particles are known, and the forces of the initial state are computed.
     pub fn with_base(sec: &SolidSection, base: &Path) -> Result<Solid, SetupError> {
+        #[allow(clippy::neg_cmp_op_on_partial_ord)] // also refuses NaN
         if !(sec.horizon >= 1.0) {
             return Err(SetupError::HorizonTooSmall { m: sec.horizon });
         }
