@@ -7,10 +7,12 @@
 //! starts uniform and runs until Cd (forcing) changes by less than `tol` over one D/U, or to
 //! `t_max`. Cd = F_x / (U^2/2 pi D^2/4).
 //!
-//! Blockage: at the coarsest resolution each Re is also run with side widths 1.5 W and 2 W;
-//! Cd(W) = Cd_inf + c (D/W)^p is fitted through the three and the factor Cd_inf / Cd(W) is
-//! applied to the finer resolutions (which are run at width W only). Both the raw and the
-//! corrected values are printed; the error is that of the corrected Cd (forcing).
+//! Domain size (blockage, and the inflow and outflow distances): at the coarsest resolution each
+//! Re is also run in the domain scaled by 1.5 and 2 (side width, length and the sphere's distance
+//! from the inflow together); Cd(s) = Cd_inf + c s^-p is fitted through the three and the factor
+//! Cd_inf / Cd(1) is applied to the finer resolutions (which are run in the base domain only).
+//! Both the raw and the corrected values are printed; the error is that of the corrected
+//! Cd (forcing).
 
 use super::Ibm;
 use super::body::{Motion, RigidBody, Shape};
@@ -80,6 +82,8 @@ pub struct Run {
     pub res: usize,
     /// Side width, in D.
     pub width: f64,
+    /// Sphere centre distance from the inflow, in D.
+    pub upstream: f64,
     /// Cells.
     pub n: [usize; 3],
     /// Steps taken.
@@ -100,11 +104,12 @@ fn cd_of(force: f64) -> f64 {
     force / (0.5 * std::f64::consts::PI / 4.0)
 }
 
-/// One run of a fixed sphere in uniform inflow.
-pub fn run_one(re: f64, res: usize, width: f64, o: &Options) -> Result<Run, String> {
+/// One run of a fixed sphere in uniform inflow, in the base domain scaled by `scale`.
+pub fn run_one(re: f64, res: usize, scale: f64, o: &Options) -> Result<Run, String> {
     let dx = 1.0 / res as f64;
+    let width = o.width * scale;
     let nw = (width * res as f64).round() as usize;
-    let nl = (o.length * res as f64).round() as usize;
+    let nl = (o.length * scale * res as f64).round() as usize;
     let n = [nl, nw, nw];
     let l = [nl as f64 * dx, nw as f64 * dx, nw as f64 * dx];
     let grid = Grid::new(n, l, [false; 3]);
@@ -136,7 +141,7 @@ pub fn run_one(re: f64, res: usize, width: f64, o: &Options) -> Result<Run, Stri
     let mut vel = Velocity::zeros(&grid);
     vel.0[0].data.iter_mut().for_each(|u| *u = 1.0);
     solver.set_state(vel, Field::zeros(&grid, Location::Center));
-    let centre = [o.upstream, 0.5 * l[1], 0.5 * l[2]];
+    let centre = [o.upstream * scale, 0.5 * l[1], 0.5 * l[2]];
     let body = RigidBody::new(
         "sphere".into(),
         Shape::Sphere { diameter: 1.0 },
@@ -198,6 +203,7 @@ pub fn run_one(re: f64, res: usize, width: f64, o: &Options) -> Result<Run, Stri
         re,
         res,
         width,
+        upstream: o.upstream * scale,
         n,
         steps: solver.steps(),
         time: solver.time(),
@@ -266,7 +272,7 @@ fn print_run(print: &mut dyn FnMut(String), r: &Run, factor: f64) -> f64 {
     let cd = r.cd_forcing * factor;
     let err = band_error(cd, band);
     print(format!(
-        "Re={:<5} D/dx={:<3} domain={}x{}x{} D ({}x{}x{} cells) steps={:<6} t={:<6.2} \
+        "Re={:<5} D/dx={:<3} domain={}x{}x{} D, sphere {} D from inflow ({}x{}x{} cells) steps={:<6} t={:<6.2} \
          Cd(probe)={:.4} Cd(probe,quadratic)={:.4} Cd(forcing)={:.4} blockage-corrected={:.4} \
          ref={} error={:.4} probe-error={:.4} wall={:.1}s",
         r.re,
@@ -274,6 +280,7 @@ fn print_run(print: &mut dyn FnMut(String), r: &Run, factor: f64) -> f64 {
         r.n[0] as f64 / r.res as f64,
         r.width,
         r.width,
+        r.upstream,
         r.n[0],
         r.n[1],
         r.n[2],
@@ -374,19 +381,19 @@ pub fn validate(o: &Options, print: &mut dyn FnMut(String)) -> Result<(String, b
     let mut worst_at_finest: f64 = 0.0;
     let mut have_finest = false;
     for &re in &o.re {
-        let base = run_one(re, coarse, o.width, o)?;
+        let base = run_one(re, coarse, 1.0, o)?;
         let mut factor = 1.0;
         if o.blockage {
-            let wide = run_one(re, coarse, 1.5 * o.width, o)?;
-            let wider = run_one(re, coarse, 2.0 * o.width, o)?;
-            let w = [o.width, 1.5 * o.width, 2.0 * o.width];
+            let wide = run_one(re, coarse, 1.5, o)?;
+            let wider = run_one(re, coarse, 2.0, o)?;
+            let w = [1.0, 1.5, 2.0];
             let cds = [base.cd_forcing, wide.cd_forcing, wider.cd_forcing];
             let (inf, p) = blockage_limit(w, cds);
             factor = inf / base.cd_forcing;
             print(format!(
-                "blockage Re={re} D/dx={coarse}: Cd(W={}D)={:.4} Cd(W={}D)={:.4} Cd(W={}D)={:.4} \
-                 -> Cd(W=inf)={inf:.4} (exponent {p:.2}), correction factor {factor:.4}",
-                w[0], cds[0], w[1], cds[1], w[2], cds[2]
+                "domain Re={re} D/dx={coarse}: Cd(scale 1)={:.4} Cd(scale 1.5)={:.4} Cd(scale 2)={:.4} \
+                 -> Cd(scale inf)={inf:.4} (exponent {p:.2}), correction factor {factor:.4}",
+                cds[0], cds[1], cds[2]
             ));
             for r in [&wide, &wider] {
                 print_run(print, r, 1.0);
@@ -404,7 +411,7 @@ pub fn validate(o: &Options, print: &mut dyn FnMut(String)) -> Result<(String, b
             have_finest = true;
         }
         for &res in &o.resolutions[1..] {
-            let r = run_one(re, res, o.width, o)?;
+            let r = run_one(re, res, 1.0, o)?;
             let e = print_run(print, &r, factor);
             cds.push((res, r.cd_forcing * factor, r.cd_probe_quadratic * factor));
             if res == finest {
