@@ -247,6 +247,7 @@ fn moving_sphere_and_fixed_sphere_give_the_same_drag() {
     );
 }
 
+/// Prints the effective wall position and the wall shears for several retractions (not a check).
 #[test]
 #[ignore]
 fn explore_couette() {
@@ -268,68 +269,6 @@ fn explore_couette() {
                 -ibm.loads[1].force_probe[0] / area,
                 ibm.loads[0].force_forcing[0] / area,
                 -ibm.loads[1].force_forcing[0] / area
-            );
-        }
-    }
-}
-
-#[test]
-#[ignore]
-fn explore_sphere() {
-    let r: usize = std::env::var("RES")
-        .map(|v| v.parse().unwrap())
-        .unwrap_or(8);
-    let n = [4 * r, 3 * r, 3 * r];
-    let l = [4.0, 3.0, 3.0];
-    let nu = 1.0 / 20.0;
-    let g = Grid::new(n, l, [true; 3]);
-    let body = RigidBody::new(
-        "s".into(),
-        Shape::Sphere { diameter: 1.0 },
-        [2.0, 1.5, 1.5],
-        Motion::Fixed,
-        [0.0; 3],
-        &g,
-        0.3,
-    );
-    let mut ibm = Ibm::with_bodies(&g, vec![body], 2, 0.3, 2.0, nu);
-    if std::env::var("QUAD").is_ok() {
-        ibm.wall_gradient = fluid_solver::probe::WallGradient::Quadratic;
-    }
-    let bc = Boundary::new([[FaceBc::Periodic; 2]; 3]);
-    let mut s = Solver::new(
-        g.clone(),
-        bc,
-        params(
-            nu,
-            Drive::BulkVelocity {
-                axis: 0,
-                velocity: 1.0,
-            },
-            Some(0.16 / r as f64),
-        ),
-    )
-    .unwrap();
-    let mut vel = Velocity::zeros(&g);
-    vel.0[0].data.iter_mut().for_each(|u| *u = 1.0);
-    s.set_state(vel, Field::zeros(&g, Location::Center));
-    for st in 0..25 * r {
-        let rep = s.step(&mut ibm).unwrap();
-        if st % (5 * r) == 5 * r - 1 {
-            let (mut fp, mut fv) = (0.0, 0.0);
-            for (m, t) in ibm.markers.iter().zip(&ibm.tractions) {
-                let nrm = m.normal.map(|c| -c);
-                fp += -t.pressure * nrm[0] * m.area;
-                fv += (t.traction[0] + t.pressure * nrm[0]) * m.area;
-            }
-            let l = ibm.loads[0];
-            println!(
-                "t {:.2} probe {:.4} (p {fp:.4} visc {fv:.4}) forcing {:.4} rate {:.4} drive {:.4}",
-                s.time(),
-                l.force_probe[0],
-                l.force_forcing[0],
-                l.momentum_rate[0],
-                rep.drive_force[0] * 36.0
             );
         }
     }
