@@ -318,7 +318,9 @@ fn signal_check(node: &Node<Ipc>) -> Result<(), CouplingError> {
     match node.wait(Duration::ZERO) {
         Ok(()) => Ok(()),
         Err(NodeWaitFailure::Interrupt) => Err(CouplingError::Interrupted("SIGINT")),
-        Err(NodeWaitFailure::TerminationRequest) => Err(CouplingError::Interrupted("SIGTERM")),
+        Err(NodeWaitFailure::TerminationRequest) => {
+            Err(CouplingError::Interrupted("SIGINT or SIGTERM"))
+        }
     }
 }
 
@@ -823,6 +825,9 @@ impl Coupling for Endpoint {
     }
 }
 
+type SliceService<T> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [T], Header>;
+
 /// The launcher's end: a control publisher per solver, the status subscriber, its bell.
 pub struct Supervisor {
     run: RunId,
@@ -834,10 +839,7 @@ pub struct Supervisor {
     bell_fluid: Notifier<Ipc>,
     bell_solid: Notifier<Ipc>,
     _bells: Vec<Bell>,
-    _keep: (
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [Marker], Header>,
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [Traction], Header>,
-    ),
+    _keep: (SliceService<Marker>, SliceService<Traction>),
 }
 
 impl Supervisor {

@@ -156,6 +156,7 @@ fn main() -> Result<()> {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let cli = Cli::parse();
     match cli.cmd {
@@ -174,6 +175,7 @@ fn main() -> Result<()> {
             let (line, pass) = match which.as_str() {
                 "taylor-green" => validate::validate_taylor_green(&mut print),
                 "poiseuille" => validate::validate_poiseuille(&mut print),
+                "sphere-drag" => fluid_solver::ibm::sphere_drag::validate_cli(&mut print),
                 other => bail!("validate {other:?}: expected taylor-green or poiseuille"),
             };
             println!("{line}");
@@ -193,12 +195,13 @@ fn main() -> Result<()> {
             }
             let r = bench::run(n, steps, threads);
             println!(
-                "grid={}x{}x{} steps={} median_step_s={:.4e}",
+                "grid={}x{}x{} steps={} median_step_s={:.4e} cpu_ns_per_cell_step={:.1} (all threads)",
                 n[0],
                 n[1],
                 n[2],
                 steps,
-                r.ns_per_cell_step * 1e-9 * (n[0] * n[1] * n[2]) as f64
+                r.ns_per_cell_step * 1e-9 * (n[0] * n[1] * n[2]) as f64,
+                r.cpu_ns_per_cell_step
             );
             println!(
                 "ns_per_cell_step={:.1} threads={} bytes_per_cell={:.1}",

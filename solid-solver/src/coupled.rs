@@ -55,10 +55,23 @@ pub fn run_coupled(case_dir: &Path, run_id: &str) -> Result<()> {
     let result = std::fs::create_dir_all(&out)
         .with_context(|| format!("cannot create {}", out.display()))
         .and_then(|()| coupled_loop(&mut ep, &case, &mut solid, markers, &out));
-    if let Err(e) = &result {
-        let _ = ep.send_failed(&format!("{e:#}"));
+    match result {
+        // A STOP while waiting for the peer (it died, or Ctrl-C) is a clean stop.
+        Err(e)
+            if matches!(
+                e.downcast_ref::<coupler_proto::coupling::CouplingError>(),
+                Some(coupler_proto::coupling::CouplingError::Stopped { .. })
+            ) =>
+        {
+            tracing::info!("{e}");
+            Ok(())
+        }
+        Err(e) => {
+            let _ = ep.send_failed(&format!("{e:#}"));
+            Err(e)
+        }
+        Ok(()) => Ok(()),
     }
-    result
 }
 
 fn coupled_loop(
@@ -123,13 +136,13 @@ fn coupled_loop(
                 solid.set_external_forces(&tractions);
                 let r = solid.advance(s.dt)?;
                 let step = s.step + 1;
-                if hs.enabled && step % hs.sample_every == 0 {
+                if hs.enabled && step.is_multiple_of(hs.sample_every) {
                     for p in 0..solid.len() {
                         solid.for_each_stretch(p, |x| h_stretch.add(x));
                         h_vm.add(von_mises(&solid.stress(p)));
                     }
                 }
-                if hs.enabled && step % hs.window == 0 {
+                if hs.enabled && step.is_multiple_of(hs.window) {
                     let w = step / hs.window;
                     h_stretch.write(out, &format!("stretch_w{w:04}"), "bond stretch")?;
                     h_vm.write(out, &format!("von_mises_w{w:04}"), "von Mises stress")?;

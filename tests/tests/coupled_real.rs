@@ -104,6 +104,7 @@ fn run_in_process(dir: &Path) {
         fluid.grid(),
         &[],
         ibm_sec.iterations as usize,
+        ibm_sec.retraction,
         ibm_sec.probe_length,
         f.viscosity(),
     );
@@ -292,19 +293,25 @@ fn stability_study_density_ratios() {
             ],
         );
         let t0 = std::time::Instant::now();
-        let (o, out, err) = launch("start", &dir);
+        let (o, _out, err) = launch("start", &dir);
         let wall = t0.elapsed().as_secs_f64();
         let line = if o.status.success() {
-            let last = out
+            let csv = std::fs::read_to_string(dir.join("output/broken_bonds.csv")).unwrap();
+            let ke: Vec<f64> = csv
                 .lines()
-                .find(|l| l.contains("run finished"))
-                .unwrap_or("");
-            format!("rho_s/rho_f = {rho}: stable, {last} ({wall:.1} s)")
+                .skip(1)
+                .map(|l| l.split(',').nth(5).unwrap().parse().unwrap())
+                .collect();
+            let max = ke.iter().cloned().fold(0.0, f64::max);
+            format!(
+                "rho_s/rho_f = {rho}: stable for 80 steps ({wall:.1} s), solid kinetic energy \
+                 max {max:.3e}, last {:.3e}",
+                ke.last().unwrap()
+            )
         } else {
             assert_eq!(o.status.code(), Some(1), "{err}");
             assert!(err.contains("added-mass instability"), "{err}");
-            let first = err.lines().next().unwrap_or("");
-            format!("rho_s/rho_f = {rho}: STOPPED: {first}")
+            format!("rho_s/rho_f = {rho}: STOPPED:\n{err}")
         };
         if rho == "800.0" {
             assert!(
@@ -317,4 +324,151 @@ fn stability_study_density_ratios() {
         let _ = std::fs::remove_dir_all(&dir);
     }
     let _ = lines;
+}
+
+/// The default case `configs/channel-fibres` end to end (about 6.5 min on 2 busy cores): it runs to
+/// completion, bonds break once fracture is enabled, both VTK series have the same times, and the
+/// histograms of the windows before and after fracture exist.
+/// `cargo test --release -p e2e-tests --test coupled_real -- --ignored --nocapture channel_fibres`
+#[test]
+#[ignore]
+fn channel_fibres_default_case() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/channel-fibres/case.toml");
+    let text = std::fs::read_to_string(src).unwrap().replace(
+        "solid_program = \"solid-solver\"",
+        &format!(
+            "solid_program = {:?}\nfluid_program = {:?}",
+            env!("CARGO_BIN_EXE_coupled-solid"),
+            env!("CARGO_BIN_EXE_coupled-fluid")
+        ),
+    );
+    let dir = std::env::temp_dir().join(format!("fsi-channel-fibres-{}", RunId::new_unique()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("case.toml"), text).unwrap();
+    let (o, out, err) = launch("start", &dir);
+    println!("{out}");
+    assert!(o.status.success(), "{err}");
+    let broken: u64 = out
+        .lines()
+        .find(|l| l.contains("broken bonds"))
+        .and_then(|l| l.split(", ").last())
+        .and_then(|w| w.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap();
+    assert!(broken > 0, "fracture happened: {out}");
+    let o_dir = dir.join("output");
+    let (tf, ts) = (
+        pvd_times(&o_dir.join("fluid.pvd")),
+        pvd_times(&o_dir.join("solid.pvd")),
+    );
+    assert_eq!(tf.len(), 10);
+    assert_eq!(ts.len(), 10);
+    for (a, b) in tf.iter().zip(&ts) {
+        let (a, b): (f64, f64) = (a.parse().unwrap(), b.parse().unwrap());
+        assert!(
+            (a - b).abs() <= 1e-9 * a.abs().max(1.0),
+            "same times: {tf:?} vs {ts:?}"
+        );
+    }
+    for w in ["w0004", "w0009"] {
+        for h in ["stretch", "von_mises"] {
+            assert!(o_dir.join(format!("{h}_{w}.csv")).exists(), "{h}_{w}");
+        }
+    }
+    println!("output kept in {}", o_dir.display());
+}
+
+#[test]
+fn the_default_case_validates() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/channel-fibres");
+    let case = Case::load(&dir).unwrap_or_else(|e| panic!("{e}"));
+    let c = case.coupling.as_ref().unwrap();
+    assert!(c.fixed_steps < c.fracture_from && c.fracture_from < case.run.steps);
+    let facts = coupler_proto::case::coupling::facts_of(&case);
+    assert!(
+        facts
+            .fluid_box
+            .unwrap()
+            .contains(&facts.solid_bounds.unwrap())
+    );
+    assert_eq!(facts.density_ratio, Some(800.0));
+}
+
+#[test]
+fn kill_9_of_the_real_fluid_mid_run_is_noticed_and_named() {
+    use std::io::BufRead;
+    let dir = case_dir(
+        "coupled-tiny",
+        "kill",
+        &[
+            ("steps = 12", "steps = 100000"),
+            ("output_every = 4", "output_every = 50"),
+        ],
+    );
+    let mut child = Command::new(launcher())
+        .arg("start")
+        .arg(&dir)
+        .arg("--no-progress")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdout = std::io::BufReader::new(child.stdout.take().unwrap());
+    let mut fluid_pid = None;
+    let mut line = String::new();
+    let mut text = String::new();
+    while fluid_pid.is_none() {
+        line.clear();
+        assert!(
+            stdout.read_line(&mut line).unwrap() > 0,
+            "launcher ended: {text}"
+        );
+        text.push_str(&line);
+        if line.starts_with("launcher: started the fluid ") {
+            let p = line.split("(pid ").nth(1).unwrap();
+            fluid_pid = Some(p[..p.find(')').unwrap()].parse::<i32>().unwrap());
+        }
+    }
+    let t0 = std::time::Instant::now();
+    while !dir.join("output/fluid_00000050.vti").exists() {
+        assert!(t0.elapsed().as_secs() < 60, "the run did not get going");
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    // SAFETY: kill(2) on a grandchild we started.
+    unsafe { libc::kill(fluid_pid.unwrap(), libc::SIGKILL) };
+    let killed = std::time::Instant::now();
+    let status = child.wait().unwrap();
+    let after = killed.elapsed();
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut stdout, &mut rest).unwrap();
+    text.push_str(&rest);
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    assert_eq!(status.code(), Some(1), "{err}");
+    assert!(
+        after < std::time::Duration::from_secs(1),
+        "exited {after:?} after the kill"
+    );
+    assert!(
+        err.contains("the fluid (") && err.contains("killed by signal 9 SIGKILL"),
+        "{err}"
+    );
+    assert!(err.contains("stopped the solid ("), "{err}");
+    assert!(
+        run_files(run_id(&text)).is_empty(),
+        "{:?}",
+        run_files(run_id(&text))
+    );
+    // Every output written so far is complete.
+    for entry in std::fs::read_dir(dir.join("output")).unwrap() {
+        let p = entry.unwrap().path();
+        let name = p.file_name().unwrap().to_string_lossy().into_owned();
+        assert!(!name.ends_with(".tmp"), "a temporary file is left: {name}");
+        if name.ends_with(".vti") || name.ends_with(".vtp") || name.ends_with(".pvd") {
+            let b = std::fs::read(&p).unwrap();
+            let tail = String::from_utf8_lossy(&b[b.len().saturating_sub(40)..]).into_owned();
+            assert!(tail.contains("</VTKFile>"), "{name} is complete");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -54,7 +54,29 @@ impl Case {
             r#"version = 1
 description = "fake solvers: {name}"
 [fluid]
+re = 100.0
+[fluid.grid]
+n = [8, 8, 8]
+l = [1.0, 1.0, 1.0]
+[fluid.bc]
+x_lo = {{ type = "periodic" }}
+x_hi = {{ type = "periodic" }}
+y_lo = {{ type = "periodic" }}
+y_hi = {{ type = "periodic" }}
+z_lo = {{ type = "periodic" }}
+z_hi = {{ type = "periodic" }}
+[fluid.time]
+dt = 1e-3
 [solid]
+spacing = 0.1
+[[solid.geometry]]
+kind = "box"
+min = [0.2, 0.2, 0.2]
+max = [0.6, 0.6, 0.6]
+[solid.material]
+E = 1.0
+rho = 800.0
+s0 = 0.01
 [coupling]
 solid_program = {solid:?}
 solid_args = [{sa}]
@@ -315,18 +337,28 @@ fn a_peer_of_another_protocol_version_is_refused_by_name() {
 
 #[test]
 fn a_failing_solver_is_named_with_its_message_and_the_added_mass_hint() {
-    let case = Case::new("fail", 20, &["--fail-at-step", "4"], &[], "");
-    let o = case.run();
-    let (out, err) = text(&o);
-    assert_eq!(o.status.code(), Some(1), "{out}{err}");
-    assert!(
-        err.contains("the solid (") && err.contains("failed at step 4"),
-        "{err}"
-    );
-    assert!(err.contains("fake solid fails at step 4 as asked"), "{err}");
-    assert!(err.contains("added-mass instability"), "{err}");
-    assert!(err.contains("stopped the fluid ("), "{err}");
-    assert!(run_files(run_id(&out)).is_empty());
+    for rho in ["800.0", "2.0"] {
+        let case = Case::new("fail", 20, &["--fail-at-step", "4"], &[], "");
+        let toml = std::fs::read_to_string(case.dir.join("case.toml")).unwrap();
+        let toml = toml.replace("rho = 800.0", &format!("rho = {rho}"));
+        std::fs::write(case.dir.join("case.toml"), toml).unwrap();
+        let o = case.run();
+        let (out, err) = text(&o);
+        assert_eq!(o.status.code(), Some(1), "{out}{err}");
+        assert!(
+            err.contains("the solid (") && err.contains("failed at step 4"),
+            "{err}"
+        );
+        assert!(err.contains("fake solid fails at step 4 as asked"), "{err}");
+        // The hint only where the density ratio is low enough for the added-mass instability.
+        assert_eq!(
+            err.contains("added-mass instability"),
+            rho == "2.0",
+            "rho_s/rho_f = {rho}: {err}"
+        );
+        assert!(err.contains("stopped the fluid ("), "{err}");
+        assert!(run_files(run_id(&out)).is_empty());
+    }
 }
 
 #[test]
@@ -348,6 +380,7 @@ fn ctrl_c_stops_both_and_leaves_nothing() {
     let (out, err) = text(&o);
     assert_eq!(o.status.code(), Some(130), "{out}{err}");
     assert!(err.contains("interrupted by SIGINT"), "{err}");
+    assert!(err.contains("at step "), "{err}");
     assert!(err.contains("stopped the solid (") && err.contains("stopped the fluid ("));
     assert!(
         err.contains("exited with status 0"),
@@ -373,4 +406,69 @@ fn exchange_cost_per_step() {
             .unwrap();
         println!("markers {n:>6}: {}", line.trim());
     }
+}
+
+#[test]
+fn solvers_stop_on_their_own_when_the_launcher_is_killed() {
+    let case = Case::new("orphans", 100000, &["--work-ms", "2"], &[], "");
+    let mut child = case.start();
+    let t0 = Instant::now();
+    while !case.out("fake-solid-0001.txt").exists() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the run did not get going"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGKILL) };
+    let o = {
+        let _ = child.wait();
+        let mut s = String::new();
+        use std::io::Read;
+        child.stdout.take().unwrap().read_to_string(&mut s).unwrap();
+        s
+    };
+    let pids: Vec<i32> = o
+        .lines()
+        .filter(|l| l.starts_with("launcher: started the "))
+        .map(|l| {
+            let p = l.split("(pid ").nth(1).unwrap();
+            p[..p.find(')').unwrap()].parse().unwrap()
+        })
+        .collect();
+    assert_eq!(pids.len(), 2, "{o}");
+    let killed = Instant::now();
+    // Each solver notices its parent is gone within POLL (250 ms) and exits.
+    for pid in pids {
+        loop {
+            // Running, not a zombie (an orphan's zombie waits for init to reap it).
+            let alive = std::fs::read_to_string(format!("/proc/{pid}/stat"))
+                .map(|st| {
+                    let state = st.rsplit(") ").next().unwrap_or("").chars().next();
+                    state != Some('Z')
+                })
+                .unwrap_or(false);
+            if !alive {
+                break;
+            }
+            assert!(
+                killed.elapsed() < Duration::from_secs(2),
+                "solver pid {pid} still runs {:?} after the launcher died",
+                killed.elapsed()
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+    for who in ["solid", "fluid"] {
+        let log = std::fs::read_to_string(case.out(&format!("{who}.log"))).unwrap();
+        // Either it saw its parent change, or the other solver's exit cleaned up the dead
+        // launcher's node first, which rang its bell.
+        assert!(
+            (log.contains("the launcher (pid") && log.contains("is gone"))
+                || log.contains("a peer of this run died"),
+            "{who}: {log}"
+        );
+    }
+    coupler_proto::transport::remove_run_files(run_id(&o));
 }
