@@ -22,6 +22,14 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
+    /// One end of a coupled run, started by `launcher start` (not meant to be run by hand).
+    Coupled {
+        /// The case directory.
+        case: PathBuf,
+        /// The run id the launcher made (16 hex digits).
+        #[arg(long)]
+        run_id: String,
+    },
     /// Runs a fluid-only case: CASE_DIR/case.toml, output into CASE_DIR/<run.output_dir>.
     Run {
         /// The case directory (or case file).
@@ -161,6 +169,7 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.cmd {
         Cmd::Run { case, quiet } => run(case, quiet),
+        Cmd::Coupled { case, run_id } => fluid_solver::coupled::run_coupled(&case, &run_id),
         Cmd::Check { case } => {
             load(&case)?;
             println!("{}: ok", case.display());

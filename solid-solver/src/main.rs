@@ -20,6 +20,14 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
+    /// One end of a coupled run, started by `launcher start` (not meant to be run by hand).
+    Coupled {
+        /// The case directory.
+        case: PathBuf,
+        /// The run id the launcher made (16 hex digits).
+        #[arg(long)]
+        run_id: String,
+    },
     /// Runs a case. Only `--standalone` (solid-only, prescribed loads) exists in this binary yet.
     Run {
         /// Case folder (with case.toml) or the case file.
@@ -72,6 +80,7 @@ fn main() -> anyhow::Result<()> {
         .with_target(false)
         .init();
     match Cli::parse().cmd {
+        Cmd::Coupled { case, run_id } => solid_solver::coupled::run_coupled(&case, &run_id)?,
         Cmd::Run {
             case,
             standalone: sa,
