@@ -86,6 +86,14 @@ fn run(dir: PathBuf, quiet: bool) -> Result<()> {
         dir.parent().map(|p| p.to_path_buf()).unwrap_or_default()
     };
     let out_dir = case_dir.join(&case.run.output_dir);
+    // Immersed bodies only when the case has some: a case without them runs no IBM code.
+    let mut ibm = match &f.ibm {
+        Some(section) => {
+            fluid_solver::ibm::Ibm::from_section(section, solver.grid(), f.viscosity(), &case_dir)
+                .context("setting up the immersed bodies of [fluid.ibm]")?
+        }
+        None => None,
+    };
     let mut series = VtkSeries::new(&out_dir, "fluid")
         .with_context(|| format!("cannot create {}", out_dir.display()))?;
     let run = &case.run;
@@ -109,7 +117,10 @@ fn run(dir: PathBuf, quiet: bool) -> Result<()> {
     );
     let t0 = std::time::Instant::now();
     for n in 1..=run.steps {
-        let r = solver.step(&mut NoForcing)?;
+        let r = match ibm.as_mut() {
+            Some(ibm) => solver.step(ibm)?,
+            None => solver.step(&mut NoForcing)?,
+        };
         bar.inc(1);
         if n % run.log_every == 0 || n == run.steps {
             let div = solver.divergence();
@@ -125,6 +136,18 @@ fn run(dir: PathBuf, quiet: bool) -> Result<()> {
                     "progress"
                 )
             });
+            if let Some(ibm) = ibm.as_ref() {
+                for (b, l) in ibm.loads.iter().enumerate() {
+                    bar.suspend(|| {
+                        info!(
+                            body = b,
+                            force_probe = ?l.force_probe,
+                            force_forcing = ?l.force_forcing,
+                            "hydrodynamic force on body"
+                        )
+                    });
+                }
+            }
         }
         if run.output_every > 0 && n % run.output_every == 0 {
             write(&solver, &mut series)?;
@@ -185,7 +208,9 @@ fn main() -> Result<()> {
                 "taylor-green" => validate::validate_taylor_green(&mut print),
                 "poiseuille" => validate::validate_poiseuille(&mut print),
                 "sphere-drag" => fluid_solver::ibm::sphere_drag::validate_cli(&mut print),
-                other => bail!("validate {other:?}: expected taylor-green or poiseuille"),
+                other => {
+                    bail!("validate {other:?}: expected taylor-green, poiseuille or sphere-drag")
+                }
             };
             println!("{line}");
             if !pass {
