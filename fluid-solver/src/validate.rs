@@ -246,12 +246,31 @@ fn print_rows(print: &mut dyn FnMut(String), rows: &[Row]) {
     }
 }
 
+/// The fitted orders (velocity, pressure at `t_end`, pressure at its time level) of a series.
+pub fn time_orders(rows: &[TimeRow]) -> [f64; 3] {
+    let h: Vec<f64> = rows.iter().map(|r| 1.0 / r.steps as f64).collect();
+    let o = |f: fn(&TimeRow) -> f64| fitted_order(&h, &rows.iter().map(f).collect::<Vec<_>>());
+    [o(|r| r.error_u), o(|r| r.error_p), o(|r| r.error_p_level)]
+}
+
 /// `fluid-solver validate taylor-green`: prints the series and returns the last line.
 ///
-/// Three series: space (dt small, N = 16, 32, 64), time (N = 32, against a 640-step reference)
-/// and both together (dt proportional to dx). On a periodic box the projection commutes with
-/// the Laplacian, so the velocity keeps RK3's third order in time; the pass needs order
-/// 2 +- 0.1 in space and in the joint series, and at least 1.9 in time.
+/// Series: space (dt small, N = 16, 32, 64), space and time together (dt proportional to dx),
+/// and time on one 32 x 32 grid against fine-dt runs for three layouts: periodic, free-slip
+/// planes and no-slip walls in x ([`TimeCase`]).
+///
+/// The temporal orders, measured (nu = 0.05, t = 1, 10..80 steps against 640): velocity 3.0
+/// in all three layouts, pressure 2.0 at its time level and 1.0 against p(t_end). Why: the
+/// scheme is fully explicit and the discrete projection P (exact Poisson, homogeneous
+/// boundary data) is linear and fixed, so each substep is
+/// `u^r = u^{r-1} + dt P(alpha_r RHS^{r-1} + beta_r RHS^{r-2})` — exactly Wray's RK3 on the
+/// projected ODE du/dt = P RHS(u), with no splitting error for any boundary layout (walls
+/// included): the velocity keeps RK3's third order. The pressure is the Lagrange multiplier
+/// of the last substep, `(alpha_3 q(t + 2/3 dt) + beta_3 q(t + 8/15 dt)) / gamma_3`, a
+/// linear extrapolation to `t_{n+1} - dt / 6`: second order at that level, first order as a
+/// value at `t_{n+1}`. The pass needs order 2 +- 0.1 in space, in the joint series and for
+/// the pressure at its level in time (walls: [1.9, 2.3], still pre-asymptotic at 10 steps),
+/// and 3 +- 0.1 for the velocity in time in every layout.
 pub fn validate_taylor_green(print: &mut dyn FnMut(String)) -> (String, bool) {
     let nu = 0.05;
     let rows = taylor_green_space(&[16, 32, 64], nu, 1.0, 200);
@@ -261,13 +280,6 @@ pub fn validate_taylor_green(print: &mut dyn FnMut(String)) -> (String, bool) {
     let e: Vec<f64> = rows.iter().map(|r| r.error).collect();
     let os = fitted_order(&h, &e);
     print(format!("taylor-green-space: order={os:.3} goal=2"));
-    let trows = taylor_green_time(32, nu, 1.0, &[5, 10, 20, 40], 640);
-    print("# taylor-green, time: 32x32x1, t = 1, error against a 640-step run".into());
-    print_rows(print, &trows);
-    let ht: Vec<f64> = trows.iter().map(|r| 1.0 / r.steps as f64).collect();
-    let et: Vec<f64> = trows.iter().map(|r| r.error).collect();
-    let ot = fitted_order(&ht, &et);
-    print(format!("taylor-green-time: order={ot:.3} goal>=2"));
     let jrows = taylor_green_joint(&[16, 32, 64], nu, 1.0, 10);
     print("# taylor-green, space and time together: dt = 0.1 * 16 / N".into());
     print_rows(print, &jrows);
@@ -275,11 +287,37 @@ pub fn validate_taylor_green(print: &mut dyn FnMut(String)) -> (String, bool) {
     let ej: Vec<f64> = jrows.iter().map(|r| r.error).collect();
     let oj = fitted_order(&hj, &ej);
     print(format!("taylor-green-space-time: order={oj:.3} goal=2"));
-    let pass = (os - 2.0).abs() <= 0.1 && (oj - 2.0).abs() <= 0.1 && ot >= 1.9;
+    let mut time_ok = true;
+    let mut op_level = 0.0;
+    for case in [TimeCase::Periodic, TimeCase::FreeSlip, TimeCase::Walls] {
+        let trows = time_series(case, 32, nu, 1.0, &[10, 20, 40, 80], 640);
+        print(format!(
+            "# time, {case:?}: 32x32x1, t = 1, errors against 640-step runs (u; p at t; p at t - dt/6)"
+        ));
+        for r in &trows {
+            print(format!(
+                "grid=32x32x1 steps={} error_u={:.4e} error_p={:.4e} error_p_level={:.4e} wall_s={:.3}",
+                r.steps, r.error_u, r.error_p, r.error_p_level, r.seconds
+            ));
+        }
+        let [ou, op, opl] = time_orders(&trows);
+        print(format!(
+            "taylor-green-time-{case:?}: order_u={ou:.3} goal=3 order_p={op:.3} order_p_level={opl:.3} goal=2"
+        ));
+        // With walls the pressure's ratios approach 4 from above (5.0, 4.4, 4.2 here): held
+        // to [1.9, 2.3] there, to 2 +- 0.1 in the clean layouts.
+        let hi = if case == TimeCase::Walls { 2.3 } else { 2.1 };
+        time_ok &= (ou - 3.0).abs() <= 0.1 && (1.9..=hi).contains(&opl);
+        if case == TimeCase::Periodic {
+            op_level = opl;
+        }
+    }
+    let pass = (os - 2.0).abs() <= 0.1 && (oj - 2.0).abs() <= 0.1 && time_ok;
     let line = format!(
-        "taylor-green: error={:.4e} order={:.3} goal=2 {}",
+        "taylor-green: error={:.4e} order={:.3} order_time_p={:.3} goal=2 {}",
         rows.last().unwrap().error,
         os,
+        op_level,
         if pass { "pass" } else { "fail" }
     );
     (line, pass)
@@ -327,4 +365,146 @@ pub fn validate_poiseuille(print: &mut dyn FnMut(String)) -> (String, bool) {
         ),
         pass,
     )
+}
+
+/// The boundary layout of a temporal-order series (see [`time_series`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TimeCase {
+    /// The Taylor-Green vortex on a periodic box.
+    Periodic,
+    /// The Taylor-Green vortex between free-slip planes at x = 0 and x = 2 pi (an exact
+    /// solution there: u = 0 and dv/dx = 0 on the planes), periodic in y.
+    FreeSlip,
+    /// No-slip walls at x = 0 and x = 2 pi, periodic in y, from the smooth decaying field of
+    /// stream function (1 - cos x)^2 sin y (both components and du/dx vanish on the walls, so
+    /// there is no impulsive start), p = 0, projected. Not an exact solution: the reference
+    /// is a fine-dt run on the same grid.
+    Walls,
+}
+
+/// A solver for one [`TimeCase`] on `n x n x 1` cells with a fixed `dt`.
+pub fn time_case_solver(case: TimeCase, n: usize, nu: f64, dt: f64) -> Solver {
+    let mut sec = taylor_green_section(n, nu, dt, 1);
+    match case {
+        TimeCase::Periodic => {}
+        TimeCase::FreeSlip => {
+            sec.bc.x_lo = FaceBc::FreeSlip;
+            sec.bc.x_hi = FaceBc::FreeSlip;
+        }
+        TimeCase::Walls => {
+            let wall = FaceBc::Wall { velocity: [0.0; 3] };
+            sec.bc.x_lo = wall;
+            sec.bc.x_hi = wall;
+            sec.init = InitSpec::Rest;
+        }
+    }
+    let mut s = solver_from_section(&sec, 1).expect("setup");
+    if case == TimeCase::Walls {
+        let g = s.grid().clone();
+        let mut vel = s.velocity().clone();
+        for (c, f) in vel.0.iter_mut().enumerate().take(2) {
+            for j in 0..g.n[1] as isize {
+                for i in -1..g.n[0] as isize {
+                    let x = g.position(f.loc, i, j, 0);
+                    let (cx, sx) = (x[0].cos(), x[0].sin());
+                    *f.at_mut(&g, i, j, 0) = if c == 0 {
+                        (1.0 - cx) * (1.0 - cx) * x[1].cos()
+                    } else {
+                        -2.0 * (1.0 - cx) * sx * x[1].sin()
+                    };
+                }
+            }
+        }
+        let p = s.pressure().clone();
+        s.set_state(vel, p);
+        s.project();
+    }
+    s
+}
+
+/// One row of a temporal series: steps, velocity error, pressure error (max norms against
+/// the reference run, the pressure with its mean removed), wall seconds.
+#[derive(Debug, Clone)]
+pub struct TimeRow {
+    /// Steps to `t_end`.
+    pub steps: u64,
+    /// max |u - u_ref| over both in-plane components.
+    pub error_u: f64,
+    /// max |(p - mean p) - (p_ref - mean p_ref)| over the cells, p_ref at `t_end`.
+    pub error_p: f64,
+    /// The same with p_ref at `t_end - dt / 6`, the time level of the scheme's pressure (see
+    /// [`validate_taylor_green`]): a reference run of `ref_steps` steps of
+    /// `dt_ref = (t_end - dt / 6) / (ref_steps - 1 / 6)`, whose own pressure is at
+    /// `t_end - dt / 6` exactly.
+    pub error_p_level: f64,
+    /// Wall seconds.
+    pub seconds: f64,
+}
+
+/// Temporal errors of `case` on one grid against a `ref_steps` run to the same `t_end`.
+pub fn time_series(
+    case: TimeCase,
+    n: usize,
+    nu: f64,
+    t_end: f64,
+    steps: &[u64],
+    ref_steps: u64,
+) -> Vec<TimeRow> {
+    let run_dt = |m: u64, dt: f64| {
+        let mut s = time_case_solver(case, n, nu, dt);
+        run_steps(&mut s, m);
+        s
+    };
+    let run = |m: u64| run_dt(m, t_end / m as f64);
+    let interior_p = |s: &Solver| {
+        let g = s.grid();
+        let mut v = Vec::with_capacity(g.n[0] * g.n[1]);
+        for j in 0..g.n[1] as isize {
+            for i in 0..g.n[0] as isize {
+                v.push(s.pressure().at(g, i, j, 0));
+            }
+        }
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        v.iter_mut().for_each(|x| *x -= mean);
+        v
+    };
+    let reference = run(ref_steps);
+    let pref = interior_p(&reference);
+    steps
+        .iter()
+        .map(|&m| {
+            let t0 = Instant::now();
+            let s = run(m);
+            let mut eu = 0.0f64;
+            for c in 0..2 {
+                for (a, b) in s.velocity().0[c]
+                    .data
+                    .iter()
+                    .zip(&reference.velocity().0[c].data)
+                {
+                    eu = eu.max((a - b).abs());
+                }
+            }
+            let ep = interior_p(&s)
+                .iter()
+                .zip(&pref)
+                .fold(0.0f64, |e, (a, b)| e.max((a - b).abs()));
+            let dt = t_end / m as f64;
+            let level = run_dt(
+                ref_steps,
+                (t_end - dt / 6.0) / (ref_steps as f64 - 1.0 / 6.0),
+            );
+            let epl = interior_p(&s)
+                .iter()
+                .zip(&interior_p(&level))
+                .fold(0.0f64, |e, (a, b)| e.max((a - b).abs()));
+            TimeRow {
+                steps: m,
+                error_u: eu,
+                error_p: ep,
+                error_p_level: epl,
+                seconds: t0.elapsed().as_secs_f64(),
+            }
+        })
+        .collect()
 }
