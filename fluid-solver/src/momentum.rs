@@ -39,6 +39,7 @@ pub fn predict(
     c: &PredictCoefs,
 ) {
     let [nx, ny, _nz] = grid.n;
+    debug_assert!(nx >= 1 && ny >= 1);
     let st = grid.strides();
     let (sy, sz) = (st[1] as isize, st[2] as isize);
     let slab = st[2];
@@ -71,13 +72,22 @@ pub fn predict(
         .enumerate()
         .for_each(|(k, (su, sv, sw, ru, rv, rw))| {
             let k0 = (k + 1) * slab;
-            for j in 0..ny {
-                let l0 = grid.idx(0, j as isize, -1);
+            // The slab's interior rows and the x ghosts between them form one contiguous run
+            // (from (0, 0) to (nx-1, ny-1)); it is swept in blocks of BLOCK points, so that
+            // the 17 input streams are long (prefetch-friendly) and the three components'
+            // shared inputs stay in L2 between the three kernels. The points on x ghost
+            // columns get values too: u*'s ghosts are refilled right after the predictor, and
+            // the RHS there is never read except by this same kernel at the same point.
+            let run0 = grid.idx(0, 0, -1);
+            let run1 = grid.idx(nx as isize - 1, ny as isize - 1, -1) + 1;
+            let mut l0 = run0;
+            while l0 < run1 {
+                let len = BLOCK.min(run1 - l0);
                 let g0 = (k0 + l0) as isize;
-                // Fixed-length row views: indexing them with i < nx needs no bounds check.
+                // Fixed-length views: indexing them with i < len needs no bounds check.
                 macro_rules! r {
                     ($a:expr, $o:expr) => {
-                        &$a[(g0 + $o) as usize..][..nx]
+                        &$a[(g0 + $o) as usize..][..len]
                     };
                 }
                 let ku = RowCoefs {
@@ -119,8 +129,8 @@ pub fn predict(
                     r!(p, 1),
                 ];
                 row(
-                    &mut su[l0..][..nx],
-                    &mut ru[l0..][..nx],
+                    &mut su[l0..][..len],
+                    &mut ru[l0..][..len],
                     &ru_rows,
                     &ku,
                     [qx, qy, qz],
@@ -145,8 +155,8 @@ pub fn predict(
                     r!(p, sy),
                 ];
                 row(
-                    &mut sv[l0..][..nx],
-                    &mut rv[l0..][..nx],
+                    &mut sv[l0..][..len],
+                    &mut rv[l0..][..len],
                     &rv_rows,
                     &kv,
                     [qy, qx, qz],
@@ -171,15 +181,19 @@ pub fn predict(
                     r!(p, sz),
                 ];
                 row(
-                    &mut sw[l0..][..nx],
-                    &mut rw[l0..][..nx],
+                    &mut sw[l0..][..len],
+                    &mut rw[l0..][..len],
                     &rw_rows,
                     &kw,
                     [qz, qx, qy],
                 );
+                l0 += len;
             }
         });
 }
+
+/// Points per block of the predictor's sweep (32 KiB per input stream).
+const BLOCK: usize = 4096;
 
 /// Coefficients of one component's row kernel.
 #[derive(Clone, Copy)]
