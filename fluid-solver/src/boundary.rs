@@ -141,40 +141,69 @@ impl Boundary {
 }
 
 /// Applies `lo` / `hi` along `axis` over the full extent (ghosts included) of the other two
-/// axes, so that filling x, then y, then z also fills edges and corners consistently.
+/// axes, so that filling x, then y, then z also fills edges and corners consistently. For y
+/// and z the points of one side form contiguous runs (rows, or the whole slab for z), done
+/// run by run; x is strided.
 fn fill_axis(grid: &Grid, data: &mut [f64], axis: Axis, lo: Rule, hi: Rule) {
     let s = grid.stored();
     let st = grid.strides();
     let n = grid.n[axis] as isize;
-    let (b, c) = match axis {
-        0 => (1, 2),
-        1 => (0, 2),
-        _ => (0, 1),
-    };
     let off = |m: isize| ((m + 1) as usize) * st[axis];
     let (g_lo, f0, f_nm1, g_hi) = (off(-1), off(0), off(n - 1), off(n));
-    for q in 0..s[c] {
-        for pp in 0..s[b] {
-            let base = pp * st[b] + q * st[c];
-            match lo {
-                Rule::Periodic => data[base + g_lo] = data[base + f_nm1],
-                Rule::CenterDirichlet(g) => data[base + g_lo] = 2.0 * g - data[base + f0],
-                Rule::CenterNeumann | Rule::FaceNeumann => data[base + g_lo] = data[base + f0],
-                Rule::FaceDirichlet(g) => data[base + g_lo] = g,
-                Rule::Keep => {}
-            }
-            match hi {
-                Rule::Periodic => data[base + g_hi] = data[base + f0],
-                Rule::CenterDirichlet(g) => data[base + g_hi] = 2.0 * g - data[base + f_nm1],
-                Rule::CenterNeumann => data[base + g_hi] = data[base + f_nm1],
-                Rule::FaceNeumann => data[base + g_hi] = data[base + f_nm1],
-                Rule::FaceDirichlet(g) => {
-                    data[base + f_nm1] = g;
-                    data[base + g_hi] = g;
-                }
-                Rule::Keep => {}
+    if axis == 0 {
+        for q in 0..s[2] {
+            for pp in 0..s[1] {
+                let base = pp * st[1] + q * st[2];
+                side(data, base, g_lo, f0, f_nm1, 1, lo, false);
+                side(data, base, g_hi, f_nm1, f0, 1, hi, true);
             }
         }
+    } else {
+        // Runs: one per z plane of s[0] points for y; one of a whole slab for z.
+        let (count, run) = if axis == 1 { (s[2], s[0]) } else { (1, st[2]) };
+        for q in 0..count {
+            let base = q * st[2];
+            side(data, base, g_lo, f0, f_nm1, run, lo, false);
+            side(data, base, g_hi, f_nm1, f0, run, hi, true);
+        }
+    }
+}
+
+/// One side of [`fill_axis`] on a run of `len` points: `ghost` is the ghost layer's offset,
+/// `near` the adjacent interior layer, `wrap` the opposite interior layer (periodic source).
+/// `upper` selects the upper-side meaning of [`Rule::FaceDirichlet`] (the last face is set
+/// too).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn side(
+    data: &mut [f64],
+    base: usize,
+    ghost: usize,
+    near: usize,
+    wrap: usize,
+    len: usize,
+    rule: Rule,
+    upper: bool,
+) {
+    let g = base + ghost;
+    match rule {
+        Rule::Periodic => data.copy_within(base + wrap..base + wrap + len, g),
+        Rule::CenterNeumann | Rule::FaceNeumann => {
+            data.copy_within(base + near..base + near + len, g)
+        }
+        Rule::CenterDirichlet(v) => {
+            let src = base + near;
+            for m in 0..len {
+                data[g + m] = 2.0 * v - data[src + m];
+            }
+        }
+        Rule::FaceDirichlet(v) => {
+            data[g..g + len].fill(v);
+            if upper {
+                data[base + near..base + near + len].fill(v);
+            }
+        }
+        Rule::Keep => {}
     }
 }
 

@@ -75,6 +75,33 @@ pub fn correct(
     gamma_dt: f64,
     shift: [f64; 3],
 ) {
+    correct_impl(grid, vel, p, phi, gamma_dt, shift, false)
+}
+
+/// [`correct`] swept over each slab as one contiguous run from (0, 0) to (nx-1, ny-1), so
+/// that the x ghost columns between the rows are updated too (with finite junk): only for
+/// fields whose x ghosts are all refilled afterwards, i.e. not when the lower x face is an
+/// outflow (its normal velocity on face -1 is kept through the projection).
+pub fn correct_sweep(
+    grid: &Grid,
+    vel: &mut Velocity,
+    p: &mut Field,
+    phi: &Field,
+    gamma_dt: f64,
+    shift: [f64; 3],
+) {
+    correct_impl(grid, vel, p, phi, gamma_dt, shift, true)
+}
+
+fn correct_impl(
+    grid: &Grid,
+    vel: &mut Velocity,
+    p: &mut Field,
+    phi: &Field,
+    gamma_dt: f64,
+    shift: [f64; 3],
+    sweep: bool,
+) {
     let [nx, ny, nz] = grid.n;
     let st = grid.strides();
     let (sy, sz) = (st[1], st[2]);
@@ -82,6 +109,17 @@ pub fn correct(
     let [gx, gy, gz] = grid.inv_d.map(|d| d * gamma_dt);
     let ph = &phi.data[..];
     let [u, v, w] = &mut vel.0;
+    // Runs (start within the slab, length): the rows, or one run over rows and x ghosts.
+    let run0 = grid.idx(0, 0, -1);
+    let (runs, step, len) = if sweep {
+        (
+            1,
+            0,
+            grid.idx(nx as isize - 1, ny as isize - 1, -1) + 1 - run0,
+        )
+    } else {
+        (ny, sy, nx)
+    };
     (
         u.data[slab..(nz + 1) * slab].par_chunks_mut(slab),
         v.data[slab..(nz + 1) * slab].par_chunks_mut(slab),
@@ -92,20 +130,20 @@ pub fn correct(
         .enumerate()
         .for_each(|(k, (us, vs, ws, ps))| {
             let k0 = (k + 1) * slab;
-            for j in 0..ny {
-                let l0 = grid.idx(0, j as isize, -1);
+            for j in 0..runs {
+                let l0 = run0 + j * step;
                 let m0 = k0 + l0;
                 let (c0, ce, cn, ct) = (
-                    &ph[m0..][..nx],
-                    &ph[m0 + 1..][..nx],
-                    &ph[m0 + sy..][..nx],
-                    &ph[m0 + sz..][..nx],
+                    &ph[m0..][..len],
+                    &ph[m0 + 1..][..len],
+                    &ph[m0 + sy..][..len],
+                    &ph[m0 + sz..][..len],
                 );
-                let us = &mut us[l0..][..nx];
-                let vs = &mut vs[l0..][..nx];
-                let ws = &mut ws[l0..][..nx];
-                let ps = &mut ps[l0..][..nx];
-                for i in 0..nx {
+                let us = &mut us[l0..][..len];
+                let vs = &mut vs[l0..][..len];
+                let ws = &mut ws[l0..][..len];
+                let ps = &mut ps[l0..][..len];
+                for i in 0..len {
                     let c = c0[i];
                     us[i] += shift[0] - gx * (ce[i] - c);
                     vs[i] += shift[1] - gy * (cn[i] - c);

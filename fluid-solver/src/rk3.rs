@@ -410,7 +410,12 @@ impl Solver {
                     Drive::None => {}
                 }
                 bc.fill_pressure(grid, phi);
-                operators::correct(grid, ustar, p, phi, gamma_dt, shift);
+                // The x ghosts of u* and p are all refilled below unless x_lo is an outflow.
+                if bc.faces[0][0] == FaceBc::Outflow {
+                    operators::correct(grid, ustar, p, phi, gamma_dt, shift);
+                } else {
+                    operators::correct_sweep(grid, ustar, p, phi, gamma_dt, shift);
+                }
                 for a in 0..3 {
                     if bc.faces[a][0] == FaceBc::Outflow {
                         operators::correct_lower_face(grid, &mut ustar.0[a], phi, a, gamma_dt);
