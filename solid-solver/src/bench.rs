@@ -78,8 +78,10 @@ pub fn run(
     horizon: f64,
     steps: usize,
     threads: usize,
+    kernel: crate::PmbKernel,
 ) -> Result<BenchResult, crate::SetupError> {
     let mut solid = Solid::new(&section(n, horizon, threads))?;
+    solid.set_pmb_kernel(kernel);
     let l = n as f64;
     for c in 0..solid.len() {
         let x = solid.reference_position(c);

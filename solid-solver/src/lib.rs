@@ -51,4 +51,4 @@ pub mod validate;
 pub mod verlet;
 
 pub use error::{SetupError, StepError};
-pub use solid::{AdvanceReport, Solid};
+pub use solid::{AdvanceReport, PmbKernel, Solid};

@@ -52,6 +52,9 @@ enum Cmd {
         /// Threads (0: all cores).
         #[arg(long, default_value_t = 1)]
         threads: usize,
+        /// PMB kernel: half (each pair once, default) or full (each pair from both ends).
+        #[arg(long, default_value = "half")]
+        kernel: String,
     },
     /// Runs a validation: bar-wave or block-tension.
     Validate {
@@ -126,8 +129,14 @@ fn main() -> anyhow::Result<()> {
             horizon,
             steps,
             threads,
+            kernel,
         } => {
-            let r = bench::run(n, horizon, steps, threads)?;
+            let kernel = match kernel.as_str() {
+                "half" => solid_solver::PmbKernel::Half,
+                "full" => solid_solver::PmbKernel::Full,
+                other => anyhow::bail!("bench --kernel: got {other:?}, expected half or full"),
+            };
+            let r = bench::run(n, horizon, steps, threads, kernel)?;
             let cpu = r
                 .cpu_ns
                 .map(|c| format!("{c:.3}"))

@@ -6,7 +6,7 @@ use crate::error::{SetupError, StepError};
 use crate::family::{self, Offset};
 use crate::geometry;
 use crate::lattice::Lattice;
-use crate::material::{Constants, lps, pmb};
+use crate::material::{Constants, lps, pmb, pmb_half};
 use coupler_proto::case::solid::{AreaRule, Integrator, Model, SolidSection};
 use coupler_proto::messages::Traction;
 use rayon::prelude::*;
@@ -34,6 +34,16 @@ pub(crate) enum Motion {
     Free,
     /// Ghost particle of boundary region `usize`.
     Ghost(usize),
+}
+
+/// Which PMB force kernel runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PmbKernel {
+    /// Half stencil: each pair once, added to both ends (default).
+    #[default]
+    Half,
+    /// Full stencil: each particle gathers over its whole family (each pair twice).
+    Full,
 }
 
 /// A peridynamic solid on a cubic lattice, with its state.
@@ -79,6 +89,12 @@ pub struct Solid {
     /// Interface state.
     pub(crate) iface: crate::interface::InterfaceState,
     pub(crate) pool: std::sync::Arc<rayon::ThreadPool>,
+    /// PMB kernel choice, the half-stencil plan and its padded force sums.
+    pub(crate) kernel: PmbKernel,
+    pub(crate) half: Option<pmb_half::HalfPlan>,
+    pub(crate) f_pad: [Vec<f64>; 3],
+    /// Pairs broken per slab in the last half-stencil pass.
+    pub(crate) slab_broken: Vec<u64>,
     pub(crate) time: f64,
     pub(crate) substeps: u64,
     pub(crate) fixed: bool,
@@ -267,7 +283,18 @@ impl Solid {
             .enabled
             .then(|| crate::contact::CellList::new(np));
         let iv = sec.loads.initial_velocity;
+        let half = (m.model == Model::Pmb).then(|| pmb_half::HalfPlan::new(&lat, &bonds, &layout));
+        let n_slabs = half.as_ref().map_or(0, |h| h.slabs.len());
+        let f_pad = if half.is_some() {
+            [zp(), zp(), zp()]
+        } else {
+            [vec![], vec![], vec![]]
+        };
         let mut solid = Solid {
+            kernel: PmbKernel::Half,
+            half,
+            f_pad,
+            slab_broken: vec![0; n_slabs],
             stencil,
             bonds,
             layout,
@@ -720,6 +747,7 @@ impl Solid {
         let layout = &self.layout;
         let [fx, fy, fz] = &mut self.force;
         match self.mat.model {
+            Model::Pmb if self.kernel == PmbKernel::Half => self.half_pass(fracture),
             Model::Pmb => {
                 let inp = pmb::PmbInput {
                     u: [&self.u_pad[0], &self.u_pad[1], &self.u_pad[2]],
@@ -786,6 +814,76 @@ impl Solid {
                 broken
             }
         }
+    }
+
+    /// The half-stencil PMB pass: even slabs, then odd slabs, then the padded sums into
+    /// `self.force`; after breaks, the mirror pass. Returns directed bonds broken.
+    fn half_pass(&mut self, fracture: bool) -> u64 {
+        let plan = self.half.as_ref().expect("PMB solids have a plan");
+        let inp = pmb_half::HalfInput {
+            u: [&self.u_pad[0], &self.u_pad[1], &self.u_pad[2]],
+            stiff: &self.stiff,
+            plan,
+            fracture,
+        };
+        let [a, b, c] = &mut self.f_pad;
+        let sh = pmb_half::Shared {
+            f: [a.as_mut_ptr(), b.as_mut_ptr(), c.as_mut_ptr()],
+            st: self.intact.as_mut_ptr(),
+        };
+        let n = plan.slabs.len();
+        let counts = &mut self.slab_broken;
+        self.pool.install(|| {
+            for colour in 0..2 {
+                counts
+                    .par_iter_mut()
+                    .enumerate()
+                    .filter(|(s, _)| s % 2 == colour)
+                    // SAFETY: slabs of one colour touch disjoint particles (slab s writes only
+                    // slabs s and s + 1); the arrays outlive the pass.
+                    .for_each(|(s, nb)| *nb = unsafe { pmb_half::slab(&inp, sh, s, colour == 0) });
+            }
+        });
+        let broken: u64 = counts.iter().sum();
+        if broken > 0 {
+            let (occ, layout) = (&self.occ, &self.layout);
+            let counts = &*counts;
+            self.pool.install(|| {
+                (0..n)
+                    .into_par_iter()
+                    .filter(|&s| counts[s] > 0 || (s > 0 && counts[s - 1] > 0))
+                    .for_each(|s| {
+                        // SAFETY: the mirror writes only slab s's lower-half entries and reads
+                        // upper-half entries, which no task writes now.
+                        unsafe { pmb_half::mirror(plan, occ, layout, sh.state(), s) }
+                    })
+            });
+        }
+        let pad_of = &self.lat.pad_of;
+        let [fx, fy, fz] = &mut self.force;
+        let [px, py, pz] = &self.f_pad;
+        self.pool.install(|| {
+            fx.par_chunks_mut(CHUNK)
+                .zip(fy.par_chunks_mut(CHUNK))
+                .zip(fz.par_chunks_mut(CHUNK))
+                .enumerate()
+                .for_each(|(ch, ((fx, fy), fz))| {
+                    let pads = &pad_of[ch * CHUNK..ch * CHUNK + fx.len()];
+                    for (i, &p) in pads.iter().enumerate() {
+                        fx[i] = px[p];
+                        fy[i] = py[p];
+                        fz[i] = pz[p];
+                    }
+                })
+        });
+        2 * broken
+    }
+
+    /// Chooses the PMB force kernel (the half stencil by default; the full one for
+    /// comparisons). Both give the same forces to round-off and the same broken bonds.
+    pub fn set_pmb_kernel(&mut self, kernel: PmbKernel) {
+        self.kernel = kernel;
+        self.forces_stale = true;
     }
 
     /// c0 g_hl Γ dV of bond (particle `c`, offset `o`) (PMB).

@@ -427,3 +427,53 @@ fn pmb_uniaxial_tension_matches_linear_elasticity() {
         r.axial_ratio
     );
 }
+
+/// A block with a spherical hole and a thin post (rows of every length, short ones included).
+fn holed(extra: &str) -> SolidSection {
+    section(&format!(
+        "spacing = 1.0\n{extra}\n[[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [13.0, 9.0, 8.0]\n[[solid.geometry]]\nkind = \"sphere\"\ncentre = [6.2, 4.4, 4.1]\nradius = 2.6\nop = \"subtract\"\n[[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 8.0]\nmax = [2.0, 3.0, 12.0]\n[solid.material]\nmodel = \"pmb\"\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 0.004\n"
+    ))
+}
+
+#[test]
+fn half_and_full_stencils_agree() {
+    use solid_solver::PmbKernel;
+    let sec = holed("threads = 2");
+    let mut s = [Solid::new(&sec).unwrap(), Solid::new(&sec).unwrap()];
+    s[1].set_pmb_kernel(PmbKernel::Full);
+    for k in &mut s {
+        for c in 0..k.len() {
+            let x = k.reference_position(c);
+            let v = [0.02 * (x[0] - 6.5).signum(), 0.01 * (0.7 * x[1]).sin(), 0.0];
+            k.set_state(c, smooth(x, 0.004), v);
+        }
+        k.evaluate_forces();
+    }
+    let n = s[0].len();
+    let fmax = (0..n)
+        .flat_map(|c| s[1].force_density(c))
+        .fold(0.0f64, |m, v| m.max(v.abs()));
+    assert!(fmax > 0.0);
+    for c in 0..n {
+        let (a, b) = (s[0].force_density(c), s[1].force_density(c));
+        for d in 0..3 {
+            assert!((a[d] - b[d]).abs() <= 1e-12 * fmax, "c={c} {a:?} {b:?}");
+        }
+    }
+    let dt = s[0].stable_dt();
+    let mut broken = [0, 0];
+    for _ in 0..40 {
+        for (k, b) in s.iter_mut().zip(&mut broken) {
+            *b = k.advance(dt).unwrap().broken_total;
+        }
+    }
+    assert!(broken[0] > 0, "the test should break bonds");
+    assert_eq!(broken[0], broken[1]);
+    for c in 0..n {
+        assert_eq!(s[0].damage(c).to_bits(), s[1].damage(c).to_bits(), "c={c}");
+        let (a, b) = (s[0].position(c), s[1].position(c));
+        for d in 0..3 {
+            assert!((a[d] - b[d]).abs() < 1e-11, "c={c} {a:?} {b:?}");
+        }
+    }
+}

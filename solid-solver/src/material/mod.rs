@@ -2,6 +2,7 @@
 
 pub mod lps;
 pub mod pmb;
+pub mod pmb_half;
 
 use coupler_proto::case::solid::Model;
 use std::f64::consts::PI;
