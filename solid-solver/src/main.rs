@@ -52,7 +52,8 @@ enum Cmd {
         /// Threads (0: all cores).
         #[arg(long, default_value_t = 1)]
         threads: usize,
-        /// PMB kernel: half (each pair once, default) or full (each pair from both ends).
+        /// PMB kernel: half (each pair once, default), half-rsqrt (same, 1/|ζ| by refined
+        /// f32 rsqrt) or full (each pair from both ends).
         #[arg(long, default_value = "half")]
         kernel: String,
     },
@@ -133,8 +134,13 @@ fn main() -> anyhow::Result<()> {
         } => {
             let kernel = match kernel.as_str() {
                 "half" => solid_solver::PmbKernel::Half,
+                "half-rsqrt" => solid_solver::PmbKernel::HalfRsqrt,
                 "full" => solid_solver::PmbKernel::Full,
-                other => anyhow::bail!("bench --kernel: got {other:?}, expected half or full"),
+                other => {
+                    anyhow::bail!(
+                        "bench --kernel: got {other:?}, expected half, half-rsqrt or full"
+                    )
+                }
             };
             let r = bench::run(n, horizon, steps, threads, kernel)?;
             let cpu = r

@@ -42,6 +42,9 @@ pub enum PmbKernel {
     /// Half stencil: each pair once, added to both ends (default).
     #[default]
     Half,
+    /// Half stencil with 1/|ζ| from an f32 reciprocal square root and two f64 refinement
+    /// steps (a few ulp) instead of a square root and a division.
+    HalfRsqrt,
     /// Full stencil: each particle gathers over its whole family (each pair twice).
     Full,
 }
@@ -93,6 +96,11 @@ pub struct Solid {
     pub(crate) kernel: PmbKernel,
     pub(crate) half: Option<pmb_half::HalfPlan>,
     pub(crate) f_pad: [Vec<f64>; 3],
+    /// The half kernel's effective stiffness c0 g Γ dV λ (state layout; 0 where broken or
+    /// absent) and whether it must be rebuilt from `stiff` and `intact` (they changed outside
+    /// the half kernel).
+    pub(crate) keff: Vec<f32>,
+    pub(crate) keff_stale: bool,
     /// Pairs broken per slab in the last half-stencil pass.
     pub(crate) slab_broken: Vec<u64>,
     pub(crate) time: f64,
@@ -294,6 +302,12 @@ impl Solid {
             kernel: PmbKernel::Half,
             half,
             f_pad,
+            keff: if m.model == Model::Pmb {
+                vec![0.0; layout.state_len()]
+            } else {
+                vec![]
+            },
+            keff_stale: true,
             slab_broken: vec![0; n_slabs],
             stencil,
             bonds,
@@ -619,6 +633,7 @@ impl Solid {
                 if inside && (a - value) * (b - value) < 0.0 && self.is_intact(c, o) {
                     let i = self.layout.state_index(c, o);
                     self.intact[i] = 0;
+                    self.keff_stale = true;
                     n += 1;
                 }
             }
@@ -747,8 +762,9 @@ impl Solid {
         let layout = &self.layout;
         let [fx, fy, fz] = &mut self.force;
         match self.mat.model {
-            Model::Pmb if self.kernel == PmbKernel::Half => self.half_pass(fracture),
+            Model::Pmb if self.kernel != PmbKernel::Full => self.half_pass(fracture),
             Model::Pmb => {
+                self.keff_stale = true;
                 let inp = pmb::PmbInput {
                     u: [&self.u_pad[0], &self.u_pad[1], &self.u_pad[2]],
                     bonds: &self.bonds,
@@ -820,16 +836,31 @@ impl Solid {
     /// `self.force`; after breaks, the mirror pass. Returns directed bonds broken.
     fn half_pass(&mut self, fracture: bool) -> u64 {
         let plan = self.half.as_ref().expect("PMB solids have a plan");
+        if self.keff_stale {
+            let (keff, stiff, intact) = (&mut self.keff, &self.stiff, &self.intact);
+            self.pool.install(|| {
+                keff.par_chunks_mut(CHUNK)
+                    .zip(stiff.par_chunks(CHUNK))
+                    .zip(intact.par_chunks(CHUNK))
+                    .for_each(|((k, s), st)| {
+                        for i in 0..k.len() {
+                            k[i] = if st[i] & 1 == 1 { s[i] } else { 0.0 };
+                        }
+                    })
+            });
+            self.keff_stale = false;
+        }
         let inp = pmb_half::HalfInput {
             u: [&self.u_pad[0], &self.u_pad[1], &self.u_pad[2]],
-            stiff: &self.stiff,
             plan,
             fracture,
+            rsqrt: self.kernel == PmbKernel::HalfRsqrt,
         };
         let [a, b, c] = &mut self.f_pad;
         let sh = pmb_half::Shared {
             f: [a.as_mut_ptr(), b.as_mut_ptr(), c.as_mut_ptr()],
             st: self.intact.as_mut_ptr(),
+            keff: self.keff.as_mut_ptr(),
         };
         let n = plan.slabs.len();
         let counts = &mut self.slab_broken;

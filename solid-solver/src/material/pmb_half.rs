@@ -19,7 +19,7 @@ use crate::lattice::Lattice;
 use std::ops::Range;
 
 /// Lanes per register block.
-pub const BLOCK: usize = 4;
+pub const BLOCK: usize = 8;
 
 /// One offset of the upper half.
 #[derive(Debug, Clone, Copy)]
@@ -30,6 +30,8 @@ pub struct HalfBond {
     pub xi: [f64; 3],
     /// 1 / |ξ|.
     pub inv_len: f64,
+    /// 1 / |ξ|².
+    pub inv_len2: f64,
     /// (|ξ| (1 + s0))².
     pub break_len2: f64,
     /// `o · CHUNK`: this offset's place inside a chunk's state block.
@@ -78,10 +80,15 @@ impl HalfPlan {
                 delta: b.delta as usize,
                 xi: b.xi,
                 inv_len: b.inv_len,
+                inv_len2: b.inv_len * b.inv_len,
                 break_len2: b.break_len2,
                 soff: o * CHUNK,
             })
             .collect();
+        // x-offset-major order: consecutive offsets then write different rows, so a force load
+        // never overlaps the store just before it (a failed store-to-load forward stalls).
+        let mut half = half;
+        half.sort_by(|a, b| a.xi[0].total_cmp(&b.xi[0]).then(a.delta.cmp(&b.delta)));
         let lower: Vec<(usize, usize, isize)> = bonds
             .iter()
             .enumerate()
@@ -138,6 +145,8 @@ pub struct Shared {
     pub f: [*mut f64; 3],
     /// Bond state.
     pub st: *mut u8,
+    /// Effective stiffness c0 g Γ dV λ (0 once broken), the layout of the state.
+    pub keff: *mut f32,
 }
 
 impl Shared {
@@ -155,12 +164,13 @@ unsafe impl Sync for Shared {}
 pub struct HalfInput<'a> {
     /// Padded displacements.
     pub u: [&'a [f64]; 3],
-    /// Per-bond stiffness (layout of the state).
-    pub stiff: &'a [f32],
     /// The plan.
     pub plan: &'a HalfPlan,
     /// Whether bonds may break.
     pub fracture: bool,
+    /// 1/|ζ| from the f32 reciprocal square root refined in f64 (AVX2 only) instead of a
+    /// square root and a division.
+    pub rsqrt: bool,
 }
 
 #[inline(always)]
@@ -177,7 +187,7 @@ unsafe fn st4(p: *mut f64, v: [f64; BLOCK]) {
 /// `skip` were done by the previous, overlapping block and contribute nothing. Returns the
 /// pairs broken among lanes `skip..`.
 #[inline(always)]
-unsafe fn block<const FRACTURE: bool>(
+unsafe fn block<const FRACTURE: bool, const FAST: bool>(
     inp: &HalfInput,
     sh: Shared,
     p: usize,
@@ -189,48 +199,66 @@ unsafe fn block<const FRACTURE: bool>(
     let uxh: [f64; B] = ux[p..p + B].try_into().unwrap();
     let uyh: [f64; B] = uy[p..p + B].try_into().unwrap();
     let uzh: [f64; B] = uz[p..p + B].try_into().unwrap();
-    let live: [u8; B] = std::array::from_fn(|i| (i >= skip) as u8);
+    let live: [f64; B] = std::array::from_fn(|i| (i >= skip) as u8 as f64);
     let mut ax = [0.0; B];
     let mut ay = [0.0; B];
     let mut az = [0.0; B];
-    let mut nb = [0u32; B];
+    let mut nb = 0u32;
     for b in &inp.plan.bonds {
         let q = p + b.delta;
         let uxl: &[f64; B] = ux[q..q + B].try_into().unwrap();
         let uyl: &[f64; B] = uy[q..q + B].try_into().unwrap();
         let uzl: &[f64; B] = uz[q..q + B].try_into().unwrap();
         let base = s + b.soff;
-        let kb: &[f32; B] = inp.stiff[base..base + B].try_into().unwrap();
-        let stp = unsafe { sh.st.add(base) } as *mut [u8; B];
-        let mut stv = unsafe { stp.read_unaligned() };
+        let kb: [f32; B] = unsafe { (sh.keff.add(base) as *const [f32; B]).read_unaligned() };
         let [xx, xy, xz] = b.xi;
         let mut w = [0.0; B];
         let mut zxa = [0.0; B];
         let mut zya = [0.0; B];
         let mut zza = [0.0; B];
         let mut r2a = [0.0; B];
+        let mut far = false;
         for i in 0..B {
             let zx = xx + (uxl[i] - uxh[i]);
             let zy = xy + (uyl[i] - uyh[i]);
             let zz = xz + (uzl[i] - uzh[i]);
             let r2 = zx * zx + zy * zy + zz * zz;
-            let mut lam = stv[i];
-            if FRACTURE {
-                let keep = lam & (((r2 <= b.break_len2) as u8) | (lam >> 1) | 2);
-                nb[i] += ((lam - keep) & live[i]) as u32;
-                stv[i] = keep;
-                lam = keep;
-            }
-            w[i] = kb[i] as f64 * (lam & live[i]) as f64;
+            far |= r2 > b.break_len2;
+            w[i] = kb[i] as f64 * live[i];
             zxa[i] = zx;
             zya[i] = zy;
             zza[i] = zz;
             r2a[i] = r2;
         }
-        if FRACTURE {
-            unsafe { stp.write_unaligned(stv) };
+        if FRACTURE && far {
+            // Rare: some lane is past the critical stretch. Break its bond unless it is a
+            // no-fail one (bit 1); a lane of the overlap was broken already (state 0).
+            for i in 0..B {
+                if r2a[i] > b.break_len2 {
+                    let stp = unsafe { sh.st.add(base + i) };
+                    let lam = unsafe { *stp };
+                    if lam == 1 {
+                        unsafe {
+                            *stp = 0;
+                            *sh.keff.add(base + i) = 0.0;
+                        }
+                        nb += 1;
+                        w[i] = 0.0;
+                    }
+                }
+            }
         }
-        let ir: [f64; B] = std::array::from_fn(|i| 1.0 / r2a[i].sqrt());
+        let ir: [f64; B] = if FAST {
+            let x: [f64; B] = std::array::from_fn(|i| r2a[i] * b.inv_len2);
+            let mut y = [0.0; B];
+            for k in 0..B / 4 {
+                let xk: [f64; 4] = x[4 * k..4 * k + 4].try_into().unwrap();
+                y[4 * k..4 * k + 4].copy_from_slice(&unsafe { rsqrt4(xk) });
+            }
+            std::array::from_fn(|i| y[i] * b.inv_len)
+        } else {
+            std::array::from_fn(|i| 1.0 / r2a[i].sqrt())
+        };
         let mut fx = [0.0; B];
         let mut fy = [0.0; B];
         let mut fz = [0.0; B];
@@ -264,7 +292,39 @@ unsafe fn block<const FRACTURE: bool>(
             st4(ptr, v);
         }
     }
-    nb.iter().sum()
+    nb
+}
+
+/// 1/sqrt(x) for x near 1 (the squared stretch ratio (|ζ|/|ξ|)², so that the f32 start never
+/// under- or overflows): the f32 estimate (relative error below 1.5 · 2⁻¹²), one third-order
+/// step y (1 + e/2 + 3e²/8) with e = 1 − x y² (error ≈ 5e³/16 < 2e-10), then one Newton step
+/// y + (y/2) e (error ≈ 3e²/8, below the f64 rounding): within a few ulp of 1/sqrt(x).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn rsqrt4(x: [f64; 4]) -> [f64; 4] {
+    use std::arch::x86_64::*;
+    unsafe {
+        let xv = _mm256_loadu_pd(x.as_ptr());
+        let one = _mm256_set1_pd(1.0);
+        let y0 = _mm256_cvtps_pd(_mm_rsqrt_ps(_mm256_cvtpd_ps(xv)));
+        let e = _mm256_fnmadd_pd(_mm256_mul_pd(xv, y0), y0, one);
+        let g = _mm256_mul_pd(
+            e,
+            _mm256_fmadd_pd(e, _mm256_set1_pd(0.375), _mm256_set1_pd(0.5)),
+        );
+        let y1 = _mm256_fmadd_pd(y0, g, y0);
+        let e = _mm256_fnmadd_pd(_mm256_mul_pd(xv, y1), y1, one);
+        let y2 = _mm256_fmadd_pd(_mm256_mul_pd(y1, _mm256_set1_pd(0.5)), e, y1);
+        let mut out = [0.0; 4];
+        _mm256_storeu_pd(out.as_mut_ptr(), y2);
+        out
+    }
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+#[inline(always)]
+unsafe fn rsqrt4(x: [f64; 4]) -> [f64; 4] {
+    x.map(|v| 1.0 / v.sqrt())
 }
 
 /// One particle (rows shorter than a block); the same arithmetic per pair.
@@ -276,19 +336,22 @@ unsafe fn single<const FRACTURE: bool>(inp: &HalfInput, sh: Shared, p: usize, s:
     for b in &inp.plan.bonds {
         let q = p + b.delta;
         let base = s + b.soff;
-        let stp = unsafe { sh.st.add(base) };
         let zx = b.xi[0] + (ux[q] - ux[p]);
         let zy = b.xi[1] + (uy[q] - uy[p]);
         let zz = b.xi[2] + (uz[q] - uz[p]);
         let r2 = zx * zx + zy * zy + zz * zz;
-        let mut lam = unsafe { *stp };
-        if FRACTURE {
-            let keep = lam & (((r2 <= b.break_len2) as u8) | (lam >> 1) | 2);
-            nb += (lam - keep) as u32;
-            unsafe { *stp = keep };
-            lam = keep;
+        let mut w = unsafe { *sh.keff.add(base) } as f64;
+        if FRACTURE && r2 > b.break_len2 {
+            let stp = unsafe { sh.st.add(base) };
+            if unsafe { *stp } == 1 {
+                unsafe {
+                    *stp = 0;
+                    *sh.keff.add(base) = 0.0;
+                }
+                nb += 1;
+                w = 0.0;
+            }
         }
-        let w = inp.stiff[base] as f64 * (lam & 1) as f64;
         let c = w * (b.inv_len - 1.0 / r2.sqrt());
         let f = [c * zx, c * zy, c * zz];
         for d in 0..3 {
@@ -303,7 +366,7 @@ unsafe fn single<const FRACTURE: bool>(inp: &HalfInput, sh: Shared, p: usize, s:
 }
 
 #[inline(always)]
-unsafe fn slab_impl<const FRACTURE: bool>(
+unsafe fn slab_impl<const FRACTURE: bool, const FAST: bool>(
     inp: &HalfInput,
     sh: Shared,
     slab: usize,
@@ -323,7 +386,8 @@ unsafe fn slab_impl<const FRACTURE: bool>(
             let mut done = 0;
             while done < pc.len {
                 i = i.min(pc.len - BLOCK);
-                let nb = unsafe { block::<FRACTURE>(inp, sh, pc.pad + i, pc.state + i, done - i) };
+                let nb =
+                    unsafe { block::<FRACTURE, FAST>(inp, sh, pc.pad + i, pc.state + i, done - i) };
                 broken += nb as u64;
                 done = i + BLOCK;
                 i += BLOCK;
@@ -345,7 +409,11 @@ unsafe fn slab_avx2<const FRACTURE: bool>(
     slab: usize,
     zero: bool,
 ) -> u64 {
-    unsafe { slab_impl::<FRACTURE>(inp, sh, slab, zero) }
+    if inp.rsqrt {
+        unsafe { slab_impl::<FRACTURE, true>(inp, sh, slab, zero) }
+    } else {
+        unsafe { slab_impl::<FRACTURE, false>(inp, sh, slab, zero) }
+    }
 }
 
 /// The pairs of slab `slab`, added into the padded forces (zeroing its zero range first when
@@ -368,9 +436,9 @@ pub unsafe fn slab(inp: &HalfInput, sh: Shared, slab: usize, zero: bool) -> u64 
     }
     unsafe {
         if inp.fracture {
-            slab_impl::<true>(inp, sh, slab, zero)
+            slab_impl::<true, false>(inp, sh, slab, zero)
         } else {
-            slab_impl::<false>(inp, sh, slab, zero)
+            slab_impl::<false, false>(inp, sh, slab, zero)
         }
     }
 }
