@@ -19,7 +19,7 @@ use crate::lattice::Lattice;
 use std::ops::Range;
 
 /// Lanes per register block.
-pub const BLOCK: usize = 8;
+pub const BLOCK: usize = 4;
 
 /// One offset of the upper half.
 #[derive(Debug, Clone, Copy)]
@@ -187,7 +187,7 @@ unsafe fn st4(p: *mut f64, v: [f64; BLOCK]) {
 /// `skip` were done by the previous, overlapping block and contribute nothing. Returns the
 /// pairs broken among lanes `skip..`.
 #[inline(always)]
-unsafe fn block<const FRACTURE: bool, const FAST: bool>(
+unsafe fn block<const FRACTURE: bool, const FAST: bool, const TAIL: bool>(
     inp: &HalfInput,
     sh: Shared,
     p: usize,
@@ -222,9 +222,13 @@ unsafe fn block<const FRACTURE: bool, const FAST: bool>(
             let zx = xx + (uxl[i] - uxh[i]);
             let zy = xy + (uyl[i] - uyh[i]);
             let zz = xz + (uzl[i] - uzh[i]);
-            let r2 = zx * zx + zy * zy + zz * zz;
+            let r2 = zx.mul_add(zx, zy.mul_add(zy, zz * zz));
             far |= r2 > b.break_len2;
-            w[i] = kb[i] as f64 * live[i];
+            w[i] = if TAIL {
+                kb[i] as f64 * live[i]
+            } else {
+                kb[i] as f64
+            };
             zxa[i] = zx;
             zya[i] = zy;
             zza[i] = zz;
@@ -259,24 +263,18 @@ unsafe fn block<const FRACTURE: bool, const FAST: bool>(
         } else {
             std::array::from_fn(|i| 1.0 / r2a[i].sqrt())
         };
-        let mut fx = [0.0; B];
-        let mut fy = [0.0; B];
-        let mut fz = [0.0; B];
+        let c: [f64; B] = std::array::from_fn(|i| w[i] * (b.inv_len - ir[i]));
         for i in 0..B {
-            let c = w[i] * (b.inv_len - ir[i]);
-            fx[i] = c * zxa[i];
-            fy[i] = c * zya[i];
-            fz[i] = c * zza[i];
-            ax[i] += fx[i];
-            ay[i] += fy[i];
-            az[i] += fz[i];
+            ax[i] = c[i].mul_add(zxa[i], ax[i]);
+            ay[i] = c[i].mul_add(zya[i], ay[i]);
+            az[i] = c[i].mul_add(zza[i], az[i]);
         }
         unsafe {
-            for (d, fv) in [fx, fy, fz].into_iter().enumerate() {
+            for (d, z) in [zxa, zya, zza].into_iter().enumerate() {
                 let ptr = sh.f[d].add(q);
                 let mut v = ld4(ptr);
                 for i in 0..B {
-                    v[i] -= fv[i];
+                    v[i] = (-c[i]).mul_add(z[i], v[i]);
                 }
                 st4(ptr, v);
             }
@@ -386,8 +384,14 @@ unsafe fn slab_impl<const FRACTURE: bool, const FAST: bool>(
             let mut done = 0;
             while done < pc.len {
                 i = i.min(pc.len - BLOCK);
-                let nb =
-                    unsafe { block::<FRACTURE, FAST>(inp, sh, pc.pad + i, pc.state + i, done - i) };
+                let (p, st, skip) = (pc.pad + i, pc.state + i, done - i);
+                let nb = unsafe {
+                    if skip == 0 {
+                        block::<FRACTURE, FAST, false>(inp, sh, p, st, 0)
+                    } else {
+                        block::<FRACTURE, FAST, true>(inp, sh, p, st, skip)
+                    }
+                };
                 broken += nb as u64;
                 done = i + BLOCK;
                 i += BLOCK;
