@@ -66,6 +66,8 @@ pub struct Solid {
     /// Padded particle index (u32::MAX where none).
     pub(crate) occ: Vec<u32>,
     pub(crate) motion: Vec<Motion>,
+    /// The ghost particles (those whose motion is not free), in index order.
+    pub(crate) ghosts: Vec<usize>,
     /// Reference positions, compact.
     pub(crate) x0: Vec<[f64; 3]>,
     /// Displacement, velocity, acceleration (compact, SoA).
@@ -317,6 +319,7 @@ impl Solid {
             stiff,
             inv_m_pad,
             occ,
+            ghosts: (0..np).filter(|&c| motion[c] != Motion::Free).collect(),
             motion,
             x0,
             u: [zeros(), zeros(), zeros()],
@@ -673,12 +676,12 @@ impl Solid {
     /// Copies u (and v when damping is on) into their padded mirrors.
     pub(crate) fn sync_padded(&mut self) {
         for d in 0..3 {
-            for (c, &p) in self.lat.pad_of.iter().enumerate() {
-                self.u_pad[d][p] = self.u[d][c];
-            }
-            if !self.v_pad[d].is_empty() {
-                for (c, &p) in self.lat.pad_of.iter().enumerate() {
-                    self.v_pad[d][p] = self.v[d][c];
+            for sg in &self.lat.segments {
+                let (a, n) = (sg.start, sg.len);
+                self.u_pad[d][sg.pad_start..sg.pad_start + n].copy_from_slice(&self.u[d][a..a + n]);
+                if !self.v_pad[d].is_empty() {
+                    self.v_pad[d][sg.pad_start..sg.pad_start + n]
+                        .copy_from_slice(&self.v[d][a..a + n]);
                 }
             }
         }
@@ -691,7 +694,8 @@ impl Solid {
 
     /// Puts the ghost particles where their boundary region prescribes at time `t`.
     pub(crate) fn apply_ghosts(&mut self, t: f64) {
-        for c in 0..self.len() {
+        for i in 0..self.ghosts.len() {
+            let c = self.ghosts[i];
             if let Motion::Ghost(r) = self.motion[c] {
                 let b = &self.sec.boundary[r];
                 let (u, v) = match (b.displacement, b.velocity) {
@@ -744,12 +748,19 @@ impl Solid {
         }
         let inv_rho = 1.0 / self.mat.rho;
         for d in 0..3 {
-            for c in 0..self.len() {
-                self.a[d][c] = if self.motion[c] == Motion::Free {
-                    self.force[d][c] * inv_rho
-                } else {
-                    0.0
-                };
+            let (a, f) = (&mut self.a[d], &self.force[d]);
+            if self.ghosts.is_empty() {
+                for c in 0..a.len() {
+                    a[c] = f[c] * inv_rho;
+                }
+            } else {
+                for c in 0..a.len() {
+                    a[c] = if self.motion[c] == Motion::Free {
+                        f[c] * inv_rho
+                    } else {
+                        0.0
+                    };
+                }
             }
         }
         self.forces_stale = false;
@@ -890,23 +901,13 @@ impl Solid {
                     })
             });
         }
-        let pad_of = &self.lat.pad_of;
-        let [fx, fy, fz] = &mut self.force;
-        let [px, py, pz] = &self.f_pad;
-        self.pool.install(|| {
-            fx.par_chunks_mut(CHUNK)
-                .zip(fy.par_chunks_mut(CHUNK))
-                .zip(fz.par_chunks_mut(CHUNK))
-                .enumerate()
-                .for_each(|(ch, ((fx, fy), fz))| {
-                    let pads = &pad_of[ch * CHUNK..ch * CHUNK + fx.len()];
-                    for (i, &p) in pads.iter().enumerate() {
-                        fx[i] = px[p];
-                        fy[i] = py[p];
-                        fz[i] = pz[p];
-                    }
-                })
-        });
+        for d in 0..3 {
+            let (f, fp) = (&mut self.force[d], &self.f_pad[d]);
+            for sg in &self.lat.segments {
+                f[sg.start..sg.start + sg.len]
+                    .copy_from_slice(&fp[sg.pad_start..sg.pad_start + sg.len]);
+            }
+        }
         2 * broken
     }
 

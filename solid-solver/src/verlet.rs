@@ -3,7 +3,7 @@
 //! V^{n+1/2} = V^n + (dt/2) A^n,  X^{n+1} = X^n + dt V^{n+1/2},  A^{n+1} = F(X^{n+1}) / ρ,
 //! V^{n+1} = V^{n+1/2} + (dt/2) A^{n+1}.  Ghost particles follow their prescribed motion.
 
-use crate::solid::{Motion, Solid};
+use crate::solid::Solid;
 
 impl Solid {
     /// One Verlet substep t → t + dt; returns the bonds broken.
@@ -11,11 +11,10 @@ impl Solid {
         let h = 0.5 * dt;
         for d in 0..3 {
             let (u, v, a) = (&mut self.u[d], &mut self.v[d], &self.a[d]);
+            // Ghosts have a = 0 and are put back on their prescribed motion just below.
             for c in 0..u.len() {
-                if self.motion[c] == Motion::Free {
-                    v[c] += h * a[c];
-                    u[c] += dt * v[c];
-                }
+                v[c] += h * a[c];
+                u[c] += dt * v[c];
             }
         }
         self.time += dt;
@@ -25,9 +24,7 @@ impl Solid {
         for d in 0..3 {
             let (v, a) = (&mut self.v[d], &self.a[d]);
             for c in 0..v.len() {
-                if self.motion[c] == Motion::Free {
-                    v[c] += h * a[c];
-                }
+                v[c] += h * a[c];
             }
         }
         broken

@@ -65,6 +65,8 @@ pub struct HalfPlan {
     pub slabs: Vec<Range<usize>>,
     /// Padded range each even slab zeroes before its pass (its own planes and the next slab's).
     pub zero: Vec<Range<usize>>,
+    /// One past the largest padded index a pass reads or writes.
+    pub end: usize,
 }
 
 impl HalfPlan {
@@ -128,7 +130,14 @@ impl HalfPlan {
                 a..b
             })
             .collect();
+        let dmax = half.iter().map(|b| b.delta).max().unwrap_or(0);
+        let end = pieces
+            .iter()
+            .map(|p| p.pad + p.len.max(BLOCK) + dmax)
+            .max()
+            .unwrap_or(0);
         HalfPlan {
+            end,
             bonds: half,
             lower,
             pieces,
@@ -206,9 +215,14 @@ unsafe fn block<const FRACTURE: bool, const FAST: bool, const TAIL: bool>(
     let mut nb = 0u32;
     for b in &inp.plan.bonds {
         let q = p + b.delta;
-        let uxl: &[f64; B] = ux[q..q + B].try_into().unwrap();
-        let uyl: &[f64; B] = uy[q..q + B].try_into().unwrap();
-        let uzl: &[f64; B] = uz[q..q + B].try_into().unwrap();
+        // SAFETY: q + B <= plan.end (<= the padded length, checked once per pass).
+        let (uxl, uyl, uzl) = unsafe {
+            (
+                ld4(ux.as_ptr().add(q)),
+                ld4(uy.as_ptr().add(q)),
+                ld4(uz.as_ptr().add(q)),
+            )
+        };
         let base = s + b.soff;
         let kb: [f32; B] = unsafe { (sh.keff.add(base) as *const [f32; B]).read_unaligned() };
         let [xx, xy, xz] = b.xi;
@@ -298,7 +312,8 @@ unsafe fn block<const FRACTURE: bool, const FAST: bool, const TAIL: bool>(
 /// step y (1 + e/2 + 3e²/8) with e = 1 − x y² (error ≈ 5e³/16 < 2e-10), then one Newton step
 /// y + (y/2) e (error ≈ 3e²/8, below the f64 rounding): within a few ulp of 1/sqrt(x).
 #[cfg(target_arch = "x86_64")]
-#[inline(always)]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
 unsafe fn rsqrt4(x: [f64; 4]) -> [f64; 4] {
     use std::arch::x86_64::*;
     unsafe {
@@ -427,6 +442,7 @@ unsafe fn slab_avx2<const FRACTURE: bool>(
 /// `sh` must point at padded force arrays and the state array of the plan's solid, and no
 /// other task may concurrently touch the particles of slabs `slab` and `slab + 1`.
 pub unsafe fn slab(inp: &HalfInput, sh: Shared, slab: usize, zero: bool) -> u64 {
+    assert!(inp.u.iter().all(|u| u.len() >= inp.plan.end));
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU supports the features the function was compiled for.
