@@ -439,8 +439,13 @@ fn holed(extra: &str) -> SolidSection {
 fn half_and_full_stencils_agree() {
     use solid_solver::PmbKernel;
     let sec = holed("threads = 2");
-    let mut s = [Solid::new(&sec).unwrap(), Solid::new(&sec).unwrap()];
+    let mut s = [
+        Solid::new(&sec).unwrap(),
+        Solid::new(&sec).unwrap(),
+        Solid::new(&sec).unwrap(),
+    ];
     s[1].set_pmb_kernel(PmbKernel::Full);
+    s[2].set_pmb_kernel(PmbKernel::HalfRsqrt);
     for k in &mut s {
         for c in 0..k.len() {
             let x = k.reference_position(c);
@@ -454,14 +459,21 @@ fn half_and_full_stencils_agree() {
         .flat_map(|c| s[1].force_density(c))
         .fold(0.0f64, |m, v| m.max(v.abs()));
     assert!(fmax > 0.0);
-    for c in 0..n {
-        let (a, b) = (s[0].force_density(c), s[1].force_density(c));
-        for d in 0..3 {
-            assert!((a[d] - b[d]).abs() <= 1e-12 * fmax, "c={c} {a:?} {b:?}");
+    // Round-off only: the sums run in another order (and 1/|ζ| comes from a refined estimate
+    // in the rsqrt variant, a few ulp off); at this strain (~1e-3) that is ~1e-13 of the force.
+    for k in [0, 2] {
+        for c in 0..n {
+            let (a, b) = (s[k].force_density(c), s[1].force_density(c));
+            for d in 0..3 {
+                assert!(
+                    (a[d] - b[d]).abs() <= 1e-12 * fmax,
+                    "k={k} c={c} {a:?} {b:?}"
+                );
+            }
         }
     }
     let dt = s[0].stable_dt();
-    let mut broken = [0, 0];
+    let mut broken = [0, 0, 0];
     for _ in 0..40 {
         for (k, b) in s.iter_mut().zip(&mut broken) {
             *b = k.advance(dt).unwrap().broken_total;
@@ -469,11 +481,14 @@ fn half_and_full_stencils_agree() {
     }
     assert!(broken[0] > 0, "the test should break bonds");
     assert_eq!(broken[0], broken[1]);
-    for c in 0..n {
-        assert_eq!(s[0].damage(c).to_bits(), s[1].damage(c).to_bits(), "c={c}");
-        let (a, b) = (s[0].position(c), s[1].position(c));
-        for d in 0..3 {
-            assert!((a[d] - b[d]).abs() < 1e-11, "c={c} {a:?} {b:?}");
+    assert_eq!(broken[2], broken[1]);
+    for k in [0, 2] {
+        for c in 0..n {
+            assert_eq!(s[k].damage(c).to_bits(), s[1].damage(c).to_bits(), "c={c}");
+            let (a, b) = (s[k].position(c), s[1].position(c));
+            for d in 0..3 {
+                assert!((a[d] - b[d]).abs() < 1e-11, "k={k} c={c} {a:?} {b:?}");
+            }
         }
     }
 }
