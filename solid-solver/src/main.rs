@@ -60,6 +60,10 @@ enum Cmd {
         /// Threads (0: all cores).
         #[arg(long, default_value_t = 1)]
         threads: usize,
+        /// PMB kernel: half (each pair once, default), half-rsqrt (same, 1/|ζ| by refined
+        /// f32 rsqrt) or full (each pair from both ends).
+        #[arg(long, default_value = "half")]
+        kernel: String,
     },
     /// Runs a validation: bar-wave or block-tension.
     Validate {
@@ -135,8 +139,19 @@ fn main() -> anyhow::Result<()> {
             horizon,
             steps,
             threads,
+            kernel,
         } => {
-            let r = bench::run(n, horizon, steps, threads)?;
+            let kernel = match kernel.as_str() {
+                "half" => solid_solver::PmbKernel::Half,
+                "half-rsqrt" => solid_solver::PmbKernel::HalfRsqrt,
+                "full" => solid_solver::PmbKernel::Full,
+                other => {
+                    anyhow::bail!(
+                        "bench --kernel: got {other:?}, expected half, half-rsqrt or full"
+                    )
+                }
+            };
+            let r = bench::run(n, horizon, steps, threads, kernel)?;
             let cpu = r
                 .cpu_ns
                 .map(|c| format!("{c:.3}"))

@@ -6,7 +6,7 @@ use crate::error::{SetupError, StepError};
 use crate::family::{self, Offset};
 use crate::geometry;
 use crate::lattice::Lattice;
-use crate::material::{Constants, lps, pmb};
+use crate::material::{Constants, lps, pmb, pmb_half};
 use coupler_proto::case::solid::{AreaRule, Integrator, Model, SolidSection};
 use coupler_proto::messages::Traction;
 use rayon::prelude::*;
@@ -36,6 +36,19 @@ pub(crate) enum Motion {
     Ghost(usize),
 }
 
+/// Which PMB force kernel runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PmbKernel {
+    /// Half stencil: each pair once, added to both ends (default).
+    #[default]
+    Half,
+    /// Half stencil with 1/|ζ| from an f32 reciprocal square root and two f64 refinement
+    /// steps (a few ulp) instead of a square root and a division.
+    HalfRsqrt,
+    /// Full stencil: each particle gathers over its whole family (each pair twice).
+    Full,
+}
+
 /// A peridynamic solid on a cubic lattice, with its state.
 pub struct Solid {
     pub(crate) lat: Lattice,
@@ -53,6 +66,8 @@ pub struct Solid {
     /// Padded particle index (u32::MAX where none).
     pub(crate) occ: Vec<u32>,
     pub(crate) motion: Vec<Motion>,
+    /// The ghost particles (those whose motion is not free), in index order.
+    pub(crate) ghosts: Vec<usize>,
     /// Reference positions, compact.
     pub(crate) x0: Vec<[f64; 3]>,
     /// Displacement, velocity, acceleration (compact, SoA).
@@ -79,6 +94,17 @@ pub struct Solid {
     /// Interface state.
     pub(crate) iface: crate::interface::InterfaceState,
     pub(crate) pool: std::sync::Arc<rayon::ThreadPool>,
+    /// PMB kernel choice, the half-stencil plan and its padded force sums.
+    pub(crate) kernel: PmbKernel,
+    pub(crate) half: Option<pmb_half::HalfPlan>,
+    pub(crate) f_pad: [Vec<f64>; 3],
+    /// The half kernel's effective stiffness c0 g Γ dV λ (state layout; 0 where broken or
+    /// absent) and whether it must be rebuilt from `stiff` and `intact` (they changed outside
+    /// the half kernel).
+    pub(crate) keff: Vec<f32>,
+    pub(crate) keff_stale: bool,
+    /// Pairs broken per slab in the last half-stencil pass.
+    pub(crate) slab_broken: Vec<u64>,
     pub(crate) time: f64,
     pub(crate) substeps: u64,
     pub(crate) fixed: bool,
@@ -267,7 +293,24 @@ impl Solid {
             .enabled
             .then(|| crate::contact::CellList::new(np));
         let iv = sec.loads.initial_velocity;
+        let half = (m.model == Model::Pmb).then(|| pmb_half::HalfPlan::new(&lat, &bonds, &layout));
+        let n_slabs = half.as_ref().map_or(0, |h| h.slabs.len());
+        let f_pad = if half.is_some() {
+            [zp(), zp(), zp()]
+        } else {
+            [vec![], vec![], vec![]]
+        };
         let mut solid = Solid {
+            kernel: PmbKernel::Half,
+            half,
+            f_pad,
+            keff: if m.model == Model::Pmb {
+                vec![0.0; layout.state_len()]
+            } else {
+                vec![]
+            },
+            keff_stale: true,
+            slab_broken: vec![0; n_slabs],
             stencil,
             bonds,
             layout,
@@ -276,6 +319,7 @@ impl Solid {
             stiff,
             inv_m_pad,
             occ,
+            ghosts: (0..np).filter(|&c| motion[c] != Motion::Free).collect(),
             motion,
             x0,
             u: [zeros(), zeros(), zeros()],
@@ -592,6 +636,7 @@ impl Solid {
                 if inside && (a - value) * (b - value) < 0.0 && self.is_intact(c, o) {
                     let i = self.layout.state_index(c, o);
                     self.intact[i] = 0;
+                    self.keff_stale = true;
                     n += 1;
                 }
             }
@@ -631,12 +676,12 @@ impl Solid {
     /// Copies u (and v when damping is on) into their padded mirrors.
     pub(crate) fn sync_padded(&mut self) {
         for d in 0..3 {
-            for (c, &p) in self.lat.pad_of.iter().enumerate() {
-                self.u_pad[d][p] = self.u[d][c];
-            }
-            if !self.v_pad[d].is_empty() {
-                for (c, &p) in self.lat.pad_of.iter().enumerate() {
-                    self.v_pad[d][p] = self.v[d][c];
+            for sg in &self.lat.segments {
+                let (a, n) = (sg.start, sg.len);
+                self.u_pad[d][sg.pad_start..sg.pad_start + n].copy_from_slice(&self.u[d][a..a + n]);
+                if !self.v_pad[d].is_empty() {
+                    self.v_pad[d][sg.pad_start..sg.pad_start + n]
+                        .copy_from_slice(&self.v[d][a..a + n]);
                 }
             }
         }
@@ -649,7 +694,8 @@ impl Solid {
 
     /// Puts the ghost particles where their boundary region prescribes at time `t`.
     pub(crate) fn apply_ghosts(&mut self, t: f64) {
-        for c in 0..self.len() {
+        for i in 0..self.ghosts.len() {
+            let c = self.ghosts[i];
             if let Motion::Ghost(r) = self.motion[c] {
                 let b = &self.sec.boundary[r];
                 let (u, v) = match (b.displacement, b.velocity) {
@@ -702,12 +748,19 @@ impl Solid {
         }
         let inv_rho = 1.0 / self.mat.rho;
         for d in 0..3 {
-            for c in 0..self.len() {
-                self.a[d][c] = if self.motion[c] == Motion::Free {
-                    self.force[d][c] * inv_rho
-                } else {
-                    0.0
-                };
+            let (a, f) = (&mut self.a[d], &self.force[d]);
+            if self.ghosts.is_empty() {
+                for c in 0..a.len() {
+                    a[c] = f[c] * inv_rho;
+                }
+            } else {
+                for c in 0..a.len() {
+                    a[c] = if self.motion[c] == Motion::Free {
+                        f[c] * inv_rho
+                    } else {
+                        0.0
+                    };
+                }
             }
         }
         self.forces_stale = false;
@@ -720,7 +773,9 @@ impl Solid {
         let layout = &self.layout;
         let [fx, fy, fz] = &mut self.force;
         match self.mat.model {
+            Model::Pmb if self.kernel != PmbKernel::Full => self.half_pass(fracture),
             Model::Pmb => {
+                self.keff_stale = true;
                 let inp = pmb::PmbInput {
                     u: [&self.u_pad[0], &self.u_pad[1], &self.u_pad[2]],
                     bonds: &self.bonds,
@@ -786,6 +841,81 @@ impl Solid {
                 broken
             }
         }
+    }
+
+    /// The half-stencil PMB pass: even slabs, then odd slabs, then the padded sums into
+    /// `self.force`; after breaks, the mirror pass. Returns directed bonds broken.
+    fn half_pass(&mut self, fracture: bool) -> u64 {
+        let plan = self.half.as_ref().expect("PMB solids have a plan");
+        if self.keff_stale {
+            let (keff, stiff, intact) = (&mut self.keff, &self.stiff, &self.intact);
+            self.pool.install(|| {
+                keff.par_chunks_mut(CHUNK)
+                    .zip(stiff.par_chunks(CHUNK))
+                    .zip(intact.par_chunks(CHUNK))
+                    .for_each(|((k, s), st)| {
+                        for i in 0..k.len() {
+                            k[i] = if st[i] & 1 == 1 { s[i] } else { 0.0 };
+                        }
+                    })
+            });
+            self.keff_stale = false;
+        }
+        let inp = pmb_half::HalfInput {
+            u: [&self.u_pad[0], &self.u_pad[1], &self.u_pad[2]],
+            plan,
+            fracture,
+            rsqrt: self.kernel == PmbKernel::HalfRsqrt,
+        };
+        let [a, b, c] = &mut self.f_pad;
+        let sh = pmb_half::Shared {
+            f: [a.as_mut_ptr(), b.as_mut_ptr(), c.as_mut_ptr()],
+            st: self.intact.as_mut_ptr(),
+            keff: self.keff.as_mut_ptr(),
+        };
+        let n = plan.slabs.len();
+        let counts = &mut self.slab_broken;
+        self.pool.install(|| {
+            for colour in 0..2 {
+                counts
+                    .par_iter_mut()
+                    .enumerate()
+                    .filter(|(s, _)| s % 2 == colour)
+                    // SAFETY: slabs of one colour touch disjoint particles (slab s writes only
+                    // slabs s and s + 1); the arrays outlive the pass.
+                    .for_each(|(s, nb)| *nb = unsafe { pmb_half::slab(&inp, sh, s, colour == 0) });
+            }
+        });
+        let broken: u64 = counts.iter().sum();
+        if broken > 0 {
+            let (occ, layout) = (&self.occ, &self.layout);
+            let counts = &*counts;
+            self.pool.install(|| {
+                (0..n)
+                    .into_par_iter()
+                    .filter(|&s| counts[s] > 0 || (s > 0 && counts[s - 1] > 0))
+                    .for_each(|s| {
+                        // SAFETY: the mirror writes only slab s's lower-half entries and reads
+                        // upper-half entries, which no task writes now.
+                        unsafe { pmb_half::mirror(plan, occ, layout, sh.state(), s) }
+                    })
+            });
+        }
+        for d in 0..3 {
+            let (f, fp) = (&mut self.force[d], &self.f_pad[d]);
+            for sg in &self.lat.segments {
+                f[sg.start..sg.start + sg.len]
+                    .copy_from_slice(&fp[sg.pad_start..sg.pad_start + sg.len]);
+            }
+        }
+        2 * broken
+    }
+
+    /// Chooses the PMB force kernel (the half stencil by default; the full one for
+    /// comparisons). Both give the same forces to round-off and the same broken bonds.
+    pub fn set_pmb_kernel(&mut self, kernel: PmbKernel) {
+        self.kernel = kernel;
+        self.forces_stale = true;
     }
 
     /// c0 g_hl Γ dV of bond (particle `c`, offset `o`) (PMB).

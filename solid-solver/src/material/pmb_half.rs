@@ -1,0 +1,486 @@
+//! Half-stencil PMB kernel: each bond pair is evaluated once (one square root, one division)
+//! and its force added to both ends, +f to h and −f to l.
+//!
+//! Only the offsets with a positive padded-index distance (the "upper" half of the stencil)
+//! are visited; the pair's state byte is that of its lower end h. Forces accumulate into padded
+//! arrays. Work is cut into z-slabs of thickness T ≥ the stencil reach, so a slab's pairs write
+//! only into that slab and the next one. Two colours: all even slabs run (in parallel), then all
+//! odd slabs. Within a colour no two slabs write the same particle, and each particle receives
+//! its contributions from a fixed sequence (slab s − 1's pass, then its own slab's, each in
+//! row/offset order), so the sums do not depend on the thread count. The slab cut depends only
+//! on the lattice.
+//!
+//! After a pass that broke bonds, [`mirror`] copies the state of each pair to the lower-half
+//! entry of its upper end (so the full state array, which the rest of the solver reads, stays
+//! symmetric).
+
+use crate::bond::{BondConst, CHUNK, Layout};
+use crate::lattice::Lattice;
+use std::ops::Range;
+
+/// Lanes per register block.
+pub const BLOCK: usize = 4;
+
+/// One offset of the upper half.
+#[derive(Debug, Clone, Copy)]
+pub struct HalfBond {
+    /// Padded-index distance (> 0).
+    pub delta: usize,
+    /// ξ.
+    pub xi: [f64; 3],
+    /// 1 / |ξ|.
+    pub inv_len: f64,
+    /// 1 / |ξ|².
+    pub inv_len2: f64,
+    /// (|ξ| (1 + s0))².
+    pub break_len2: f64,
+    /// `o · CHUNK`: this offset's place inside a chunk's state block.
+    pub soff: usize,
+}
+
+/// A run of consecutive particles inside one chunk.
+#[derive(Debug, Clone, Copy)]
+pub struct HalfPiece {
+    /// Padded index of the first particle.
+    pub pad: usize,
+    /// Index in the state array of (first particle, offset 0).
+    pub state: usize,
+    /// Number of particles.
+    pub len: usize,
+    /// Compact index of the first particle.
+    pub first: usize,
+}
+
+/// The slab plan, built once at set-up.
+#[derive(Debug, Clone)]
+pub struct HalfPlan {
+    /// The upper-half offsets.
+    pub bonds: Vec<HalfBond>,
+    /// (lower-half offset o', its opposite's index in `bonds` order as a full offset, δ of o')
+    /// for the mirror pass: state(c, o') = state(c + δ_o', opp(o')).
+    pub lower: Vec<(usize, usize, isize)>,
+    /// Pieces, slab after slab.
+    pub pieces: Vec<HalfPiece>,
+    /// `pieces[slabs[s].clone()]` are slab s's.
+    pub slabs: Vec<Range<usize>>,
+    /// Padded range each even slab zeroes before its pass (its own planes and the next slab's).
+    pub zero: Vec<Range<usize>>,
+    /// One past the largest padded index a pass reads or writes.
+    pub end: usize,
+}
+
+impl HalfPlan {
+    /// Builds the plan for a lattice, its stencil constants and the state layout.
+    pub fn new(lat: &Lattice, bonds: &[BondConst], layout: &Layout) -> HalfPlan {
+        let plane = lat.padded[0] * lat.padded[1];
+        let reach = lat.pad.max(1);
+        let half: Vec<HalfBond> = bonds
+            .iter()
+            .enumerate()
+            .filter(|(_, b)| b.delta > 0)
+            .map(|(o, b)| HalfBond {
+                delta: b.delta as usize,
+                xi: b.xi,
+                inv_len: b.inv_len,
+                inv_len2: b.inv_len * b.inv_len,
+                break_len2: b.break_len2,
+                soff: o * CHUNK,
+            })
+            .collect();
+        // x-offset-major order: consecutive offsets then write different rows, so a force load
+        // never overlaps the store just before it (a failed store-to-load forward stalls).
+        let mut half = half;
+        half.sort_by(|a, b| a.xi[0].total_cmp(&b.xi[0]).then(a.delta.cmp(&b.delta)));
+        let lower: Vec<(usize, usize, isize)> = bonds
+            .iter()
+            .enumerate()
+            .filter(|(_, b)| b.delta < 0)
+            .map(|(o, b)| {
+                let opp = bonds
+                    .iter()
+                    .position(|q| q.delta == -b.delta)
+                    .expect("stencils are symmetric");
+                (o, opp, b.delta)
+            })
+            .collect();
+        let nz = lat.n[2];
+        let n_slabs = nz.div_ceil(reach);
+        let mut pieces = Vec::new();
+        let mut slabs = vec![0..0; n_slabs];
+        for ch in 0..layout.n_chunks {
+            for pc in layout.chunk_pieces(ch) {
+                let k = pc.pad / plane - lat.pad;
+                let s = k / reach;
+                if slabs[s].is_empty() {
+                    slabs[s] = pieces.len()..pieces.len();
+                }
+                pieces.push(HalfPiece {
+                    pad: pc.pad,
+                    state: ch * CHUNK * layout.n_off + pc.local,
+                    len: pc.len,
+                    first: ch * CHUNK + pc.local,
+                });
+                slabs[s].end = pieces.len();
+            }
+        }
+        let zero = (0..n_slabs)
+            .map(|s| {
+                let a = (lat.pad + s * reach) * plane;
+                let b = (lat.pad + ((s + 2) * reach).min(nz)) * plane;
+                a..b
+            })
+            .collect();
+        let dmax = half.iter().map(|b| b.delta).max().unwrap_or(0);
+        let end = pieces
+            .iter()
+            .map(|p| p.pad + p.len.max(BLOCK) + dmax)
+            .max()
+            .unwrap_or(0);
+        HalfPlan {
+            end,
+            bonds: half,
+            lower,
+            pieces,
+            slabs,
+            zero,
+        }
+    }
+}
+
+/// Raw views shared by the slab tasks. Writes are disjoint by construction (see the module).
+#[derive(Clone, Copy)]
+pub struct Shared {
+    /// Padded force arrays.
+    pub f: [*mut f64; 3],
+    /// Bond state.
+    pub st: *mut u8,
+    /// Effective stiffness c0 g Γ dV λ (0 once broken), the layout of the state.
+    pub keff: *mut f32,
+}
+
+impl Shared {
+    /// The state pointer (a method, so that closures capture the whole `Shared`).
+    pub fn state(&self) -> *mut u8 {
+        self.st
+    }
+}
+
+// SAFETY: the slab tasks of one colour write disjoint particles' forces and state bytes.
+unsafe impl Send for Shared {}
+unsafe impl Sync for Shared {}
+
+/// Inputs of a pass.
+pub struct HalfInput<'a> {
+    /// Padded displacements.
+    pub u: [&'a [f64]; 3],
+    /// The plan.
+    pub plan: &'a HalfPlan,
+    /// Whether bonds may break.
+    pub fracture: bool,
+    /// 1/|ζ| from the f32 reciprocal square root refined in f64 (AVX2 only) instead of a
+    /// square root and a division.
+    pub rsqrt: bool,
+}
+
+#[inline(always)]
+unsafe fn ld4(p: *const f64) -> [f64; BLOCK] {
+    unsafe { (p as *const [f64; BLOCK]).read_unaligned() }
+}
+
+#[inline(always)]
+unsafe fn st4(p: *mut f64, v: [f64; BLOCK]) {
+    unsafe { (p as *mut [f64; BLOCK]).write_unaligned(v) }
+}
+
+/// The pairs of `BLOCK` consecutive particles at padded `p` (state index `s`); lanes below
+/// `skip` were done by the previous, overlapping block and contribute nothing. Returns the
+/// pairs broken among lanes `skip..`.
+#[inline(always)]
+unsafe fn block<const FRACTURE: bool, const FAST: bool, const TAIL: bool>(
+    inp: &HalfInput,
+    sh: Shared,
+    p: usize,
+    s: usize,
+    skip: usize,
+) -> u32 {
+    const B: usize = BLOCK;
+    let [ux, uy, uz] = inp.u;
+    let uxh: [f64; B] = ux[p..p + B].try_into().unwrap();
+    let uyh: [f64; B] = uy[p..p + B].try_into().unwrap();
+    let uzh: [f64; B] = uz[p..p + B].try_into().unwrap();
+    let live: [f64; B] = std::array::from_fn(|i| (i >= skip) as u8 as f64);
+    let mut ax = [0.0; B];
+    let mut ay = [0.0; B];
+    let mut az = [0.0; B];
+    let mut nb = 0u32;
+    for b in &inp.plan.bonds {
+        let q = p + b.delta;
+        // SAFETY: q + B <= plan.end (<= the padded length, checked once per pass).
+        let (uxl, uyl, uzl) = unsafe {
+            (
+                ld4(ux.as_ptr().add(q)),
+                ld4(uy.as_ptr().add(q)),
+                ld4(uz.as_ptr().add(q)),
+            )
+        };
+        let base = s + b.soff;
+        let kb: [f32; B] = unsafe { (sh.keff.add(base) as *const [f32; B]).read_unaligned() };
+        let [xx, xy, xz] = b.xi;
+        let mut w = [0.0; B];
+        let mut zxa = [0.0; B];
+        let mut zya = [0.0; B];
+        let mut zza = [0.0; B];
+        let mut r2a = [0.0; B];
+        let mut far = false;
+        for i in 0..B {
+            let zx = xx + (uxl[i] - uxh[i]);
+            let zy = xy + (uyl[i] - uyh[i]);
+            let zz = xz + (uzl[i] - uzh[i]);
+            let r2 = zx.mul_add(zx, zy.mul_add(zy, zz * zz));
+            far |= r2 > b.break_len2;
+            w[i] = if TAIL {
+                kb[i] as f64 * live[i]
+            } else {
+                kb[i] as f64
+            };
+            zxa[i] = zx;
+            zya[i] = zy;
+            zza[i] = zz;
+            r2a[i] = r2;
+        }
+        if FRACTURE && far {
+            // Rare: some lane is past the critical stretch. Break its bond unless it is a
+            // no-fail one (bit 1); a lane of the overlap was broken already (state 0).
+            for i in 0..B {
+                if r2a[i] > b.break_len2 {
+                    let stp = unsafe { sh.st.add(base + i) };
+                    let lam = unsafe { *stp };
+                    if lam == 1 {
+                        unsafe {
+                            *stp = 0;
+                            *sh.keff.add(base + i) = 0.0;
+                        }
+                        nb += 1;
+                        w[i] = 0.0;
+                    }
+                }
+            }
+        }
+        let ir: [f64; B] = if FAST {
+            let x: [f64; B] = std::array::from_fn(|i| r2a[i] * b.inv_len2);
+            let mut y = [0.0; B];
+            for k in 0..B / 4 {
+                let xk: [f64; 4] = x[4 * k..4 * k + 4].try_into().unwrap();
+                y[4 * k..4 * k + 4].copy_from_slice(&unsafe { rsqrt4(xk) });
+            }
+            std::array::from_fn(|i| y[i] * b.inv_len)
+        } else {
+            std::array::from_fn(|i| 1.0 / r2a[i].sqrt())
+        };
+        let c: [f64; B] = std::array::from_fn(|i| w[i] * (b.inv_len - ir[i]));
+        for i in 0..B {
+            ax[i] = c[i].mul_add(zxa[i], ax[i]);
+            ay[i] = c[i].mul_add(zya[i], ay[i]);
+            az[i] = c[i].mul_add(zza[i], az[i]);
+        }
+        unsafe {
+            for (d, z) in [zxa, zya, zza].into_iter().enumerate() {
+                let ptr = sh.f[d].add(q);
+                let mut v = ld4(ptr);
+                for i in 0..B {
+                    v[i] = (-c[i]).mul_add(z[i], v[i]);
+                }
+                st4(ptr, v);
+            }
+        }
+    }
+    unsafe {
+        for (d, av) in [ax, ay, az].into_iter().enumerate() {
+            let ptr = sh.f[d].add(p);
+            let mut v = ld4(ptr);
+            for i in 0..B {
+                v[i] += av[i];
+            }
+            st4(ptr, v);
+        }
+    }
+    nb
+}
+
+/// 1/sqrt(x) for x near 1 (the squared stretch ratio (|ζ|/|ξ|)², so that the f32 start never
+/// under- or overflows): the f32 estimate (relative error below 1.5 · 2⁻¹²), one third-order
+/// step y (1 + e/2 + 3e²/8) with e = 1 − x y² (error ≈ 5e³/16 < 2e-10), then one Newton step
+/// y + (y/2) e (error ≈ 3e²/8, below the f64 rounding): within a few ulp of 1/sqrt(x).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn rsqrt4(x: [f64; 4]) -> [f64; 4] {
+    use std::arch::x86_64::*;
+    unsafe {
+        let xv = _mm256_loadu_pd(x.as_ptr());
+        let one = _mm256_set1_pd(1.0);
+        let y0 = _mm256_cvtps_pd(_mm_rsqrt_ps(_mm256_cvtpd_ps(xv)));
+        let e = _mm256_fnmadd_pd(_mm256_mul_pd(xv, y0), y0, one);
+        let g = _mm256_mul_pd(
+            e,
+            _mm256_fmadd_pd(e, _mm256_set1_pd(0.375), _mm256_set1_pd(0.5)),
+        );
+        let y1 = _mm256_fmadd_pd(y0, g, y0);
+        let e = _mm256_fnmadd_pd(_mm256_mul_pd(xv, y1), y1, one);
+        let y2 = _mm256_fmadd_pd(_mm256_mul_pd(y1, _mm256_set1_pd(0.5)), e, y1);
+        let mut out = [0.0; 4];
+        _mm256_storeu_pd(out.as_mut_ptr(), y2);
+        out
+    }
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+#[inline(always)]
+unsafe fn rsqrt4(x: [f64; 4]) -> [f64; 4] {
+    x.map(|v| 1.0 / v.sqrt())
+}
+
+/// One particle (rows shorter than a block); the same arithmetic per pair.
+#[inline(always)]
+unsafe fn single<const FRACTURE: bool>(inp: &HalfInput, sh: Shared, p: usize, s: usize) -> u32 {
+    let [ux, uy, uz] = inp.u;
+    let mut acc = [0.0; 3];
+    let mut nb = 0;
+    for b in &inp.plan.bonds {
+        let q = p + b.delta;
+        let base = s + b.soff;
+        let zx = b.xi[0] + (ux[q] - ux[p]);
+        let zy = b.xi[1] + (uy[q] - uy[p]);
+        let zz = b.xi[2] + (uz[q] - uz[p]);
+        let r2 = zx * zx + zy * zy + zz * zz;
+        let mut w = unsafe { *sh.keff.add(base) } as f64;
+        if FRACTURE && r2 > b.break_len2 {
+            let stp = unsafe { sh.st.add(base) };
+            if unsafe { *stp } == 1 {
+                unsafe {
+                    *stp = 0;
+                    *sh.keff.add(base) = 0.0;
+                }
+                nb += 1;
+                w = 0.0;
+            }
+        }
+        let c = w * (b.inv_len - 1.0 / r2.sqrt());
+        let f = [c * zx, c * zy, c * zz];
+        for d in 0..3 {
+            acc[d] += f[d];
+            unsafe { *sh.f[d].add(q) -= f[d] };
+        }
+    }
+    for d in 0..3 {
+        unsafe { *sh.f[d].add(p) += acc[d] };
+    }
+    nb
+}
+
+#[inline(always)]
+unsafe fn slab_impl<const FRACTURE: bool, const FAST: bool>(
+    inp: &HalfInput,
+    sh: Shared,
+    slab: usize,
+    zero: bool,
+) -> u64 {
+    let plan = inp.plan;
+    if zero {
+        let r = plan.zero[slab].clone();
+        for d in 0..3 {
+            unsafe { std::ptr::write_bytes(sh.f[d].add(r.start), 0, r.len()) };
+        }
+    }
+    let mut broken = 0u64;
+    for pc in &plan.pieces[plan.slabs[slab].clone()] {
+        if pc.len >= BLOCK {
+            let mut i = 0;
+            let mut done = 0;
+            while done < pc.len {
+                i = i.min(pc.len - BLOCK);
+                let (p, st, skip) = (pc.pad + i, pc.state + i, done - i);
+                let nb = unsafe {
+                    if skip == 0 {
+                        block::<FRACTURE, FAST, false>(inp, sh, p, st, 0)
+                    } else {
+                        block::<FRACTURE, FAST, true>(inp, sh, p, st, skip)
+                    }
+                };
+                broken += nb as u64;
+                done = i + BLOCK;
+                i += BLOCK;
+            }
+        } else {
+            for i in 0..pc.len {
+                broken += unsafe { single::<FRACTURE>(inp, sh, pc.pad + i, pc.state + i) } as u64;
+            }
+        }
+    }
+    broken
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn slab_avx2<const FRACTURE: bool>(
+    inp: &HalfInput,
+    sh: Shared,
+    slab: usize,
+    zero: bool,
+) -> u64 {
+    if inp.rsqrt {
+        unsafe { slab_impl::<FRACTURE, true>(inp, sh, slab, zero) }
+    } else {
+        unsafe { slab_impl::<FRACTURE, false>(inp, sh, slab, zero) }
+    }
+}
+
+/// The pairs of slab `slab`, added into the padded forces (zeroing its zero range first when
+/// `zero`); returns the pairs broken.
+///
+/// # Safety
+/// `sh` must point at padded force arrays and the state array of the plan's solid, and no
+/// other task may concurrently touch the particles of slabs `slab` and `slab + 1`.
+pub unsafe fn slab(inp: &HalfInput, sh: Shared, slab: usize, zero: bool) -> u64 {
+    assert!(inp.u.iter().all(|u| u.len() >= inp.plan.end));
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU supports the features the function was compiled for.
+        return unsafe {
+            if inp.fracture {
+                slab_avx2::<true>(inp, sh, slab, zero)
+            } else {
+                slab_avx2::<false>(inp, sh, slab, zero)
+            }
+        };
+    }
+    unsafe {
+        if inp.fracture {
+            slab_impl::<true, false>(inp, sh, slab, zero)
+        } else {
+            slab_impl::<false, false>(inp, sh, slab, zero)
+        }
+    }
+}
+
+/// Copies each pair's state to the lower-half entry of its upper end, for the particles of
+/// slab `slab` (whose lower-half neighbours lie in slabs `slab − 1` and `slab`).
+///
+/// # Safety
+/// `st` must be the plan's state array; no task may concurrently write the upper-half entries
+/// or this slab's lower-half entries.
+pub unsafe fn mirror(plan: &HalfPlan, occ: &[u32], layout: &Layout, st: *mut u8, slab: usize) {
+    for pc in &plan.pieces[plan.slabs[slab].clone()] {
+        for i in 0..pc.len {
+            let p = pc.pad + i;
+            let s = pc.state + i;
+            for &(o, opp, delta) in &plan.lower {
+                let l = occ[(p as isize + delta) as usize];
+                if l != u32::MAX {
+                    let from = layout.state_index(l as usize, opp);
+                    unsafe { *st.add(s + o * CHUNK) = *st.add(from) };
+                }
+            }
+        }
+    }
+}
