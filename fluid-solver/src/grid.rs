@@ -53,8 +53,9 @@ impl Grid {
         ]
     }
 
-    /// Total number of stored values of one field.
+    /// Total number of stored values of one field (never 0: a grid has at least one cell).
     #[inline]
+    #[allow(clippy::len_without_is_empty)]
     pub fn len(&self) -> usize {
         let s = self.stored();
         s[0] * s[1] * s[2]
