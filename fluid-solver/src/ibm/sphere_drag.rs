@@ -273,8 +273,8 @@ fn print_run(print: &mut dyn FnMut(String), r: &Run, factor: f64) -> f64 {
     let err = band_error(cd, band);
     print(format!(
         "Re={:<5} D/dx={:<3} domain={}x{}x{} D, sphere {} D from inflow ({}x{}x{} cells) steps={:<6} t={:<6.2} \
-         Cd(probe)={:.4} Cd(probe,quadratic)={:.4} Cd(forcing)={:.4} blockage-corrected={:.4} \
-         ref={} error={:.4} probe-error={:.4} wall={:.1}s",
+         Cd(probe)={:.4} Cd(probe,quadratic)={:.4} Cd(forcing)={:.4} domain-corrected={:.4} \
+         ref={} error={:.4} probe-quadratic-error={:.4} wall={:.1}s",
         r.re,
         r.res,
         r.n[0] as f64 / r.res as f64,
