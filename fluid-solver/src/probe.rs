@@ -4,9 +4,15 @@
 //!
 //! ```text
 //! dp/dn|_T = grad p|_T . n                 grad p by central differences, interpolated with delta_D
-//! dp/dn|_R = -rho_f (dV_h/dt) . n          (wall acceleration)
+//! dp/dn|_R = -rho_f (dV_h/dt) . n [+ mu (lap u)|_T . n]   (wall acceleration [+ viscous part])
 //! p_R      = p_T - (l/2) (dp/dn|_R + dp/dn|_T)
-//! t_h      = -p_R n + mu (grad u + grad u^T)|_T . n
+//! t_h      = -p_R n + mu (du/dn|_R + (grad u)^T|_T . n)
+//! ```
+//!
+//! du/dn|_R from the tip gradient (SPEC), (u_T - V_h)/l, or a quadratic profile: [`WallGradient`];
+//! the bracketed viscous term: [`WallPressure`]. Defaults: quadratic, viscous (docs/ibm.md).
+//!
+//! ```text
 //! F_h      = t_h A_h / dV_h
 //! ```
 //!
@@ -24,11 +30,45 @@ use rayon::prelude::*;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum WallGradient {
     /// SPEC §3: du/dn|_R = grad u|_T . n (a linear profile between root and tip).
-    #[default]
     Tip,
+    /// A linear profile through the wall velocity V_h and the tip velocity u_T:
+    /// du/dn|_R = (u_T - V_h) / l (first order in l).
+    OneSided,
     /// A quadratic profile through the wall velocity V_h, the tip velocity u_T and the tip
-    /// derivative: du/dn|_R = 2 (u_T - V_h) / l - grad u|_T . n (second order in l).
+    /// derivative: du/dn|_R = 2 (u_T - V_h) / l - grad u|_T . n (second order in l). The
+    /// default (docs/ibm.md: the tip rule gives 0.47-0.67 of the forcing drag on a sphere).
+    #[default]
     Quadratic,
+}
+
+/// The wall-normal pressure gradient at the root used to extrapolate the tip pressure.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum WallPressure {
+    /// SPEC §3: dp/dn|_R = -rho_f (dV_h/dt) . n (the inviscid wall momentum balance).
+    Spec,
+    /// The no-slip wall momentum balance with its viscous part:
+    /// dp/dn|_R = -rho_f (dV_h/dt) . n + mu (lap u)|_T . n, the Laplacian taken at the tip.
+    /// The default.
+    #[default]
+    Viscous,
+}
+
+/// A probe rule: how the wall shear and the wall pressure are obtained from the tip.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ProbeRule {
+    /// Wall-normal velocity derivative at the root.
+    pub gradient: WallGradient,
+    /// Wall-normal pressure gradient at the root.
+    pub pressure: WallPressure,
+}
+
+impl From<WallGradient> for ProbeRule {
+    fn from(gradient: WallGradient) -> Self {
+        ProbeRule {
+            gradient,
+            pressure: WallPressure::Spec,
+        }
+    }
 }
 
 /// Interpolates the difference `(f[q + plus] - f[q - minus]) inv_d` over a stencil.
@@ -81,6 +121,29 @@ pub fn velocity_gradient(grid: &Grid, vel: &Velocity, x: [f64; 3]) -> [[f64; 3];
     })
 }
 
+/// lap u at `x`: each component's 7-point Laplacian at its own faces, interpolated to `x`.
+pub fn velocity_laplacian(grid: &Grid, vel: &Velocity, x: [f64; 3]) -> [f64; 3] {
+    let stride = grid.strides();
+    std::array::from_fn(|a| {
+        let f = &vel.0[a];
+        let st = Stencil::at_offset(grid, x, f.loc.offset(), [false; 3], [[1, 1]; 3]);
+        let d = &f.data;
+        let mut s = 0.0;
+        for q in 0..POINTS {
+            if st.weight[q] != 0.0 {
+                let i = st.index[q];
+                let mut l = 0.0;
+                for b in 0..3 {
+                    let h = grid.inv_d[b] * grid.inv_d[b];
+                    l += (d[i + stride[b]] - 2.0 * d[i] + d[i - stride[b]]) * h;
+                }
+                s += st.weight[q] * l;
+            }
+        }
+        s
+    })
+}
+
 /// The probe traction of one marker; `length` is l (absolute), `mu` the dynamic viscosity.
 pub fn probe_one(
     grid: &Grid,
@@ -89,23 +152,31 @@ pub fn probe_one(
     m: &Marker,
     length: f64,
     mu: f64,
-    mode: WallGradient,
+    rule: impl Into<ProbeRule>,
 ) -> Traction {
+    let rule: ProbeRule = rule.into();
     let n = m.normal.map(|c| -c);
     let tip: [f64; 3] = std::array::from_fn(|a| m.position[a] + length * n[a]);
     let p_t = Stencil::new(grid, p.loc, tip).interpolate(&p.data);
     let gp = pressure_gradient(grid, p, tip);
     let dpdn_t: f64 = (0..3).map(|a| gp[a] * n[a]).sum();
-    let dpdn_r: f64 = -(0..3).map(|a| m.acceleration[a] * n[a]).sum::<f64>();
+    let mut dpdn_r: f64 = -(0..3).map(|a| m.acceleration[a] * n[a]).sum::<f64>();
+    if rule.pressure == WallPressure::Viscous {
+        let lap = velocity_laplacian(grid, vel, tip);
+        dpdn_r += mu * (0..3).map(|a| lap[a] * n[a]).sum::<f64>();
+    }
     let p_r = p_t - 0.5 * length * (dpdn_r + dpdn_t);
     let g = velocity_gradient(grid, vel, tip);
     // (grad u) . n and (grad u)^T . n at the tip.
     let mut dudn: [f64; 3] = std::array::from_fn(|a| (0..3).map(|b| g[a][b] * n[b]).sum());
-    let transposed: [f64; 3] = std::array::from_fn(|a| (0..3).map(|b| g[b][a] * n[b]).sum());
-    if mode == WallGradient::Quadratic {
+    let mut transposed: [f64; 3] = std::array::from_fn(|a| (0..3).map(|b| g[b][a] * n[b]).sum());
+    if rule.gradient != WallGradient::Tip {
         for a in 0..3 {
             let u_t = Stencil::new(grid, vel.0[a].loc, tip).interpolate(&vel.0[a].data);
-            dudn[a] = 2.0 * (u_t - m.velocity[a]) / length - dudn[a];
+            dudn[a] = match rule.gradient {
+                WallGradient::OneSided => (u_t - m.velocity[a]) / length,
+                _ => 2.0 * (u_t - m.velocity[a]) / length - dudn[a],
+            };
         }
     }
     let traction: [f64; 3] = std::array::from_fn(|a| -p_r * n[a] + mu * (dudn[a] + transposed[a]));
@@ -128,7 +199,7 @@ pub fn probe_tractions(
     markers: &[Marker],
     length: f64,
     mu: f64,
-    mode: WallGradient,
+    rule: ProbeRule,
     parallel: bool,
     out: &mut [Traction],
 ) {
@@ -137,10 +208,10 @@ pub fn probe_tractions(
         out.par_iter_mut()
             .zip(markers.par_iter())
             .with_min_len(64)
-            .for_each(|(t, m)| *t = probe_one(grid, vel, p, m, length, mu, mode));
+            .for_each(|(t, m)| *t = probe_one(grid, vel, p, m, length, mu, rule));
     } else {
         for (t, m) in out.iter_mut().zip(markers) {
-            *t = probe_one(grid, vel, p, m, length, mu, mode);
+            *t = probe_one(grid, vel, p, m, length, mu, rule);
         }
     }
 }
@@ -217,5 +288,25 @@ mod tests {
         assert!(t.traction[1].abs() < tol);
         assert!((t.traction[2] + p_exact).abs() < tol);
         assert!((t.force[0] - mu * s * 4.0).abs() < tol);
+        // One-sided: (u_T - V_h) / l = s + c l for the quadratic profile.
+        let l = 2.0 * g.d[0];
+        let t2 = probe_one(&g, &vel2, &p, &m, l, mu, WallGradient::OneSided);
+        assert!((t2.traction[0] - mu * (s + c * l)).abs() < mu * c * g.d[0]);
+        // Viscous wall pressure gradient: u_z = c x^2 has lap u . n = 2 c, so
+        // p_R = p_exact - (l / 2) 2 mu c.
+        fill(&g, &mut vel2.0[2], |x| c * x[0] * x[0]);
+        let rule = ProbeRule {
+            gradient: WallGradient::Tip,
+            pressure: WallPressure::Viscous,
+        };
+        let lap = velocity_laplacian(&g, &vel2, [0.5, 0.5, z_r + l]);
+        assert!((lap[2] - 2.0 * c).abs() < 1e-9, "{lap:?}");
+        let t3 = probe_one(&g, &vel2, &p, &m, l, mu, rule);
+        let want = p_exact - l * mu * c;
+        assert!(
+            (t3.pressure - want).abs() < 1e-9,
+            "{} vs {want}",
+            t3.pressure
+        );
     }
 }

@@ -6,6 +6,7 @@ use fluid_solver::field::{Field, Velocity};
 use fluid_solver::grid::{Grid, Location};
 use fluid_solver::ibm::Ibm;
 use fluid_solver::ibm::body::{Motion, RigidBody, Shape};
+use fluid_solver::probe::{WallGradient, WallPressure};
 use fluid_solver::rk3::{Drive, Params, Solver};
 
 fn params(nu: f64, drive: Drive, dt_fixed: Option<f64>) -> Params {
@@ -161,7 +162,7 @@ fn ibm_plane_channel_converges_to_poiseuille() {
 /// wall exerts on the fluid behind the plane is added back (momentum balance of that fluid).
 #[test]
 fn ibm_couette_wall_shear_from_probes() {
-    let (s, ibm, _) = run_channel(16, 0.3, 0.0, 1.0, |z| z.clamp(0.0, 1.0), 0.6);
+    let (s, mut ibm, _) = run_channel(16, 0.3, 0.0, 1.0, |z| z.clamp(0.0, 1.0), 0.6);
     let g = s.grid();
     let exact = 1.0; // mu U / H with mu = 1, U = 1, H = 1
     let area = g.l[0] * g.l[1];
@@ -172,9 +173,23 @@ fn ibm_couette_wall_shear_from_probes() {
         u.at(g, 0, 0, 0) / (0.5 * g.d[2]),
         (1.0 - u.at(g, 0, 0, nz - 1)) / (0.5 * g.d[2]),
     ];
+    // The default (quadratic) probe rule doubles the effect of the effective wall's offset
+    // from the markers (0.04 dx, `explore_couette`) on a linear profile: 2 * 0.04 / 2 = 4 %.
+    let force_default: Vec<f64> = ibm.loads.iter().map(|l| l.force_probe[0]).collect();
+    let force_forcing: Vec<f64> = ibm.loads.iter().map(|l| l.force_forcing[0]).collect();
+    // SPEC's tip rule on the same state.
+    ibm.wall_gradient = WallGradient::Tip;
+    ibm.wall_pressure = WallPressure::Spec;
+    ibm.evaluate_loads(g, s.velocity(), s.pressure(), s.time(), 1.0);
     for (b, sign) in [(0, 1.0), (1, -1.0)] {
+        let tau_q = sign * force_default[b] / area;
+        println!("plane {b}: wall shear from the default (quadratic) probes {tau_q:.5}");
+        assert!(
+            (tau_q - exact).abs() < 0.045 * exact,
+            "plane {b}: quadratic probe shear {tau_q}"
+        );
         let tau = sign * ibm.loads[b].force_probe[0] / area;
-        let tau_f = sign * ibm.loads[b].force_forcing[0] / area + behind[b];
+        let tau_f = sign * force_forcing[b] / area + behind[b];
         println!("plane {b}: wall shear from probes {tau:.5}, from the forcing {tau_f:.5}");
         assert!(
             (tau - exact).abs() < 0.02 * exact,

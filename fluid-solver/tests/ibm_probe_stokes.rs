@@ -7,7 +7,7 @@ use fluid_solver::field::{Field, Velocity};
 use fluid_solver::grid::{Grid, Location};
 use fluid_solver::ibm::Ibm;
 use fluid_solver::ibm::body::{Motion, RigidBody, Shape};
-use fluid_solver::probe::WallGradient;
+use fluid_solver::probe::{WallGradient, WallPressure};
 
 /// Stokes flow past a sphere of radius `a` at the origin, U = e_x, mu = 1.
 fn stokes(x: [f64; 3], a: f64) -> ([f64; 3], f64) {
@@ -23,7 +23,7 @@ fn stokes(x: [f64; 3], a: f64) -> ([f64; 3], f64) {
 }
 
 /// (probe drag, pressure part, viscous part) for a sphere of diameter 1 at D/dx = `res`.
-fn probe_drag(res: usize, mode: WallGradient) -> (f64, f64, f64) {
+fn probe_drag(res: usize, mode: WallGradient, pressure: WallPressure) -> (f64, f64, f64) {
     let n = 4 * res;
     let g = Grid::new([n; 3], [4.0; 3], [false; 3]);
     let c = [2.0 + 0.13 / res as f64, 2.0, 2.0 - 0.21 / res as f64];
@@ -56,6 +56,7 @@ fn probe_drag(res: usize, mode: WallGradient) -> (f64, f64, f64) {
     );
     let mut ibm = Ibm::with_bodies(&g, vec![body], 2, 0.3, 2.0, 1.0);
     ibm.wall_gradient = mode;
+    ibm.wall_pressure = pressure;
     ibm.evaluate_loads(&g, &vel, &p, 0.0, 1.0);
     let (mut fp, mut fv) = (0.0, 0.0);
     for (m, t) in ibm.markers.iter().zip(&ibm.tractions) {
@@ -65,29 +66,62 @@ fn probe_drag(res: usize, mode: WallGradient) -> (f64, f64, f64) {
     (ibm.loads[0].force_probe[0], fp, fv)
 }
 
+/// Every rule's drag and split (`--ignored --nocapture`; the figures in docs/ibm.md).
+#[test]
+#[ignore]
+fn explore_rules() {
+    let exact = 6.0 * std::f64::consts::PI * 0.5;
+    for pr in [WallPressure::Spec, WallPressure::Viscous] {
+        for mode in [
+            WallGradient::Tip,
+            WallGradient::OneSided,
+            WallGradient::Quadratic,
+        ] {
+            for res in [8, 16, 32] {
+                let (f, fp, fv) = probe_drag(res, mode, pr);
+                println!(
+                    "{pr:?} {mode:?} D/dx {res}: drag/exact {:.4} (pressure {:.4}, viscous {:.4})",
+                    f / exact,
+                    fp / exact,
+                    fv / exact
+                );
+            }
+        }
+    }
+}
+
 #[test]
 fn probe_drag_of_stokes_flow_converges() {
     let exact = 6.0 * std::f64::consts::PI * 0.5;
-    for mode in [WallGradient::Tip, WallGradient::Quadratic] {
+    for (mode, pr) in [
+        (WallGradient::Tip, WallPressure::Spec),
+        (WallGradient::Quadratic, WallPressure::Spec),
+        (WallGradient::Quadratic, WallPressure::Viscous),
+    ] {
         let mut errs = Vec::new();
         for res in [8, 16, 32] {
-            let (f, fp, fv) = probe_drag(res, mode);
+            let (f, fp, fv) = probe_drag(res, mode, pr);
             let e = (f - exact).abs() / exact;
             println!(
-                "{mode:?} D/dx {res}: drag {f:.4} (pressure {:.4}, viscous {:.4}) exact {exact:.4}, error {e:.4}",
+                "{mode:?}/{pr:?} D/dx {res}: drag {f:.4} (pressure {:.4}, viscous {:.4}) exact {exact:.4}, error {e:.4}",
                 fp / exact,
                 fv / exact
             );
             errs.push(e);
         }
         let order = (errs[0] / errs[2]).ln() / 4f64.ln();
-        println!("{mode:?}: order {order:.2}");
+        println!("{mode:?}/{pr:?}: order {order:.2}");
         assert!(errs[0] > errs[1] && errs[1] > errs[2], "{mode:?}: {errs:?}");
-        // Both rules converge at first order (the pressure extrapolation of SPEC neglects the
+        // All rules converge at about first order (the pressure extrapolation of SPEC neglects the
         // viscous wall-normal pressure gradient, which Stokes flow has in full).
-        assert!(order > 0.6 && order < 1.5, "{mode:?}: order {order}");
+        assert!(order > 0.6 && order < 1.7, "{mode:?}: order {order}");
         if mode == WallGradient::Quadratic {
             assert!(errs[2] < 0.06, "{errs:?}");
+        }
+        if pr == WallPressure::Viscous {
+            // The viscous wall-normal pressure gradient (taken at the tip) cuts the pressure
+            // error from 23 % to 10 % at D/dx 16: measured 0.160/0.061/0.020.
+            assert!(errs[1] < 0.075 && errs[2] < 0.03, "{errs:?}");
         }
     }
 }

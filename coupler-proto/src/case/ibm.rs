@@ -5,6 +5,8 @@
 //! iterations = 2        # N_s, forcing iterations per RK substep
 //! retraction = 0.3      # inward marker retraction, in units of dx
 //! probe_length = 2.0    # normal-probe length l, in units of dx
+//! probe_gradient = "quadratic"  # tip (SPEC) | one_sided | quadratic
+//! probe_pressure = "viscous"    # spec (SPEC) | viscous
 //!
 //! [[fluid.ibm.bodies]]
 //! kind = "sphere"       # sphere | cylinder | plane | file
@@ -30,9 +32,12 @@ pub struct IbmSection {
     /// Normal-probe length l in units of dx (SPEC §3: 2).
     pub probe_length: f64,
     /// How the probes take the wall-normal velocity derivative: "tip" (SPEC §3, the tip's
-    /// gradient, a linear profile) or "quadratic" (through the wall velocity, the tip velocity
-    /// and the tip gradient).
+    /// gradient), "one_sided" ((u_T - V_h) / l, a linear profile) or "quadratic" (the default:
+    /// through the wall velocity, the tip velocity and the tip gradient).
     pub probe_gradient: ProbeGradient,
+    /// The wall-normal pressure gradient the probes extrapolate with: "spec" (SPEC §3, the
+    /// wall acceleration) or "viscous" (adds mu (lap u) . n taken at the tip).
+    pub probe_pressure: ProbePressure,
     /// The rigid bodies.
     pub bodies: Vec<BodySection>,
 }
@@ -42,10 +47,25 @@ pub struct IbmSection {
 #[serde(rename_all = "lowercase")]
 pub enum ProbeGradient {
     /// du/dn at the root = du/dn at the tip (SPEC).
-    #[default]
     Tip,
-    /// A quadratic profile from the wall to the tip.
+    /// A linear profile from the wall velocity to the tip velocity: (u_T - V_h) / l.
+    #[serde(rename = "one_sided")]
+    OneSided,
+    /// A quadratic profile from the wall to the tip (the default).
+    #[default]
     Quadratic,
+}
+
+/// The probes' wall pressure-gradient rule (see `fluid_solver::probe::WallPressure`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum ProbePressure {
+    /// dp/dn at the root = -rho_f a . n (SPEC).
+    Spec,
+    /// dp/dn at the root = -rho_f a . n + mu (lap u) . n (the viscous part from the tip; the
+    /// default).
+    #[default]
+    Viscous,
 }
 
 impl Default for IbmSection {
@@ -54,7 +74,8 @@ impl Default for IbmSection {
             iterations: 2,
             retraction: 0.0,
             probe_length: 2.0,
-            probe_gradient: ProbeGradient::Tip,
+            probe_gradient: ProbeGradient::Quadratic,
+            probe_pressure: ProbePressure::Viscous,
             bodies: Vec::new(),
         }
     }

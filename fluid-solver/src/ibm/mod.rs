@@ -28,7 +28,7 @@ use crate::forcing::{Forcing, SubstepInfo};
 use crate::grid::{Grid, Location};
 use crate::probe;
 use body::{BodyError, Motion, RigidBody, Shape};
-use coupler_proto::case::ibm::{IbmSection, ProbeGradient};
+use coupler_proto::case::ibm::{IbmSection, ProbeGradient, ProbePressure};
 use coupler_proto::messages::{MARKER_FORCED, Marker, Traction};
 use kernel::Stencil;
 use rayon::prelude::*;
@@ -76,6 +76,8 @@ pub struct Ibm {
     pub mu: f64,
     /// How the probes take the wall-normal velocity derivative.
     pub wall_gradient: probe::WallGradient,
+    /// How the probes take the wall-normal pressure gradient at the root.
+    pub wall_pressure: probe::WallPressure,
     /// Interpolate and probe in parallel over markers (results are the same either way).
     pub parallel: bool,
     /// The rigid bodies (empty when the markers come from outside, see [`Ibm::set_markers`]).
@@ -134,7 +136,12 @@ impl Ibm {
         );
         ibm.wall_gradient = match section.probe_gradient {
             ProbeGradient::Tip => probe::WallGradient::Tip,
+            ProbeGradient::OneSided => probe::WallGradient::OneSided,
             ProbeGradient::Quadratic => probe::WallGradient::Quadratic,
+        };
+        ibm.wall_pressure = match section.probe_pressure {
+            ProbePressure::Spec => probe::WallPressure::Spec,
+            ProbePressure::Viscous => probe::WallPressure::Viscous,
         };
         Ok(Some(ibm))
     }
@@ -164,7 +171,8 @@ impl Ibm {
             retraction: retraction * grid.d[0],
             probe_length: probe_length * grid.d[0],
             mu: nu,
-            wall_gradient: probe::WallGradient::Tip,
+            wall_gradient: probe::WallGradient::default(),
+            wall_pressure: probe::WallPressure::default(),
             parallel: true,
             bodies,
             ranges,
@@ -361,7 +369,10 @@ impl Ibm {
             &self.markers,
             self.probe_length,
             self.mu,
-            self.wall_gradient,
+            probe::ProbeRule {
+                gradient: self.wall_gradient,
+                pressure: self.wall_pressure,
+            },
             self.parallel,
             &mut self.tractions,
         );

@@ -20,7 +20,7 @@ use super::reference::{band_error, sphere_cd_band};
 use crate::boundary::{Boundary, FaceBc};
 use crate::field::{Field, Velocity};
 use crate::grid::{Grid, Location};
-use crate::probe::{self, WallGradient};
+use crate::probe::{self, ProbeRule, WallGradient, WallPressure};
 use crate::rk3::{Drive, Params, Solver};
 use coupler_proto::messages::Traction;
 use std::time::Instant;
@@ -74,7 +74,7 @@ impl Default for Options {
 }
 
 /// The outcome of one run.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct Run {
     /// Reynolds number.
     pub re: f64,
@@ -94,6 +94,8 @@ pub struct Run {
     pub cd_probe: f64,
     /// Cd from the probes with the quadratic wall gradient.
     pub cd_probe_quadratic: f64,
+    /// Every probe rule: (rule, Cd, its pressure part, its viscous part).
+    pub rules: Vec<(ProbeRule, f64, f64, f64)>,
     /// Cd from the forcing integral (+ inner momentum rate).
     pub cd_forcing: f64,
     /// Wall-clock seconds.
@@ -173,32 +175,45 @@ pub fn run_one(re: f64, res: usize, scale: f64, o: &Options) -> Result<Run, Stri
         }
     }
     let wall = start.elapsed().as_secs_f64();
-    // Probes on the final state, both wall-gradient rules.
+    // Probes on the final state, every rule: (rule, Cd, pressure part, viscous part).
     let mut tr = vec![Traction::default(); ibm.markers.len()];
-    let mut cd_probe = [0.0; 2];
-    for (q, mode) in [WallGradient::Tip, WallGradient::Quadratic]
-        .iter()
-        .enumerate()
-    {
-        probe::probe_tractions(
-            &grid,
-            solver.velocity(),
-            solver.pressure(),
-            &ibm.markers,
-            ibm.probe_length,
-            nu,
-            *mode,
-            true,
-            &mut tr,
-        );
-        let f: f64 = ibm
-            .markers
-            .iter()
-            .zip(&tr)
-            .map(|(m, t)| t.traction[0] * m.area)
-            .sum();
-        cd_probe[q] = cd_of(f);
+    let mut rules = Vec::new();
+    for pressure in [WallPressure::Spec, WallPressure::Viscous] {
+        for gradient in [
+            WallGradient::Tip,
+            WallGradient::OneSided,
+            WallGradient::Quadratic,
+        ] {
+            let rule = ProbeRule { gradient, pressure };
+            probe::probe_tractions(
+                &grid,
+                solver.velocity(),
+                solver.pressure(),
+                &ibm.markers,
+                ibm.probe_length,
+                nu,
+                rule,
+                true,
+                &mut tr,
+            );
+            let (mut f, mut fp) = (0.0, 0.0);
+            for (m, t) in ibm.markers.iter().zip(&tr) {
+                f += t.traction[0] * m.area;
+                fp += t.pressure * m.normal[0] * m.area;
+            }
+            rules.push((rule, cd_of(f), cd_of(fp), cd_of(f - fp)));
+        }
     }
+    let cd_rule = |g: WallGradient, p: WallPressure| {
+        rules
+            .iter()
+            .find(|r| r.0.gradient == g && r.0.pressure == p)
+            .map_or(f64::NAN, |r| r.1)
+    };
+    let cd_probe = [
+        cd_rule(WallGradient::Tip, WallPressure::Spec),
+        cd_rule(WallGradient::Quadratic, WallPressure::Spec),
+    ];
     Ok(Run {
         re,
         res,
@@ -209,6 +224,7 @@ pub fn run_one(re: f64, res: usize, scale: f64, o: &Options) -> Result<Run, Stri
         time: solver.time(),
         cd_probe: cd_probe[0],
         cd_probe_quadratic: cd_probe[1],
+        rules,
         cd_forcing: history.last().map(|h| h.1).unwrap_or(f64::NAN),
         wall,
     })
@@ -299,6 +315,17 @@ fn print_run(print: &mut dyn FnMut(String), r: &Run, factor: f64) -> f64 {
         band_error(r.cd_probe_quadratic * factor, band),
         r.wall
     ));
+    for (rule, cd, cp, cv) in &r.rules {
+        print(format!(
+            "  probe rule gradient={:?} pressure={:?}: Cd={:.4} (pressure {:.4}, viscous {:.4}) probe/forcing={:.4}",
+            rule.gradient,
+            rule.pressure,
+            cd,
+            cp,
+            cv,
+            cd / r.cd_forcing
+        ));
+    }
     err
 }
 
