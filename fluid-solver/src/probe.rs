@@ -169,7 +169,7 @@ pub fn probe_one(
     let g = velocity_gradient(grid, vel, tip);
     // (grad u) . n and (grad u)^T . n at the tip.
     let mut dudn: [f64; 3] = std::array::from_fn(|a| (0..3).map(|b| g[a][b] * n[b]).sum());
-    let mut transposed: [f64; 3] = std::array::from_fn(|a| (0..3).map(|b| g[b][a] * n[b]).sum());
+    let transposed: [f64; 3] = std::array::from_fn(|a| (0..3).map(|b| g[b][a] * n[b]).sum());
     if rule.gradient != WallGradient::Tip {
         for a in 0..3 {
             let u_t = Stencil::new(grid, vel.0[a].loc, tip).interpolate(&vel.0[a].data);
