@@ -92,8 +92,9 @@ pub struct Run {
     pub time: f64,
     /// Cd from the probes (SPEC's tip gradient).
     pub cd_probe: f64,
-    /// Cd from the probes with the quadratic wall gradient.
-    pub cd_probe_quadratic: f64,
+    /// Cd from the probes with the default rule (quadratic wall gradient, viscous wall
+    /// pressure gradient; docs/ibm.md).
+    pub cd_probe_default: f64,
     /// Every probe rule: (rule, Cd, its pressure part, its viscous part).
     pub rules: Vec<(ProbeRule, f64, f64, f64)>,
     /// Cd from the forcing integral (+ inner momentum rate).
@@ -212,7 +213,7 @@ pub fn run_one(re: f64, res: usize, scale: f64, o: &Options) -> Result<Run, Stri
     };
     let cd_probe = [
         cd_rule(WallGradient::Tip, WallPressure::Spec),
-        cd_rule(WallGradient::Quadratic, WallPressure::Spec),
+        cd_rule(WallGradient::default(), WallPressure::default()),
     ];
     Ok(Run {
         re,
@@ -223,7 +224,7 @@ pub fn run_one(re: f64, res: usize, scale: f64, o: &Options) -> Result<Run, Stri
         steps: solver.steps(),
         time: solver.time(),
         cd_probe: cd_probe[0],
-        cd_probe_quadratic: cd_probe[1],
+        cd_probe_default: cd_probe[1],
         rules,
         cd_forcing: history.last().map(|h| h.1).unwrap_or(f64::NAN),
         wall,
@@ -289,8 +290,8 @@ fn print_run(print: &mut dyn FnMut(String), r: &Run, factor: f64) -> f64 {
     let err = band_error(cd, band);
     print(format!(
         "Re={:<5} D/dx={:<3} domain={}x{}x{} D, sphere {} D from inflow ({}x{}x{} cells) steps={:<6} t={:<6.2} \
-         Cd(probe)={:.4} Cd(probe,quadratic)={:.4} Cd(forcing)={:.4} domain-corrected={:.4} \
-         ref={} error={:.4} probe-quadratic-error={:.4} wall={:.1}s",
+         Cd(probe)={:.4} Cd(probe,default)={:.4} Cd(forcing)={:.4} domain-corrected={:.4} \
+         ref={} error={:.4} probe-default-error={:.4} wall={:.1}s",
         r.re,
         r.res,
         r.n[0] as f64 / r.res as f64,
@@ -303,7 +304,7 @@ fn print_run(print: &mut dyn FnMut(String), r: &Run, factor: f64) -> f64 {
         r.steps,
         r.time,
         r.cd_probe,
-        r.cd_probe_quadratic,
+        r.cd_probe_default,
         r.cd_forcing,
         cd,
         if band.0 == band.1 {
@@ -312,7 +313,7 @@ fn print_run(print: &mut dyn FnMut(String), r: &Run, factor: f64) -> f64 {
             format!("{:.2}-{:.2}", band.0, band.1)
         },
         err,
-        band_error(r.cd_probe_quadratic * factor, band),
+        band_error(r.cd_probe_default * factor, band),
         r.wall
     ));
     for (rule, cd, cp, cv) in &r.rules {
@@ -431,7 +432,7 @@ pub fn validate(o: &Options, print: &mut dyn FnMut(String)) -> Result<(String, b
         cds.push((
             coarse,
             base.cd_forcing * factor,
-            base.cd_probe_quadratic * factor,
+            base.cd_probe_default * factor,
         ));
         if coarse == finest {
             worst_at_finest = worst_at_finest.max(e);
@@ -440,7 +441,7 @@ pub fn validate(o: &Options, print: &mut dyn FnMut(String)) -> Result<(String, b
         for &res in &o.resolutions[1..] {
             let r = run_one(re, res, 1.0, o)?;
             let e = print_run(print, &r, factor);
-            cds.push((res, r.cd_forcing * factor, r.cd_probe_quadratic * factor));
+            cds.push((res, r.cd_forcing * factor, r.cd_probe_default * factor));
             if res == finest {
                 worst_at_finest = worst_at_finest.max(e);
                 have_finest = true;
@@ -456,7 +457,7 @@ pub fn validate(o: &Options, print: &mut dyn FnMut(String)) -> Result<(String, b
             let pf = convergence_order(rr, [cds[k - 3].1, cds[k - 2].1, cds[k - 1].1]);
             let pp = convergence_order(rr, [cds[k - 3].2, cds[k - 2].2, cds[k - 1].2]);
             print(format!(
-                "order Re={re}: Cd(forcing) converges in D/dx at order {pf:.2}, Cd(probe,quadratic) at {pp:.2} (D/dx {}, {}, {})",
+                "order Re={re}: Cd(forcing) converges in D/dx at order {pf:.2}, Cd(probe,default) at {pp:.2} (D/dx {}, {}, {})",
                 rr[0], rr[1], rr[2]
             ));
         }
