@@ -52,7 +52,7 @@ pub fn run_coupled(case_dir: &Path, run_id: &str) -> Result<()> {
     let result = (|| -> Result<()> {
         let solver = solver_from_case(&case)?;
         let section = f.ibm.clone().unwrap_or_else(IbmSection::default);
-        let ibm = Ibm::with_markers(
+        let mut ibm = Ibm::with_markers(
             solver.grid(),
             &[],
             section.iterations as usize,
@@ -60,6 +60,7 @@ pub fn run_coupled(case_dir: &Path, run_id: &str) -> Result<()> {
             section.probe_length,
             f.viscosity(),
         );
+        ibm.set_probe_rules(&section);
         let base = if case_dir.is_dir() {
             case_dir.to_path_buf()
         } else {

@@ -134,16 +134,21 @@ impl Ibm {
             section.probe_length,
             nu,
         );
-        ibm.wall_gradient = match section.probe_gradient {
+        ibm.set_probe_rules(section);
+        Ok(Some(ibm))
+    }
+
+    /// Takes the probes' wall-gradient and wall-pressure rules from `[fluid.ibm]`.
+    pub fn set_probe_rules(&mut self, section: &IbmSection) {
+        self.wall_gradient = match section.probe_gradient {
             ProbeGradient::Tip => probe::WallGradient::Tip,
             ProbeGradient::OneSided => probe::WallGradient::OneSided,
             ProbeGradient::Quadratic => probe::WallGradient::Quadratic,
         };
-        ibm.wall_pressure = match section.probe_pressure {
+        self.wall_pressure = match section.probe_pressure {
             ProbePressure::Spec => probe::WallPressure::Spec,
             ProbePressure::Viscous => probe::WallPressure::Viscous,
         };
-        Ok(Some(ibm))
     }
 
     /// A forcing for rigid bodies; `retraction` and `probe_length` in units of dx.
