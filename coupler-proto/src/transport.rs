@@ -695,41 +695,99 @@ impl Endpoint {
     }
 }
 
-impl Coupling for Endpoint {
-    fn send_markers(&mut self, s: &StepInfo, markers: &[Marker]) -> Result<(), CouplingError> {
-        let h = self.header(kind::MARKERS, s, markers.len() as u64);
-        let p = self
-            .markers_pub
-            .as_ref()
-            .ok_or_else(|| self.wrong("send markers"))?;
+/// Picks an endpoint's subscriber of one payload type.
+type SubscriberOf<T> = fn(&Endpoint) -> Option<&Subscriber<Ipc, [T], Header>>;
+
+/// The names one direction of the data exchange goes by in messages.
+struct Flow {
+    /// The payload, plural: "markers" or "tractions".
+    name: &'static str,
+    /// The header kind.
+    kind: u32,
+    /// Who receives it: "fluid" / "solid".
+    receiver: &'static str,
+    /// The calls, for wrong-role errors.
+    send_call: &'static str,
+    recv_call: &'static str,
+    /// "the markers", and what a receiver waits for: "markers from the solid".
+    the: &'static str,
+    awaited: &'static str,
+}
+
+const MARKERS: Flow = Flow {
+    name: "markers",
+    kind: kind::MARKERS,
+    receiver: "fluid",
+    send_call: "send markers",
+    recv_call: "receive markers",
+    the: "the markers",
+    awaited: "markers from the solid",
+};
+
+const TRACTIONS: Flow = Flow {
+    name: "tractions",
+    kind: kind::TRACTIONS,
+    receiver: "solid",
+    send_call: "send tractions",
+    recv_call: "receive tractions",
+    the: "the tractions",
+    awaited: "tractions from the fluid",
+};
+
+impl Endpoint {
+    /// Publishes one step's records behind a header and rings the peer's bell.
+    fn publish<T: fmt::Debug + Copy + ZeroCopySend + 'static>(
+        &self,
+        flow: &Flow,
+        publisher: Option<&Publisher<Ipc, [T], Header>>,
+        s: &StepInfo,
+        records: &[T],
+    ) -> Result<(), CouplingError> {
+        let h = self.header(flow.kind, s, records.len() as u64);
+        let p = publisher.ok_or_else(|| self.wrong(flow.send_call))?;
         let mut sample = p
-            .loan_slice_uninit(markers.len())
-            .map_err(|e| terr("markers loan", e))?;
+            .loan_slice_uninit(records.len())
+            .map_err(|e| terr(&format!("{} loan", flow.name), e))?;
         *sample.user_header_mut() = h;
-        let sample = sample.write_from_slice(markers);
-        let reached = sample.send().map_err(|e| terr("markers send", e))?;
+        let sample = sample.write_from_slice(records);
+        let reached = sample
+            .send()
+            .map_err(|e| terr(&format!("{} send", flow.name), e))?;
         if reached == 0 {
-            return Err(CouplingError::Transport(
-                "markers reached no subscriber: the fluid is not connected".into(),
-            ));
+            return Err(CouplingError::Transport(format!(
+                "{} reached no subscriber: the {} is not connected",
+                flow.name, flow.receiver
+            )));
         }
-        self.to_peer.notify().map_err(|e| terr("notify fluid", e))?;
+        self.to_peer
+            .notify()
+            .map_err(|e| terr(&format!("notify {}", flow.receiver), e))?;
         Ok(())
     }
 
-    fn recv_markers(&mut self, s: &StepInfo, out: &mut Vec<Marker>) -> Result<(), CouplingError> {
-        if self.markers_sub.is_none() {
-            return Err(self.wrong("receive markers"));
+    /// Waits (no spinning) for step `s`'s records, checks their header and copies them to `out`.
+    fn receive<T: fmt::Debug + Copy + ZeroCopySend + 'static>(
+        &mut self,
+        flow: &Flow,
+        subscriber: SubscriberOf<T>,
+        s: &StepInfo,
+        out: &mut Vec<T>,
+    ) -> Result<(), CouplingError> {
+        if subscriber(self).is_none() {
+            return Err(self.wrong(flow.recv_call));
         }
         let t0 = Instant::now();
         loop {
-            let sub = self.markers_sub.as_ref().expect("checked");
-            if let Some(sample) = sub.receive().map_err(|e| terr("markers receive", e))? {
+            let sub = subscriber(self).expect("checked");
+            if let Some(sample) = sub
+                .receive()
+                .map_err(|e| terr(&format!("{} receive", flow.name), e))?
+            {
                 let h = *sample.user_header();
-                check_header(&h, self.opts.run, kind::MARKERS, "markers")?;
+                check_header(&h, self.opts.run, flow.kind, flow.name)?;
                 if h.step != s.step || h.iteration != 0 {
                     return Err(CouplingError::StepMismatch {
-                        what: "markers".into(),
+                        what: flow.name.into(),
                         expected: s.step,
                         got: h.step,
                     });
@@ -737,7 +795,8 @@ impl Coupling for Endpoint {
                 let payload = sample.payload();
                 if payload.len() as u64 != h.count {
                     return Err(CouplingError::Protocol(format!(
-                        "markers of step {}: header count {} but {} records",
+                        "{} of step {}: header count {} but {} records",
+                        flow.name,
                         h.step,
                         h.count,
                         payload.len()
@@ -747,36 +806,29 @@ impl Coupling for Endpoint {
                 out.extend_from_slice(payload);
                 return Ok(());
             }
-            self.stop_pending("the markers")?;
-            let left = self.deadline_left(t0, "markers from the solid")?;
+            self.stop_pending(flow.the)?;
+            let left = self.deadline_left(t0, flow.awaited)?;
             if let Wake::Dead = self.wait_bell(left)? {
-                self.stop_pending("the markers")?;
+                self.stop_pending(flow.the)?;
                 return Err(CouplingError::PeerDied {
-                    what: "the markers".into(),
+                    what: flow.the.into(),
                 });
             }
         }
     }
+}
+
+impl Coupling for Endpoint {
+    fn send_markers(&mut self, s: &StepInfo, markers: &[Marker]) -> Result<(), CouplingError> {
+        self.publish(&MARKERS, self.markers_pub.as_ref(), s, markers)
+    }
+
+    fn recv_markers(&mut self, s: &StepInfo, out: &mut Vec<Marker>) -> Result<(), CouplingError> {
+        self.receive(&MARKERS, |e| e.markers_sub.as_ref(), s, out)
+    }
 
     fn send_tractions(&mut self, s: &StepInfo, t: &[Traction]) -> Result<(), CouplingError> {
-        let h = self.header(kind::TRACTIONS, s, t.len() as u64);
-        let p = self
-            .tractions_pub
-            .as_ref()
-            .ok_or_else(|| self.wrong("send tractions"))?;
-        let mut sample = p
-            .loan_slice_uninit(t.len())
-            .map_err(|e| terr("tractions loan", e))?;
-        *sample.user_header_mut() = h;
-        let sample = sample.write_from_slice(t);
-        let reached = sample.send().map_err(|e| terr("tractions send", e))?;
-        if reached == 0 {
-            return Err(CouplingError::Transport(
-                "tractions reached no subscriber: the solid is not connected".into(),
-            ));
-        }
-        self.to_peer.notify().map_err(|e| terr("notify solid", e))?;
-        Ok(())
+        self.publish(&TRACTIONS, self.tractions_pub.as_ref(), s, t)
     }
 
     fn recv_tractions(
@@ -784,44 +836,7 @@ impl Coupling for Endpoint {
         s: &StepInfo,
         out: &mut Vec<Traction>,
     ) -> Result<(), CouplingError> {
-        if self.tractions_sub.is_none() {
-            return Err(self.wrong("receive tractions"));
-        }
-        let t0 = Instant::now();
-        loop {
-            let sub = self.tractions_sub.as_ref().expect("checked");
-            if let Some(sample) = sub.receive().map_err(|e| terr("tractions receive", e))? {
-                let h = *sample.user_header();
-                check_header(&h, self.opts.run, kind::TRACTIONS, "tractions")?;
-                if h.step != s.step || h.iteration != 0 {
-                    return Err(CouplingError::StepMismatch {
-                        what: "tractions".into(),
-                        expected: s.step,
-                        got: h.step,
-                    });
-                }
-                let payload = sample.payload();
-                if payload.len() as u64 != h.count {
-                    return Err(CouplingError::Protocol(format!(
-                        "tractions of step {}: header count {} but {} records",
-                        h.step,
-                        h.count,
-                        payload.len()
-                    )));
-                }
-                out.clear();
-                out.extend_from_slice(payload);
-                return Ok(());
-            }
-            self.stop_pending("the tractions")?;
-            let left = self.deadline_left(t0, "tractions from the fluid")?;
-            if let Wake::Dead = self.wait_bell(left)? {
-                self.stop_pending("the tractions")?;
-                return Err(CouplingError::PeerDied {
-                    what: "the tractions".into(),
-                });
-            }
-        }
+        self.receive(&TRACTIONS, |e| e.tractions_sub.as_ref(), s, out)
     }
 }
 
