@@ -296,3 +296,37 @@ pub fn bin_dir() -> PathBuf {
         .expect("target/<profile>/deps")
         .to_path_buf()
 }
+
+/// The `main` of a program that runs one solver's coupled end with the CLI of the real
+/// binaries' `coupled` subcommand: `NAME coupled CASE_DIR --run-id ID`.
+pub fn coupled_main(
+    name: &str,
+    run_coupled: fn(&Path, &str) -> anyhow::Result<()>,
+) -> std::process::ExitCode {
+    use std::process::ExitCode;
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let (Some("coupled"), Some(dir), Some("--run-id"), Some(id), None) = (
+        args.first().map(String::as_str),
+        args.get(1),
+        args.get(2).map(String::as_str),
+        args.get(3),
+        args.get(4),
+    ) else {
+        eprintln!("usage: {name} coupled CASE_DIR --run-id ID");
+        return ExitCode::from(2);
+    };
+    match run_coupled(Path::new(dir), id) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{name}: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
