@@ -330,3 +330,26 @@ pub fn coupled_main(
         }
     }
 }
+
+/// Builds the launcher (once per test binary) with this test's profile and returns its path.
+pub fn launcher() -> PathBuf {
+    static BUILT: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    BUILT
+        .get_or_init(|| {
+            let dir = bin_dir();
+            let profile = if dir.ends_with("release") {
+                vec!["--release"]
+            } else {
+                vec!["--profile", "test"]
+            };
+            let st = std::process::Command::new(env!("CARGO"))
+                .args(["build", "-q", "-p", "launcher"])
+                .args(profile)
+                .current_dir(env!("CARGO_MANIFEST_DIR"))
+                .status()
+                .expect("cargo runs");
+            assert!(st.success(), "building the launcher failed");
+            dir.join("launcher")
+        })
+        .clone()
+}

@@ -8,29 +8,6 @@ use coupler_proto::messages::{Marker, Traction};
 use coupler_proto::transport::{RunId, run_files};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
-use std::sync::OnceLock;
-
-fn launcher() -> PathBuf {
-    static BUILT: OnceLock<PathBuf> = OnceLock::new();
-    BUILT
-        .get_or_init(|| {
-            let dir = e2e_tests::bin_dir();
-            let profile = if dir.ends_with("release") {
-                vec!["--release"]
-            } else {
-                vec!["--profile", "test"]
-            };
-            let st = Command::new(env!("CARGO"))
-                .args(["build", "-q", "-p", "launcher"])
-                .args(profile)
-                .current_dir(env!("CARGO_MANIFEST_DIR"))
-                .status()
-                .expect("cargo runs");
-            assert!(st.success(), "building the launcher failed");
-            dir.join("launcher")
-        })
-        .clone()
-}
 
 /// A case directory holding `configs/tests/<name>.toml` with the programs of this build and
 /// `edits` (pairs of exact text to replace) applied.
@@ -62,7 +39,7 @@ fn case_dir(name: &str, tag: &str, edits: &[(&str, &str)]) -> PathBuf {
 }
 
 fn launch(sub: &str, dir: &Path) -> (Output, String, String) {
-    let mut cmd = Command::new(launcher());
+    let mut cmd = Command::new(e2e_tests::launcher());
     cmd.arg(sub).arg(dir);
     if sub == "start" {
         cmd.arg("--no-progress");
@@ -405,7 +382,7 @@ fn kill_9_of_the_real_fluid_mid_run_is_noticed_and_named() {
             ("output_every = 4", "output_every = 50"),
         ],
     );
-    let mut child = Command::new(launcher())
+    let mut child = Command::new(e2e_tests::launcher())
         .arg("start")
         .arg(&dir)
         .arg("--no-progress")

@@ -5,31 +5,7 @@
 use coupler_proto::transport::{RunId, run_files};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
-use std::sync::OnceLock;
 use std::time::{Duration, Instant};
-
-/// Builds the launcher (once per test binary) with this test's profile and returns its path.
-fn launcher() -> PathBuf {
-    static BUILT: OnceLock<PathBuf> = OnceLock::new();
-    BUILT
-        .get_or_init(|| {
-            let dir = e2e_tests::bin_dir();
-            let profile = if dir.ends_with("release") {
-                vec!["--release"]
-            } else {
-                vec!["--profile", "test"]
-            };
-            let st = Command::new(env!("CARGO"))
-                .args(["build", "-q", "-p", "launcher"])
-                .args(profile)
-                .current_dir(env!("CARGO_MANIFEST_DIR"))
-                .status()
-                .expect("cargo runs");
-            assert!(st.success(), "building the launcher failed");
-            dir.join("launcher")
-        })
-        .clone()
-}
 
 struct Case {
     dir: PathBuf,
@@ -105,7 +81,7 @@ output_every = 5
     }
 
     fn start(&self) -> std::process::Child {
-        Command::new(launcher())
+        Command::new(e2e_tests::launcher())
             .arg("start")
             .arg(&self.dir)
             .arg("--no-progress")
@@ -298,7 +274,7 @@ fn a_missing_solid_program_is_refused_before_anything_starts() {
     let toml = toml.replace("fixed_steps = 3", "fixed_steps = 9");
     std::fs::write(case.dir.join("case.toml"), toml).unwrap();
     for sub in ["check", "start"] {
-        let o = Command::new(launcher())
+        let o = Command::new(e2e_tests::launcher())
             .arg(sub)
             .arg(&case.dir)
             .output()
