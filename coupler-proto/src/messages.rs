@@ -10,18 +10,19 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// The coupling protocol version. Every message carries it in [`Header::protocol`]; a program
 /// that meets another version refuses to go on.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// Marker flag: the marker receives a fluid force (a fresh crack face whose gap is still below
 /// 3 Δf does not; SPEC §3).
 pub const MARKER_FORCED: u32 = 1 << 0;
-/// Marker flag: the marker lies on a surface created by a crack (A_h = Δs²).
+/// Marker flag: the marker lies on a surface created by a crack.
 pub const MARKER_CRACK_SURFACE: u32 = 1 << 1;
 
 /// One interface particle of the solid, as a Lagrangian marker of the immersed boundary at t_n.
 ///
-/// Layout (176 bytes, 8-byte aligned): `position[3] velocity[3] acceleration[3] normal[3]
-/// tangent[3] binormal[3] area volume` as `f64`, then `id: u64`, `flags: u32`, `_pad: u32`.
+/// Layout (208 bytes, 8-byte aligned): `position[3] velocity[3] acceleration[3] normal[3]
+/// tangent[3] binormal[3] area_vector[3] area volume surface_offset` as `f64`, then `id: u64`,
+/// `flags: u32`, `_pad: u32`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("fsi.Marker")]
@@ -38,10 +39,19 @@ pub struct Marker {
     pub tangent: [f64; 3],
     /// b = n_in × t.
     pub binormal: [f64; 3],
-    /// A_h, the particle's share of the wetted surface.
+    /// The outward vector area of the marker's share of the surface, on which the pressure acts
+    /// (over a closed body these add up to zero, so a uniform pressure gives no force): A_h n for
+    /// a marker on a smooth surface, the sum of its exposed lattice faces for a particle.
+    pub area_vector: [f64; 3],
+    /// A_h, the particle's share of the wetted surface (the A_h of a body add up to its area).
     pub area: f64,
-    /// dV_h, the marker (particle) volume.
+    /// dV_h, the volume the forcing spreads the marker's force over: a shell of the fluid's
+    /// spacing, A_h Δf (SPEC §3), so the forcing does not depend on Δs / Δf.
     pub volume: f64,
+    /// Distance from X_h to the body's material surface along the outward normal -n_in:
+    /// 0 for markers on the surface (rigid bodies), Δs / 2 for lattice particles. The fluid
+    /// places its forcing (and the probes' root) relative to that surface.
+    pub surface_offset: f64,
     /// The solid's particle index, echoed back in [`Traction::id`].
     pub id: u64,
     /// Bit set of `MARKER_*` flags.
@@ -52,12 +62,15 @@ pub struct Marker {
 
 /// The fluid's answer for one marker, in the markers' order.
 ///
-/// Layout (64 bytes): `force[3] traction[3] pressure` as `f64`, then `id: u64`.
+/// Layout (64 bytes): `force[3] traction[3] pressure` as `f64`, then `id: u64`. The solid turns
+/// `force` into a force per unit volume by dividing by its particle's volume.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("fsi.Traction")]
 pub struct Traction {
-    /// F_h = t_h A_h / dV_h, force per unit volume on the particle (global frame).
+    /// The fluid's force on the marker's share of the surface (global frame; zero for a marker
+    /// that is not `MARKER_FORCED`): the pressure on the vector area plus the viscous traction
+    /// on the area, -p_R a_h + (t_h + p_R n) A_h (= t_h A_h where a_h = A_h n).
     pub force: [f64; 3],
     /// t_h = -p_R n + μ (∇u + ∇uᵀ)|_R · n, traction on the solid (global frame).
     pub traction: [f64; 3],
@@ -280,7 +293,10 @@ mod tests {
 
     #[test]
     fn layouts_are_as_documented() {
-        assert_eq!(std::mem::size_of::<Marker>(), 176);
+        assert_eq!(std::mem::size_of::<Marker>(), 208);
+        assert_eq!(std::mem::offset_of!(Marker, area_vector), 144);
+        assert_eq!(std::mem::offset_of!(Marker, surface_offset), 184);
+        assert_eq!(std::mem::offset_of!(Marker, id), 192);
         assert_eq!(std::mem::align_of::<Marker>(), 8);
         assert_eq!(std::mem::size_of::<Traction>(), 64);
         assert_eq!(std::mem::size_of::<Header>(), 56);
@@ -293,7 +309,6 @@ mod tests {
         assert_eq!(std::mem::offset_of!(Status, dt_limit), 72);
         assert_eq!(std::mem::offset_of!(Status, health), 120);
         assert_eq!(std::mem::offset_of!(Status, message), 152);
-        assert_eq!(std::mem::offset_of!(Marker, id), 160);
         assert_eq!(std::mem::offset_of!(Traction, id), 56);
     }
 

@@ -38,8 +38,7 @@ pub fn run_coupled(case_dir: &Path, run_id: &str) -> Result<()> {
         .coupling
         .clone()
         .context("the case has no [coupling] table")?;
-    let f = case
-        .fluid
+    case.fluid
         .as_ref()
         .context("the case has no [fluid] table")?;
     let mut ep = Endpoint::connect(EndpointOptions {
@@ -51,16 +50,7 @@ pub fn run_coupled(case_dir: &Path, run_id: &str) -> Result<()> {
     })?;
     let result = (|| -> Result<()> {
         let solver = solver_from_case(&case)?;
-        let section = f.ibm.clone().unwrap_or_else(IbmSection::default);
-        let mut ibm = Ibm::with_markers(
-            solver.grid(),
-            &[],
-            section.iterations as usize,
-            section.retraction,
-            section.probe_length,
-            f.viscosity(),
-        );
-        ibm.set_probe_rules(&section);
+        let ibm = coupled_ibm(&case, solver.grid());
         let base = if case_dir.is_dir() {
             case_dir.to_path_buf()
         } else {
@@ -88,6 +78,32 @@ pub fn run_coupled(case_dir: &Path, run_id: &str) -> Result<()> {
         }
         Ok(()) => Ok(()),
     }
+}
+
+/// The immersed boundary of a coupled run: no bodies of its own (the markers come from the
+/// solid each step), the forcing and probe rules of `[fluid.ibm]` and the gravity of
+/// `[coupling]`. The in-process driver of the tests builds it here too.
+pub fn coupled_ibm(case: &Case, grid: &crate::grid::Grid) -> Ibm {
+    let (section, nu) = match &case.fluid {
+        Some(f) => (
+            f.ibm.clone().unwrap_or_else(IbmSection::default),
+            f.viscosity(),
+        ),
+        None => (IbmSection::default(), 0.0),
+    };
+    let mut ibm = Ibm::with_markers(
+        grid,
+        &[],
+        section.iterations as usize,
+        section.retraction,
+        section.probe_length,
+        nu,
+    );
+    ibm.set_probe_rules(&section);
+    if let Some(c) = &case.coupling {
+        ibm.gravity = c.gravity;
+    }
+    ibm
 }
 
 fn coupled_loop(

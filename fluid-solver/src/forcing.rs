@@ -24,6 +24,17 @@ pub struct SubstepInfo {
     pub gamma_dt: f64,
 }
 
+/// What the step tells a forcing when it ends.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepEnd {
+    /// t_{n+1}.
+    pub time: f64,
+    /// The step's dt.
+    pub dt: f64,
+    /// The mean driving force per unit volume over the step (-G, the mean pressure gradient).
+    pub drive_force: [f64; 3],
+}
+
 /// A forcing applied to the predicted velocity inside each RK substep.
 pub trait Forcing {
     /// Called after the predictor of every substep. On entry `vel` holds u* with its ghost
@@ -39,7 +50,7 @@ pub trait Forcing {
 
     /// Called once at the end of a full step with u^{n+1} and p^{n+1} (ghosts filled), e.g. to
     /// evaluate probe tractions. The default does nothing.
-    fn end_of_step(&mut self, _grid: &Grid, _vel: &Velocity, _p: &Field, _time: f64, _dt: f64) {}
+    fn end_of_step(&mut self, _grid: &Grid, _vel: &Velocity, _p: &Field, _end: &StepEnd) {}
 }
 
 /// No forcing: the case has no immersed bodies, and nothing is computed.

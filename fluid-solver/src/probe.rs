@@ -1,6 +1,6 @@
 //! Normal-probe tractions on the Lagrangian markers (SPEC §3, after Wang et al.).
 //!
-//! At marker h with outward normal n = -n_in, root R = X_h and tip T = X_h + l n:
+//! At marker h with outward normal n = -n_in, root R on the effective wall and tip T = R + l n:
 //!
 //! ```text
 //! dp/dn|_T = grad p|_T . n                 grad p by central differences, interpolated with delta_D
@@ -12,8 +12,12 @@
 //! du/dn|_R from the tip gradient (SPEC), (u_T - V_h)/l, or a quadratic profile: [`WallGradient`];
 //! the bracketed viscous term: [`WallPressure`]. Defaults: quadratic, viscous (docs/ibm.md).
 //!
+//! The root sits on the wall the forcing makes ([`Probe::root_shift`]), and the pressure is the
+//! whole pressure, the mean pressure gradient and the hydrostatic part included.
+//!
 //! ```text
-//! F_h      = t_h A_h / dV_h
+//! force    = -p_R a_h + (t_h + p_R n) A_h   (a_h the vector area; = t_h A_h when a_h = A_h n;
+//!                                          the solid divides by its particle volume)
 //! ```
 //!
 //! Each derivative is evaluated at its natural staggered point (dp/dx on x faces, du/dx at
@@ -144,26 +148,68 @@ pub fn velocity_laplacian(grid: &Grid, vel: &Velocity, x: [f64; 3]) -> [f64; 3] 
     })
 }
 
-/// The probe traction of one marker; `length` is l (absolute), `mu` the dynamic viscosity.
-pub fn probe_one(
-    grid: &Grid,
-    vel: &Velocity,
-    p: &Field,
-    m: &Marker,
-    length: f64,
-    mu: f64,
-    rule: impl Into<ProbeRule>,
-) -> Traction {
-    let rule: ProbeRule = rule.into();
+/// What every probe shares: its length, the fluid's viscosity, the rule, where the root sits
+/// and the parts of the pressure that the periodic field does not hold.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Probe {
+    /// l, the distance from the root to the tip (absolute).
+    pub length: f64,
+    /// Dynamic viscosity mu.
+    pub mu: f64,
+    /// How the wall shear and the wall pressure gradient are taken.
+    pub rule: ProbeRule,
+    /// Where the root sits relative to the marker's material surface, along the outward normal
+    /// (absolute): the effective wall of the forcing minus the surface. The root is
+    /// R = X_h + (surface_offset + root_shift) n.
+    pub root_shift: f64,
+    /// The mean pressure gradient G of the drive (the linear part of the pressure, -f_drive),
+    /// not held by the periodic pressure field.
+    pub mean_pressure_gradient: [f64; 3],
+    /// Gravity g: the hydrostatic pressure rho_f g . x is not held by the pressure field either
+    /// (rho_f = 1).
+    pub gravity: [f64; 3],
+}
+
+impl Probe {
+    /// A probe of length `length` with its root on the marker's surface and no linear pressure.
+    pub fn new(length: f64, mu: f64, rule: impl Into<ProbeRule>) -> Probe {
+        Probe {
+            length,
+            mu,
+            rule: rule.into(),
+            root_shift: 0.0,
+            mean_pressure_gradient: [0.0; 3],
+            gravity: [0.0; 3],
+        }
+    }
+
+    /// The gradient of the linear part of the pressure, G + rho_f g.
+    pub fn linear_pressure_gradient(&self) -> [f64; 3] {
+        std::array::from_fn(|a| self.mean_pressure_gradient[a] + self.gravity[a])
+    }
+}
+
+/// The probe traction of one marker.
+///
+/// The pressure is the whole pressure: the periodic field plus (G + rho_f g) . x, and the wall
+/// balance includes gravity, dp/dn|_R = -rho_f a.n + rho_f g.n [+ mu lap u.n]. So a body at rest
+/// in fluid at rest feels exactly its buoyancy, and a body in a pressure-driven flow feels the
+/// G V part of its load.
+pub fn probe_one(grid: &Grid, vel: &Velocity, p: &Field, m: &Marker, probe: &Probe) -> Traction {
+    let (length, mu, rule) = (probe.length, probe.mu, probe.rule);
     let n = m.normal.map(|c| -c);
-    let tip: [f64; 3] = std::array::from_fn(|a| m.position[a] + length * n[a]);
-    let p_t = Stencil::new(grid, p.loc, tip).interpolate(&p.data);
+    let shift = m.surface_offset + probe.root_shift;
+    let root: [f64; 3] = std::array::from_fn(|a| m.position[a] + shift * n[a]);
+    let tip: [f64; 3] = std::array::from_fn(|a| root[a] + length * n[a]);
+    let lin = probe.linear_pressure_gradient();
+    let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    let p_t = Stencil::new(grid, p.loc, tip).interpolate(&p.data) + dot(lin, tip);
     let gp = pressure_gradient(grid, p, tip);
-    let dpdn_t: f64 = (0..3).map(|a| gp[a] * n[a]).sum();
-    let mut dpdn_r: f64 = -(0..3).map(|a| m.acceleration[a] * n[a]).sum::<f64>();
+    let dpdn_t = dot(gp, n) + dot(lin, n);
+    let mut dpdn_r = -dot(m.acceleration, n) + dot(probe.gravity, n);
     if rule.pressure == WallPressure::Viscous {
         let lap = velocity_laplacian(grid, vel, tip);
-        dpdn_r += mu * (0..3).map(|a| lap[a] * n[a]).sum::<f64>();
+        dpdn_r += mu * dot(lap, n);
     }
     let p_r = p_t - 0.5 * length * (dpdn_r + dpdn_t);
     let g = velocity_gradient(grid, vel, tip);
@@ -181,9 +227,14 @@ pub fn probe_one(
     }
     let traction: [f64; 3] = std::array::from_fn(|a| -p_r * n[a] + mu * (dudn[a] + transposed[a]));
     let forced = m.flags & MARKER_FORCED != 0;
-    let scale = if forced { m.area / m.volume } else { 0.0 };
+    // The pressure acts on the vector area, the viscous traction t + p_R n on the area.
+    let force: [f64; 3] = if forced {
+        std::array::from_fn(|a| -p_r * m.area_vector[a] + (traction[a] + p_r * n[a]) * m.area)
+    } else {
+        [0.0; 3]
+    };
     Traction {
-        force: traction.map(|t| t * scale),
+        force,
         traction,
         pressure: p_r,
         id: m.id,
@@ -197,9 +248,7 @@ pub fn probe_tractions(
     vel: &Velocity,
     p: &Field,
     markers: &[Marker],
-    length: f64,
-    mu: f64,
-    rule: ProbeRule,
+    probe: &Probe,
     parallel: bool,
     out: &mut [Traction],
 ) {
@@ -208,10 +257,10 @@ pub fn probe_tractions(
         out.par_iter_mut()
             .zip(markers.par_iter())
             .with_min_len(64)
-            .for_each(|(t, m)| *t = probe_one(grid, vel, p, m, length, mu, rule));
+            .for_each(|(t, m)| *t = probe_one(grid, vel, p, m, probe));
     } else {
         for (t, m) in out.iter_mut().zip(markers) {
-            *t = probe_one(grid, vel, p, m, length, mu, rule);
+            *t = probe_one(grid, vel, p, m, probe);
         }
     }
 }
@@ -250,31 +299,62 @@ mod tests {
             // dp/dn|_R = -a.n = dp/dz with n = +z  =>  a_z = 3.
             acceleration: [0.0, 0.0, 3.0],
             area: 2.0,
+            area_vector: [0.0, 0.0, 2.0],
             volume: 0.5,
             flags: MARKER_FORCED,
             ..Marker::default()
         };
         let mu = 0.01;
-        let t = probe_one(&g, &vel, &p, &m, 2.0 * g.d[0], mu, WallGradient::Tip);
+        let t = probe_one(
+            &g,
+            &vel,
+            &p,
+            &m,
+            &Probe::new(2.0 * g.d[0], mu, WallGradient::Tip),
+        );
         // A linear profile through the wall velocity (0 at the root): both modes agree.
         let mut vel2 = Velocity::zeros(&g);
         fill(&g, &mut vel2.0[0], |x| s * (x[2] - z_r));
-        let t0 = probe_one(&g, &vel2, &p, &m, 2.0 * g.d[0], mu, WallGradient::Tip);
-        let t1 = probe_one(&g, &vel2, &p, &m, 2.0 * g.d[0], mu, WallGradient::Quadratic);
+        let t0 = probe_one(
+            &g,
+            &vel2,
+            &p,
+            &m,
+            &Probe::new(2.0 * g.d[0], mu, WallGradient::Tip),
+        );
+        let t1 = probe_one(
+            &g,
+            &vel2,
+            &p,
+            &m,
+            &Probe::new(2.0 * g.d[0], mu, WallGradient::Quadratic),
+        );
         assert!((t0.traction[0] - t1.traction[0]).abs() < 1e-12);
         // A quadratic profile u = s r + c r^2 from the wall: only the quadratic mode is exact.
         let c = 1.3;
         fill(&g, &mut vel2.0[0], |x| {
             s * (x[2] - z_r) + c * (x[2] - z_r).powi(2)
         });
-        let t1 = probe_one(&g, &vel2, &p, &m, 2.0 * g.d[0], mu, WallGradient::Quadratic);
+        let t1 = probe_one(
+            &g,
+            &vel2,
+            &p,
+            &m,
+            &Probe::new(2.0 * g.d[0], mu, WallGradient::Quadratic),
+        );
         // The kernel interpolates a quadratic with an O(dx^2) second-moment error.
         assert!(
             (t1.traction[0] - mu * s).abs() < mu * c * g.d[0],
             "{:?}",
             t1.traction
         );
-        let t0 = probe_one(&g, &vel2, &p, &m, 2.0 * g.d[0], mu, WallGradient::Tip);
+        let t0 = probe_one(
+            &g,
+            &vel2,
+            &p,
+            &m,
+            &Probe::new(2.0 * g.d[0], mu, WallGradient::Tip),
+        );
         assert!((t0.traction[0] - mu * (s + 4.0 * c * g.d[0])).abs() < 1e-12);
         let p_exact = 2.0 - 3.0 * z_r;
         let tol = 1e-12;
@@ -287,10 +367,16 @@ mod tests {
         assert!((t.traction[0] - mu * s).abs() < tol, "{:?}", t.traction);
         assert!(t.traction[1].abs() < tol);
         assert!((t.traction[2] + p_exact).abs() < tol);
-        assert!((t.force[0] - mu * s * 4.0).abs() < tol);
+        assert!((t.force[0] - mu * s * 2.0).abs() < tol);
         // One-sided: (u_T - V_h) / l = s + c l for the quadratic profile.
         let l = 2.0 * g.d[0];
-        let t2 = probe_one(&g, &vel2, &p, &m, l, mu, WallGradient::OneSided);
+        let t2 = probe_one(
+            &g,
+            &vel2,
+            &p,
+            &m,
+            &Probe::new(l, mu, WallGradient::OneSided),
+        );
         assert!((t2.traction[0] - mu * (s + c * l)).abs() < mu * c * g.d[0]);
         // Viscous wall pressure gradient: u_z = c x^2 has lap u . n = 2 c, so
         // p_R = p_exact - (l / 2) 2 mu c.
@@ -301,12 +387,62 @@ mod tests {
         };
         let lap = velocity_laplacian(&g, &vel2, [0.5, 0.5, z_r + l]);
         assert!((lap[2] - 2.0 * c).abs() < 1e-9, "{lap:?}");
-        let t3 = probe_one(&g, &vel2, &p, &m, l, mu, rule);
+        let t3 = probe_one(&g, &vel2, &p, &m, &Probe::new(l, mu, rule));
         let want = p_exact - l * mu * c;
         assert!(
             (t3.pressure - want).abs() < 1e-9,
             "{} vs {want}",
             t3.pressure
         );
+    }
+
+    /// Fluid under gravity and a mean pressure gradient G, the periodic field zero: a wall that
+    /// accelerates with the drive (a = -G) sees the whole pressure (G + g) . R at the probe's
+    /// root, which sits at the marker's surface plus the root shift, for either pressure rule.
+    #[test]
+    fn probe_adds_the_linear_pressure_at_the_root() {
+        let g = Grid::new([16, 16, 16], [1.0; 3], [true; 3]);
+        let vel = Velocity::zeros(&g);
+        let p = Field::zeros(&g, Location::Center);
+        let n_in = [0.6, 0.0, -0.8];
+        let grad = [0.5, -0.25, 0.0];
+        let m = Marker {
+            position: [0.5, 0.4, 0.3],
+            normal: n_in,
+            acceleration: grad.map(|x| -x),
+            area: 0.01,
+            area_vector: n_in.map(|c| -0.01 * c),
+            volume: 0.01 / 16.0,
+            surface_offset: 0.03,
+            flags: MARKER_FORCED,
+            ..Marker::default()
+        };
+        for pressure in [WallPressure::Spec, WallPressure::Viscous] {
+            let mut probe = Probe::new(
+                2.0 * g.d[0],
+                0.01,
+                ProbeRule {
+                    gradient: WallGradient::Quadratic,
+                    pressure,
+                },
+            );
+            probe.root_shift = 0.02;
+            probe.mean_pressure_gradient = grad;
+            probe.gravity = [0.0, 0.0, -2.0];
+            let t = probe_one(&g, &vel, &p, &m, &probe);
+            let root: [f64; 3] = std::array::from_fn(|a| m.position[a] - 0.05 * n_in[a]);
+            let lin = probe.linear_pressure_gradient();
+            let want: f64 = (0..3).map(|a| lin[a] * root[a]).sum();
+            assert!(
+                (t.pressure - want).abs() < 1e-13,
+                "{} vs {want}",
+                t.pressure
+            );
+            for a in 0..3 {
+                // t = -p_R n with n = -n_in, the force t A_h.
+                assert!((t.traction[a] - want * n_in[a]).abs() < 1e-13);
+                assert!((t.force[a] - want * n_in[a] * m.area).abs() < 1e-15);
+            }
+        }
     }
 }

@@ -459,7 +459,12 @@ impl Solver {
             }
             report.div = Some(div);
         }
-        forcing.end_of_step(&self.grid, &self.vel, &self.p, self.time, dt);
+        let end = crate::forcing::StepEnd {
+            time: self.time,
+            dt,
+            drive_force,
+        };
+        forcing.end_of_step(&self.grid, &self.vel, &self.p, &end);
         Ok(report)
     }
 }

@@ -2,7 +2,7 @@
 //! evaluation run on scratch built at set-up (STYLE §1).
 
 use fluid_solver::field::{Field, Velocity};
-use fluid_solver::forcing::{Forcing, SubstepInfo};
+use fluid_solver::forcing::{Forcing, StepEnd, SubstepInfo};
 use fluid_solver::grid::{Grid, Location};
 use fluid_solver::ibm::Ibm;
 use fluid_solver::ibm::body::{Motion, RigidBody, Shape};
@@ -67,7 +67,12 @@ fn a_forced_step_allocates_nothing() {
             };
             ibm.apply(&g, vel, &info);
         }
-        ibm.end_of_step(&g, vel, &p, (n + 1) as f64 * dt, dt);
+        let end = StepEnd {
+            time: (n + 1) as f64 * dt,
+            dt,
+            drive_force: [0.0; 3],
+        };
+        ibm.end_of_step(&g, vel, &p, &end);
     };
     step(&mut ibm, &mut vel, 0);
     let before = ALLOCS.load(Ordering::Relaxed);

@@ -78,11 +78,34 @@ fn walls(top_velocity: f64) -> Boundary {
     Boundary::new([[FaceBc::Periodic; 2], [FaceBc::Periodic; 2], [lower, upper]])
 }
 
-/// Runs the channel to t nu / H^2 = `t_visc`; returns (solver, ibm).
+/// Runs the channel to t nu / H^2 = `t_visc` with N_s = 2; returns (solver, ibm).
 fn run_channel(
     n: usize,
     offset: f64,
     retraction: f64,
+    gradient: f64,
+    top_velocity: f64,
+    init: impl Fn(f64) -> f64,
+    t_visc: f64,
+) -> (Solver, Ibm, f64) {
+    run_channel_ns(
+        n,
+        offset,
+        retraction,
+        2,
+        gradient,
+        top_velocity,
+        init,
+        t_visc,
+    )
+}
+
+/// [`run_channel`] with `iterations` forcing iterations per substep.
+fn run_channel_ns(
+    n: usize,
+    offset: f64,
+    retraction: f64,
+    iterations: usize,
     gradient: f64,
     top_velocity: f64,
     init: impl Fn(f64) -> f64,
@@ -93,7 +116,7 @@ fn run_channel(
     let mut ibm = Ibm::with_bodies(
         &g,
         planes(&g, z_lo, top_velocity, retraction),
-        2,
+        iterations,
         retraction,
         2.0,
         nu,
@@ -181,11 +204,12 @@ fn effective_walls(s: &Solver, z_lo: f64) -> (f64, [f64; 2]) {
 /// - SPEC's tip rule reads the wall shear mu U / H within 2 %, and so does the forcing integral
 ///   once the shear that the domain wall exerts on the fluid behind the plane is added back
 ///   (momentum balance of that fluid).
-/// - The default (quadratic) rule anchors its parabola at the wall velocity on the markers, so on
-///   a linear profile it reads slope x (1 + 2 delta / l), with delta the distance of the flow's
-///   effective wall beyond the markers (measured here from the interior profile). The test
-///   checks that this is its whole error (to 0.3 %), that |delta| < 0.05 dx, and so that the
-///   default stays within 2 x 0.05 / 2 + 0.5 % = 5.5 % (it measures 0.7-3.6 %, docs/ibm.md).
+/// - The default (quadratic) rule anchors its parabola at the wall velocity on its root, which
+///   sits on the measured effective wall ([`fluid_solver::ibm::effective_wall_offset`]); on a
+///   linear profile it reads slope x (1 + 2 (delta - delta_model) / l), with delta the distance
+///   of the flow's effective wall beyond the markers (measured here from the interior profile)
+///   and delta_model = r - e(N_s). The test checks that this is its whole error (to 0.3 %), and
+///   that the default is within 2 % at every position.
 #[test]
 fn ibm_couette_wall_shear_from_probes() {
     let exact = 1.0; // mu U / H with mu = 1, U = 1, H = 1
@@ -212,11 +236,12 @@ fn ibm_couette_wall_shear_from_probes() {
             let tau_q = sign * force_default[b] / area;
             let tau = sign * ibm.loads[b].force_probe[0] / area;
             let tau_f = sign * force_forcing[b] / area + behind[b];
-            // delta in dx, the probe length absolute.
-            let predicted = slope * (1.0 + 2.0 * delta[b] * dz / ibm.probe_length);
+            // delta in dx, the probe length absolute; the root sits (r - e) dx beyond the markers.
+            let root = (ibm.retraction - ibm.wall_offset) / dz;
+            let predicted = slope * (1.0 + 2.0 * (delta[b] - root) * dz / ibm.probe_length);
             println!(
                 "offset {offset} plane {b}: slope {slope:.5}, effective wall {:+.4} dx; wall shear: \
-                 tip {tau:.5}, default {tau_q:.5} (slope x (1 + 2 delta / l) = {predicted:.5}), \
+                 tip {tau:.5}, default {tau_q:.5} (offset model {predicted:.5}), \
                  forcing {tau_f:.5}",
                 delta[b]
             );
@@ -238,7 +263,7 @@ fn ibm_couette_wall_shear_from_probes() {
                 "offset {offset} plane {b}: default shear {tau_q}, offset model {predicted}"
             );
             assert!(
-                (tau_q - exact).abs() < 0.055 * exact,
+                (tau_q - exact).abs() < 0.02 * exact,
                 "offset {offset} plane {b}: default probe shear {tau_q}"
             );
         }
@@ -323,6 +348,39 @@ fn explore_couette() {
                 ibm.loads[0].force_forcing[0] / area,
                 -ibm.loads[1].force_forcing[0] / area
             );
+        }
+    }
+}
+
+/// Measures the effective wall of a flat IBM wall (Couette, the distance from the forcing
+/// points to where the interior profile reaches the wall velocity, towards the fluid) per N_s,
+/// retraction, resolution and sub-cell position: the table behind `ibm::effective_wall_offset`
+/// (docs/ibm.md, "Where the wall is"). Prints; not a check.
+#[test]
+#[ignore]
+fn explore_effective_wall() {
+    for ns in [1, 2, 3, 4] {
+        for r in [0.0, 0.3] {
+            for n in [16, 32] {
+                let mut e = Vec::new();
+                for offset in [4.0, 4.1, 4.2, 4.3, 4.4, 4.5] {
+                    let (s, _, z_lo) =
+                        run_channel_ns(n, offset, r, ns, 0.0, 1.0, |z| z.clamp(0.0, 1.0), 0.6);
+                    let (_, delta) = effective_walls(&s, z_lo);
+                    // delta > 0: the wall lies beyond the markers (into the solid); the forcing
+                    // points sit r dx into the solid, so the wall is (r - delta) dx from them.
+                    e.push(r - delta[0]);
+                    e.push(r - delta[1]);
+                }
+                let mean = e.iter().sum::<f64>() / e.len() as f64;
+                let (lo, hi) = e
+                    .iter()
+                    .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+                println!(
+                    "N_s {ns} r {r} H/dx {n}: wall {mean:.4} dx from the forcing points \
+                     (range {lo:.4} .. {hi:.4})"
+                );
+            }
         }
     }
 }

@@ -57,6 +57,10 @@ fn probe_drag(res: usize, mode: WallGradient, pressure: WallPressure) -> (f64, f
     let mut ibm = Ibm::with_bodies(&g, vec![body], 2, 0.3, 2.0, 1.0);
     ibm.wall_gradient = mode;
     ibm.wall_pressure = pressure;
+    // The analytic field's wall is the sphere itself, not the wall a forcing would make:
+    // the probes' root goes there (with the forcing's effective wall, 0.023 dx inside, the
+    // quadratic rule reads 2 x 0.023 / 2 = 2.3 % less shear).
+    ibm.wall_offset = ibm.retraction;
     ibm.evaluate_loads(&g, &vel, &p, 0.0, 1.0);
     let (mut fp, mut fv) = (0.0, 0.0);
     for (m, t) in ibm.markers.iter().zip(&ibm.tractions) {

@@ -22,6 +22,23 @@ use std::fmt::Write as _;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
+/// The solid of a coupled run: the case's `[solid]`, with the body force rho_s g of
+/// `[coupling] gravity` added to any prescribed one. The in-process driver of the tests builds
+/// it here too.
+pub fn coupled_solid(case: &Case, base: &Path) -> Result<Solid> {
+    let sec = case
+        .solid
+        .as_ref()
+        .context("the case has no [solid] table")?;
+    let mut sec = sec.clone();
+    if let Some(c) = &case.coupling {
+        for d in 0..3 {
+            sec.loads.body_force[d] += sec.material.rho * c.gravity[d];
+        }
+    }
+    Ok(Solid::with_base(&sec, base)?)
+}
+
 /// Runs the solid's end of the coupled run `run_id` of the case in `case_dir` until the
 /// launcher says STOP.
 pub fn run_coupled(case_dir: &Path, run_id: &str) -> Result<()> {
@@ -31,17 +48,13 @@ pub fn run_coupled(case_dir: &Path, run_id: &str) -> Result<()> {
         .coupling
         .clone()
         .context("the case has no [coupling] table")?;
-    let sec = case
-        .solid
-        .as_ref()
-        .context("the case has no [solid] table")?;
     let base = if case_dir.is_dir() {
         case_dir.to_path_buf()
     } else {
         case_dir.parent().unwrap_or(Path::new(".")).to_path_buf()
     };
     // Set up first: the marker count sizes the shared-memory slices.
-    let mut solid = Solid::with_base(sec, &base)?;
+    let mut solid = coupled_solid(&case, &base)?;
     let mut markers: Vec<Marker> = Vec::new();
     solid.interface_markers(&mut markers);
     let mut ep = Endpoint::connect(EndpointOptions {

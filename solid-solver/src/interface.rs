@@ -8,11 +8,25 @@
 //! at least N_v empty sectors form a connected patch (sectors are adjacent when their directions
 //! differ by at most one step in each component).
 //!
-//! A particle on the interface now but not at start lies on a crack surface: it gets A_h = Δs²
-//! and a fluid force only once the crack has opened by more than `gap_factor` Δf (the mean
-//! opening r_hk − mean |ξ| over its broken sectors); until then it is flagged unforced.
+//! A particle on the interface now but not at start lies on a crack surface: it gets a fluid
+//! force only once the crack has opened by more than `gap_factor` Δf (the mean opening
+//! r_hk − mean |ξ| over its broken sectors); until then it is flagged unforced.
+//!
+//! Areas (`interface.area = "faces"`, the default): a particle's exposed lattice faces are the
+//! six faces of its cube whose neighbour site is empty. Their vector sum a_h (in Δs²) projected
+//! on the particle's outward normal is its share of the initial surface, A0_h = max(a_h · n, 0)
+//! Δs²: on a plane at any angle these add up to the plane's area (the vector area of a
+//! staircase equals that of the plane it follows), on a smooth body to its area up to the
+//! accuracy of the normals. A face whose bond broke adds |b_h| Δs², b_h the vector sum of the
+//! broken faces, as the crack opens: A_h = A0_h + |b_h| Δs² (docs/ibm.md, "Areas"). The
+//! pressure acts on the vector area (a_h + b_h) Δs², which closes exactly over any body (a
+//! uniform pressure gives no force, a linear one the buoyancy of the particles' volume), while
+//! the smooth normal n_h, which the probes follow, is tilted near edges.
+//! The forcing's spreading volume is a shell of the fluid's spacing, dV_h = A_h Δf, and the
+//! material surface lies Δs / 2 outside the particle centre (`Marker::surface_offset`).
 
 use crate::solid::Solid;
+use coupler_proto::case::solid::AreaRule;
 use coupler_proto::messages::{MARKER_CRACK_SURFACE, MARKER_FORCED, Marker};
 
 /// The 26 directions, in (z, y, x) order.
@@ -51,7 +65,26 @@ pub struct InterfaceState {
     pub cracked: Vec<usize>,
     /// Bonds broke since the last full detection.
     pub dirty: bool,
+    /// Stencil offsets of the six face neighbours (+x, −x, +y, −y, +z, −z).
+    pub faces: [Option<usize>; 6],
+    /// A0_h / Δs²: the particle's share of the initial surface (exposed faces projected on its
+    /// initial outward normal; 0 inside).
+    pub area0: Vec<f64>,
+    /// Distance / Δs from the particle's centre to the body's smooth surface along its initial
+    /// outward normal (the 1/2 level of the smoothed occupancy; 1/2 on a flat face), for the
+    /// particles of the initial surface.
+    pub offset0: Vec<f64>,
 }
+
+/// The unit vectors of the six faces, in the order of [`InterfaceState::faces`].
+const FACE_DIRECTIONS: [[i32; 3]; 6] = [
+    [1, 0, 0],
+    [-1, 0, 0],
+    [0, 1, 0],
+    [0, -1, 0],
+    [0, 0, 1],
+    [0, 0, -1],
+];
 
 impl InterfaceState {
     /// Sector tables and the initial detection.
@@ -86,6 +119,7 @@ impl InterfaceState {
                 }
             }
         }
+        let faces = FACE_DIRECTIONS.map(|f| s.stencil.iter().position(|o| o.d == f));
         let n = s.len();
         let mut st = InterfaceState {
             sector_of,
@@ -96,13 +130,49 @@ impl InterfaceState {
             gap: vec![0.0; n],
             cracked: vec![],
             dirty: false,
+            faces,
+            area0: vec![0.0; n],
+            offset0: vec![0.5; n],
         };
         for c in 0..n {
             st.on[c] = st.classify(s, c).0;
         }
+        st.area0 = initial_face_areas(&st, s);
+        for c in 0..n {
+            if st.on[c] {
+                let n_out = frame(s, c)[0].map(|x| -x);
+                st.offset0[c] = surface_distance(s, c, n_out);
+            }
+        }
         st.initial = st.on.clone();
         st.n_initial = st.on.iter().filter(|&&b| b).count();
         st
+    }
+
+    /// The vector sums (in faces) of particle `c`'s faces whose neighbour site is empty, and of
+    /// those whose bond is broken.
+    pub fn face_vectors(&self, s: &Solid, c: usize) -> ([f64; 3], [f64; 3]) {
+        let (mut empty, mut broken) = ([0.0; 3], [0.0; 3]);
+        for (f, o) in self.faces.iter().enumerate() {
+            let e = FACE_DIRECTIONS[f].map(|x| x as f64);
+            let add = |v: &mut [f64; 3]| (0..3).for_each(|d| v[d] += e[d]);
+            match o {
+                Some(o) if s.has_neighbour(c, *o) => {
+                    if !s.is_intact(c, *o) {
+                        add(&mut broken);
+                    }
+                }
+                // No neighbour site in the family (a horizon below Δs cannot happen) or none there.
+                _ => add(&mut empty),
+            }
+        }
+        (empty, broken)
+    }
+
+    /// A_h / Δs² of particle `c` by the exposed-faces rule: A0_h plus its broken faces.
+    pub fn face_area(&self, s: &Solid, c: usize) -> f64 {
+        let (_, b) = self.face_vectors(s, c);
+        self.area0[c] + (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt()
     }
 
     /// (on the interface, crack opening) of particle `c` now.
@@ -162,6 +232,168 @@ impl InterfaceState {
         }
         (best as usize >= s.sec.interface.empty_sectors, gap)
     }
+}
+
+/// A0_h / Δs² of every particle: each face whose neighbour site is empty counts e_f · n(x_f),
+/// with n(x_f) the outward normal at the face's centre, x_f = X_h + e_f Δs / 2.
+///
+/// Evaluating the normal at the particle centre instead would bias the sum low by the
+/// surface's curvature over half a spacing (0.92 of pi D^2 on a voxel sphere of D / Δs = 8,
+/// 0.96 at 16). So n(x_f) = n_h + S e_f Δs / 2, with S the gradient of the normal, fitted by
+/// least squares to the normals of the surface particles among the 26 lattice neighbours.
+fn initial_face_areas(st: &InterfaceState, s: &Solid) -> Vec<f64> {
+    let n = s.len();
+    let empty: Vec<[f64; 3]> = (0..n).map(|c| st.face_vectors(s, c).0).collect();
+    let normal: Vec<[f64; 3]> = (0..n)
+        .map(|c| {
+            if empty[c] == [0.0; 3] {
+                [0.0; 3]
+            } else {
+                frame(s, c)[0].map(|x| -x)
+            }
+        })
+        .collect();
+    let unit = |v: [f64; 3]| {
+        let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        if l > 0.0 { v.map(|x| x / l) } else { v }
+    };
+    let mut area = vec![0.0; n];
+    for c in 0..n {
+        if empty[c] == [0.0; 3] {
+            continue;
+        }
+        let nc = normal[c];
+        // M = Σ dX dX^T + n n^T (the normal direction regularises a fit over a surface),
+        // G = Σ dn dX^T; S = G M^-1, in units of 1 / Δs.
+        let mut m = [[0.0; 3]; 3];
+        let mut g = [[0.0; 3]; 3];
+        for a in 0..3 {
+            for b in 0..3 {
+                m[a][b] = nc[a] * nc[b];
+            }
+        }
+        let site = s.site(c);
+        for dz in -1..=1i64 {
+            for dy in -1..=1i64 {
+                for dx in -1..=1i64 {
+                    if (dx, dy, dz) == (0, 0, 0) {
+                        continue;
+                    }
+                    let Some(l) = s.particle_at([site[0] + dx, site[1] + dy, site[2] + dz]) else {
+                        continue;
+                    };
+                    if empty[l] == [0.0; 3] {
+                        continue;
+                    }
+                    let d = [dx as f64, dy as f64, dz as f64];
+                    for a in 0..3 {
+                        for b in 0..3 {
+                            m[a][b] += d[a] * d[b];
+                            g[a][b] += (normal[l][a] - nc[a]) * d[b];
+                        }
+                    }
+                }
+            }
+        }
+        let mi = inverse3(m);
+        let mut sum = 0.0;
+        for (f, dir) in FACE_DIRECTIONS.iter().enumerate() {
+            if st.faces[f].is_some_and(|o| s.has_neighbour(c, o)) {
+                continue;
+            }
+            let e = dir.map(|x| x as f64);
+            // S e_f = G (M^-1 e_f).
+            let w: [f64; 3] = std::array::from_fn(|a| (0..3).map(|b| mi[a][b] * e[b]).sum());
+            let nf = unit(std::array::from_fn(|a| {
+                nc[a] + 0.5 * (0..3).map(|b| g[a][b] * w[b]).sum::<f64>()
+            }));
+            sum += (e[0] * nf[0] + e[1] * nf[1] + e[2] * nf[2]).max(0.0);
+        }
+        area[c] = sum;
+    }
+    area
+}
+
+/// Roma, Peskin & Berger's three-point kernel (as the fluid's immersed boundary uses it).
+fn roma(r: f64) -> f64 {
+    let r = r.abs();
+    if r <= 0.5 {
+        (1.0 + (1.0 - 3.0 * r * r).sqrt()) / 3.0
+    } else if r <= 1.5 {
+        (5.0 - 3.0 * r - (1.0 - 3.0 * (1.0 - r) * (1.0 - r)).max(0.0).sqrt()) / 6.0
+    } else {
+        0.0
+    }
+}
+
+/// The occupancy of the reference lattice smoothed with the Roma kernel, at the point `q` (in
+/// spacings, relative to the site of particle `c`). It is 1/2 exactly on a flat face (the kernel
+/// is a partition of unity with phi(1/2) = 1/2, phi(3/2) = 0) and follows a curved body's
+/// smooth surface rather than its staircase.
+fn smoothed_occupancy(s: &Solid, c: usize, q: [f64; 3]) -> f64 {
+    let site = s.site(c);
+    let lo = q.map(|x| (x - 1.5).ceil() as i64);
+    let mut sum = 0.0;
+    for k in lo[2]..lo[2] + 4 {
+        let wz = roma(q[2] - k as f64);
+        if wz == 0.0 {
+            continue;
+        }
+        for j in lo[1]..lo[1] + 4 {
+            let wy = roma(q[1] - j as f64);
+            if wy == 0.0 {
+                continue;
+            }
+            for i in lo[0]..lo[0] + 4 {
+                let wx = roma(q[0] - i as f64);
+                if wx != 0.0
+                    && s.particle_at([site[0] + i, site[1] + j, site[2] + k])
+                        .is_some()
+                {
+                    sum += wx * wy * wz;
+                }
+            }
+        }
+    }
+    sum
+}
+
+/// Distance / Δs from particle `c` to the 1/2 level of the smoothed occupancy along `n_out`
+/// (bisection between the centre and the first point outside; 1/2 when the centre itself is
+/// below the level, as on a body thinner than the kernel).
+fn surface_distance(s: &Solid, c: usize, n_out: [f64; 3]) -> f64 {
+    let level = |t: f64| smoothed_occupancy(s, c, n_out.map(|x| t * x)) - 0.5;
+    if level(0.0) <= 0.0 {
+        return 0.5;
+    }
+    let (mut a, mut b) = (0.0, 0.25);
+    while level(b) > 0.0 {
+        a = b;
+        b += 0.25;
+        if b > 2.0 {
+            return 0.5;
+        }
+    }
+    for _ in 0..30 {
+        let m = 0.5 * (a + b);
+        if level(m) > 0.0 {
+            a = m;
+        } else {
+            b = m;
+        }
+    }
+    0.5 * (a + b)
+}
+
+/// The inverse of a symmetric positive definite 3 x 3 matrix (cofactors).
+fn inverse3(m: [[f64; 3]; 3]) -> [[f64; 3]; 3] {
+    let c = |i: usize, j: usize| {
+        let (i1, i2) = ((i + 1) % 3, (i + 2) % 3);
+        let (j1, j2) = ((j + 1) % 3, (j + 2) % 3);
+        m[i1][j1] * m[i2][j2] - m[i1][j2] * m[i2][j1]
+    };
+    let det = m[0][0] * c(0, 0) + m[0][1] * c(0, 1) + m[0][2] * c(0, 2);
+    std::array::from_fn(|i| std::array::from_fn(|j| c(j, i) / det))
 }
 
 /// Unit inward normal n_in = η/|η|, η = Σ_l (X_l − X_h) λ Γ dV / Σ_l λ Γ dV, and a frame
@@ -241,10 +473,24 @@ impl Solid {
         self.iface.on[c]
     }
 
+    /// A_h of interface particle `c` by the case's rule (`interface.area`).
+    pub fn interface_area(&self, c: usize) -> f64 {
+        let dx = self.lat.spacing;
+        let crack = !self.iface.initial[c];
+        match &self.sec.interface.area {
+            AreaRule::Total(a) if !crack && self.iface.n_initial > 0 => {
+                a / self.iface.n_initial as f64
+            }
+            AreaRule::Keyword(w) if w == "faces" => self.iface.face_area(self, c) * dx * dx,
+            _ => dx * dx,
+        }
+    }
+
     /// Fills `out` with one marker per interface particle at the current state: X_h, V_h,
-    /// dV_h/dt, the frame with the normal pointing into the solid, A_h, dV_h, id = particle
-    /// index, and the flags: `MARKER_CRACK_SURFACE` for particles exposed by a crack, and
-    /// `MARKER_FORCED` unless a crack face has opened by less than gap_factor · Δf.
+    /// dV_h/dt, the frame with the normal pointing into the solid, A_h, dV_h = A_h Δf, the
+    /// surface offset Δs / 2, id = particle index, and the flags: `MARKER_CRACK_SURFACE` for
+    /// particles exposed by a crack, and `MARKER_FORCED` unless a crack face has opened by less
+    /// than gap_factor · Δf.
     pub fn interface_markers(&mut self, out: &mut Vec<Marker>) {
         self.update_interface();
         out.clear();
@@ -255,7 +501,6 @@ impl Solid {
             dx
         };
         let gap_min = self.sec.interface.gap_factor * df;
-        let a0 = self.initial_area(self.iface.n_initial);
         for c in 0..self.len() {
             if !self.iface.on[c] {
                 continue;
@@ -269,6 +514,14 @@ impl Solid {
             if !crack || self.iface.gap[c] > gap_min {
                 flags |= MARKER_FORCED;
             }
+            let area = self.interface_area(c);
+            let area_vector = match &self.sec.interface.area {
+                AreaRule::Keyword(w) if w == "faces" => {
+                    let (e, b) = self.iface.face_vectors(self, c);
+                    std::array::from_fn(|d| (e[d] + b[d]) * dx * dx)
+                }
+                _ => n.map(|x| -area * x),
+            };
             out.push(Marker {
                 position: self.position(c),
                 velocity: self.velocity(c),
@@ -276,8 +529,10 @@ impl Solid {
                 normal: n,
                 tangent: t,
                 binormal: b,
-                area: if crack { dx * dx } else { a0 },
-                volume: self.dv,
+                area_vector,
+                area,
+                volume: area * df,
+                surface_offset: if crack { 0.5 } else { self.iface.offset0[c] } * dx,
                 id: c as u64,
                 flags,
                 _pad: 0,

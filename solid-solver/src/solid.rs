@@ -7,7 +7,7 @@ use crate::family::{self, Offset};
 use crate::geometry;
 use crate::lattice::Lattice;
 use crate::material::{Constants, lps, pmb, pmb_half};
-use coupler_proto::case::solid::{AreaRule, Integrator, Model, SolidSection};
+use coupler_proto::case::solid::{Integrator, Model, SolidSection};
 use coupler_proto::messages::Traction;
 use rayon::prelude::*;
 use std::path::Path;
@@ -538,17 +538,19 @@ impl Solid {
         self.fracture
     }
 
-    /// Sets F_h, the fluid's force per unit volume, by marker id (= particle index); particles
-    /// not named get zero. Held fixed over the substeps of the next [`Solid::advance`].
+    /// Sets F_h = t_h A_h / dV, the fluid's force per unit volume, from the fluid's forces
+    /// t_h A_h by marker id (= particle index); particles not named get zero. Held fixed over
+    /// the substeps of the next [`Solid::advance`].
     pub fn set_external_forces(&mut self, tractions: &[Traction]) {
         for d in 0..3 {
             self.ext[d].fill(0.0);
         }
+        let inv_dv = 1.0 / self.dv;
         for t in tractions {
             let c = t.id as usize;
             if c < self.len() {
                 for d in 0..3 {
-                    self.ext[d][c] = t.force[d];
+                    self.ext[d][c] = t.force[d] * inv_dv;
                 }
             }
         }
@@ -1007,14 +1009,6 @@ impl Solid {
             }
         }
         e * self.dv
-    }
-
-    /// The area share A_h of an interface particle found at start.
-    pub(crate) fn initial_area(&self, n_initial: usize) -> f64 {
-        match &self.sec.interface.area {
-            AreaRule::Total(a) if n_initial > 0 => a / n_initial as f64,
-            _ => self.lat.spacing * self.lat.spacing,
-        }
     }
 
     /// Lattice spacing Δs.

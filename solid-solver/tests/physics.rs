@@ -299,6 +299,7 @@ fn interface_particles_of_a_cube_and_a_sphere() {
             assert!(!on.contains(&c), "interior particle {site:?} flagged");
         }
     }
+    let mut dev = Vec::new();
     for mk in &m {
         let x = mk.position;
         let r = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
@@ -318,7 +319,108 @@ fn interface_particles_of_a_cube_and_a_sphere() {
         assert!(
             dot(mk.binormal, mk.normal).abs() < 1e-12 && dot(mk.binormal, mk.tangent).abs() < 1e-12
         );
-        assert_eq!(mk.area, 1.0);
+        // A particle found by the sector rule with all six face neighbours present has no
+        // exposed face and no area.
+        assert!(mk.area >= 0.0 && mk.area < 3.0, "A_h {}", mk.area);
+        assert_eq!(mk.volume, mk.area, "dV_h = A_h Δf with Δf = Δs = 1");
+        // The material surface X_h + s n_out lies on the smooth sphere of the particles' volume
+        // (the 1/2 level of the smoothed occupancy), not on the staircase.
+        let r_v = (3.0 * s.len() as f64 / (4.0 * std::f64::consts::PI)).cbrt();
+        let root: [f64; 3] = std::array::from_fn(|d| x[d] - mk.surface_offset * mk.normal[d]);
+        let rr = (root[0] * root[0] + root[1] * root[1] + root[2] * root[2]).sqrt();
+        if mk.area > 0.0 {
+            dev.push((rr - r_v, mk.area));
+        }
+    }
+    // Area-weighted mean and largest deviation from the smooth sphere (the staircase itself
+    // spans 0.87 Δs: the centres lie between R - 0.87 and R).
+    let a: f64 = dev.iter().map(|d| d.1).sum();
+    let mean = dev.iter().map(|d| d.0 * d.1).sum::<f64>() / a;
+    let worst = dev.iter().map(|d| d.0.abs()).fold(0.0, f64::max);
+    println!("sphere surface points: mean {mean:+.4} Δs, largest {worst:.4} Δs from R_v");
+    assert!(
+        mean.abs() < 0.05 && worst < 0.35,
+        "mean {mean}, largest {worst}"
+    );
+}
+
+fn total_area(m: &[Marker]) -> f64 {
+    m.iter().map(|mk| mk.area).sum()
+}
+
+/// The exposed-faces rule: the A_h of a body add up to its area. Voxel spheres (D / Δs = 8 and
+/// 16, three positions of the lattice) to 3 % of pi D_v^2, D_v the diameter of the ball with
+/// the particles' volume N Δs³ (the voxel ball of nominal radius 4 holds 4.5 % more or 4.1 %
+/// less volume than the ball, depending on where the lattice sits, and the area follows); a
+/// fibre three spacings thick (a cylinder of diameter 3 Δs: 3 x 3 sites a slice) to 5 % of the
+/// lateral area pi D_v L of the cylinder with the particles' cross-section (9 Δs², D_v = 3.39 Δs;
+/// the nominal cylinder has 7.07 Δs²), away from its ends. A face count would give 1.5 pi D^2
+/// on the sphere (the mean of |n_x| + |n_y| + |n_z|) and 1.13 pi D_v L on the fibre; Δs² a
+/// particle (the old rule) 0.75 pi D_v L.
+#[test]
+fn face_areas_add_up_to_the_surface() {
+    for radius in [4.0, 8.0] {
+        for c in [0.0, 0.25, 0.5] {
+            let sec = section(&format!(
+                "spacing = 1.0\n[[solid.geometry]]\nkind = \"sphere\"\ncentre = [{c}, {c}, {c}]\nradius = {radius}\n[solid.material]\nE = 1.0\nrho = 1.0\ns0 = 1.0\n"
+            ));
+            let mut s = Solid::new(&sec).unwrap();
+            let a = total_area(&markers(&mut s));
+            let d_v = (6.0 * s.len() as f64 / std::f64::consts::PI).cbrt();
+            let exact = std::f64::consts::PI * d_v * d_v;
+            let nominal = 4.0 * std::f64::consts::PI * radius * radius;
+            println!(
+                "sphere D/ds {}, centre {c}: sum A_h / pi D_v^2 = {:.4} (/ pi D^2 = {:.4})",
+                2.0 * radius,
+                a / exact,
+                a / nominal
+            );
+            assert!(
+                (a / exact - 1.0).abs() < 0.03,
+                "sphere R {radius} centre {c}: {a} vs {exact}"
+            );
+        }
+    }
+    let sec = section(
+        "spacing = 1.0\n[[solid.geometry]]\nkind = \"cylinder\"\nstart = [0.0, 5.5, 5.5]\nend = [30.0, 5.5, 5.5]\nradius = 1.5\n[solid.material]\nE = 1.0\nrho = 1.0\ns0 = 1.0\n",
+    );
+    let mut s = Solid::new(&sec).unwrap();
+    assert_eq!(s.len(), 9 * 30);
+    let m = markers(&mut s);
+    let (x0, x1) = (8.0, 22.0);
+    let a: f64 = m
+        .iter()
+        .filter(|mk| (x0..x1).contains(&mk.position[0]))
+        .map(|mk| mk.area)
+        .sum();
+    let d_v = (4.0 * 9.0 / std::f64::consts::PI).sqrt();
+    let exact = std::f64::consts::PI * d_v * (x1 - x0);
+    println!(
+        "fibre 3 ds thick: sum A_h / pi D_v L = {:.4} (/ pi 3 ds L = {:.4})",
+        a / exact,
+        a / (std::f64::consts::PI * 3.0 * (x1 - x0))
+    );
+    assert!((a / exact - 1.0).abs() < 0.05, "fibre: {a} vs {exact}");
+}
+
+/// A block cut in two adds the area of both new faces (2 x 8 x 8 Δs²) within 5 %, and each
+/// marker's spreading volume is its area times the fluid's spacing.
+#[test]
+fn a_cut_adds_the_area_of_both_new_faces() {
+    let mut s = Solid::new(&block(
+        [16, 8, 8],
+        "pmb",
+        "[solid.interface]\nfluid_spacing = 0.8",
+    ))
+    .unwrap();
+    let before = total_area(&markers(&mut s));
+    assert!(s.cut(0, 8.0) > 0);
+    let m = markers(&mut s);
+    let added = total_area(&m) - before;
+    println!("cut: area added {added} (2 faces of 64)");
+    assert!((added / 128.0 - 1.0).abs() < 0.05, "added {added}");
+    for mk in &m {
+        assert!((mk.volume - 0.8 * mk.area).abs() < 1e-12);
     }
 }
 
@@ -490,5 +592,54 @@ fn half_and_full_stencils_agree() {
                 assert!((a[d] - b[d]).abs() < 1e-11, "k={k} c={c} {a:?} {b:?}");
             }
         }
+    }
+}
+
+/// Prints Σ A_h / pi D^2 for voxel spheres of several sizes and lattice offsets (not a check).
+#[test]
+#[ignore]
+fn explore_sphere_areas() {
+    for radius in [4.0, 6.0, 8.0, 12.0] {
+        for c in [0.0, 0.5, 0.25] {
+            let sec = section(&format!(
+                "spacing = 1.0\n[[solid.geometry]]\nkind = \"sphere\"\ncentre = [{c}, {c}, {c}]\nradius = {radius}\n[solid.material]\nE = 1.0\nrho = 1.0\ns0 = 1.0\n"
+            ));
+            let mut s = Solid::new(&sec).unwrap();
+            let a = total_area(&markers(&mut s));
+            let exact = 4.0 * std::f64::consts::PI * radius * radius;
+            let v = s.len() as f64 / (4.0 / 3.0 * std::f64::consts::PI * radius.powi(3));
+            println!(
+                "R {radius} centre {c}: sum A_h / pi D^2 = {:.4}, volume / ball {v:.4}",
+                a / exact
+            );
+        }
+    }
+}
+
+#[test]
+#[ignore]
+fn explore_block_areas() {
+    let mut s = Solid::new(&block([16, 16, 16], "pmb", "")).unwrap();
+    let m = markers(&mut s);
+    let total = total_area(&m);
+    let mut vec = [0.0; 3];
+    let mut zpos = 0.0;
+    for mk in &m {
+        for d in 0..3 {
+            vec[d] -= mk.normal[d] * mk.area;
+        }
+        if mk.position[2] > 8.0 {
+            zpos -= mk.normal[2] * mk.area;
+        }
+    }
+    println!(
+        "markers {} total {total} (6 x 256 = 1536) closure {vec:?} top-half z {zpos} (256)",
+        m.len()
+    );
+    for mk in m
+        .iter()
+        .filter(|mk| mk.position[1] == 8.5 && mk.position[2] > 13.0)
+    {
+        println!("{:?} n {:?} A {}", mk.position, mk.normal, mk.area);
     }
 }

@@ -72,21 +72,12 @@ fn pvd_times(path: &Path) -> Vec<String> {
 fn run_in_process(dir: &Path) {
     let case = Case::load(dir).unwrap();
     let cpl = case.coupling.clone().unwrap();
-    let f = case.fluid.as_ref().unwrap();
     let sec = case.solid.as_ref().unwrap();
     let out = dir.join(&case.run.output_dir);
     let mut fluid = fluid_solver::case::solver_from_case(&case).unwrap();
-    let ibm_sec = f.ibm.clone().unwrap_or_default();
-    let mut ibm = fluid_solver::ibm::Ibm::with_markers(
-        fluid.grid(),
-        &[],
-        ibm_sec.iterations as usize,
-        ibm_sec.retraction,
-        ibm_sec.probe_length,
-        f.viscosity(),
-    );
+    let mut ibm = fluid_solver::coupled::coupled_ibm(&case, fluid.grid());
     let mut fseries = fluid_solver::output::VtkSeries::new(&out, "fluid").unwrap();
-    let mut solid = solid_solver::Solid::with_base(sec, dir).unwrap();
+    let mut solid = solid_solver::coupled::coupled_solid(&case, dir).unwrap();
     let mut sseries = solid_solver::output::vtk::Series::new(&out, "solid");
     let (mut solid_end, mut fluid_end) = InProcess::pair();
     let (mut m_s, mut m_f): (Vec<Marker>, Vec<Marker>) = (Vec::new(), Vec::new());

@@ -295,13 +295,13 @@ fn a_missing_solid_program_is_refused_before_anything_starts() {
 
 #[test]
 fn a_peer_of_another_protocol_version_is_refused_by_name() {
-    let case = Case::new("proto", 5, &["--protocol", "2"], &[], "");
+    let case = Case::new("proto", 5, &["--protocol", "3"], &[], "");
     let o = case.run();
     let (out, err) = text(&o);
     assert_eq!(o.status.code(), Some(2), "{out}{err}");
     assert!(
         err.contains("the solid (")
-            && err.contains("speaks coupler protocol version 2, this launcher speaks version 1"),
+            && err.contains("speaks coupler protocol version 3, this launcher speaks version 2"),
         "{err}"
     );
     assert!(run_files(run_id(&out)).is_empty());

@@ -11,6 +11,8 @@
 //! max_substeps = 1000               # R = ceil(dt / dt_s) may not exceed this
 //! startup_deadline_s = 120          # a solver that is not READY by then is stopped
 //! step_deadline_s = 600             # a solver silent for longer than this is stopped
+//! gravity = [0.0, 0.0, 0.0]         # g: the solid feels rho_s g, the fluid's probes add the
+//!                                   # hydrostatic pressure rho_f g . x (buoyancy)
 //! ```
 
 use super::{Case, Problems, Validate, key};
@@ -48,6 +50,10 @@ pub struct CouplingSection {
     pub startup_deadline_s: f64,
     /// Seconds any program may wait for its peer's next message before it gives up.
     pub step_deadline_s: f64,
+    /// Gravity g (acceleration). The solid gets the body force rho_s g; the fluid (of constant
+    /// density) carries it as the hydrostatic pressure rho_f g . x, which its probes add to the
+    /// load on the solid, so a body at rest in fluid at rest feels (rho_s - rho_f) V g.
+    pub gravity: [f64; 3],
 }
 
 impl Default for CouplingSection {
@@ -64,6 +70,7 @@ impl Default for CouplingSection {
             max_substeps: 1000,
             startup_deadline_s: 120.0,
             step_deadline_s: 600.0,
+            gravity: [0.0; 3],
         }
     }
 }
@@ -114,6 +121,12 @@ impl Validate for CouplingSection {
         );
         p.positive(key(prefix, "startup_deadline_s"), self.startup_deadline_s);
         p.positive(key(prefix, "step_deadline_s"), self.step_deadline_s);
+        p.check(
+            self.gravity.iter().all(|g| g.is_finite()),
+            key(prefix, "gravity"),
+            format!("{:?}", self.gravity),
+            "three finite numbers",
+        );
     }
 }
 

@@ -3,7 +3,7 @@
 //! ```toml
 //! [fluid.ibm]
 //! iterations = 2        # N_s, forcing iterations per RK substep
-//! retraction = 0.3      # inward marker retraction, in units of dx
+//! retraction = 0.3      # forcing points this far inside the surface, in units of dx
 //! probe_length = 2.0    # normal-probe length l, in units of dx
 //! probe_gradient = "quadratic"  # tip (SPEC) | one_sided | quadratic
 //! probe_pressure = "viscous"    # spec (SPEC) | viscous
@@ -26,8 +26,11 @@ use serde::{Deserialize, Serialize};
 pub struct IbmSection {
     /// N_s, multi-direct forcing iterations per RK substep (SPEC §3: 2 by default).
     pub iterations: u32,
-    /// Inward retraction of the markers along n_in, in units of dx (Breugem 2012: 0.3 for
-    /// spheres; 0 keeps the markers on the surface).
+    /// Inward retraction of the forcing points from the material surface along n_in, in units
+    /// of dx (Breugem 2012: 0.3, the default for every kind of marker). The surface is the
+    /// markers' own position for rigid bodies and Δs / 2 outside the particle centres for a
+    /// peridynamic solid (each marker says so); the probes' root sits on the wall the forcing
+    /// makes, wherever that is.
     pub retraction: f64,
     /// Normal-probe length l in units of dx (SPEC §3: 2).
     pub probe_length: f64,
@@ -72,7 +75,7 @@ impl Default for IbmSection {
     fn default() -> Self {
         IbmSection {
             iterations: 2,
-            retraction: 0.0,
+            retraction: 0.3,
             probe_length: 2.0,
             probe_gradient: ProbeGradient::Quadratic,
             probe_pressure: ProbePressure::Viscous,

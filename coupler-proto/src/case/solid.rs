@@ -382,8 +382,10 @@ pub struct Interface {
     pub fluid_spacing: f64,
     /// Gap (in Δf) a fresh crack face must open before it gets a fluid force (3).
     pub gap_factor: f64,
-    /// A_h: `"spacing2"` (Δs²) or a number: the solid's surface area, shared among the
-    /// interface particles found at start.
+    /// A_h: `"faces"` (the default: the particle's exposed lattice faces projected on its
+    /// normal, crack faces added as they open), `"spacing2"` (Δs² for every interface particle)
+    /// or a number: the solid's surface area, shared among the interface particles found at
+    /// start.
     pub area: AreaRule,
 }
 
@@ -393,7 +395,7 @@ pub struct Interface {
 pub enum AreaRule {
     /// Total surface area shared equally among the initial interface particles.
     Total(f64),
-    /// The keyword `"spacing2"`: A_h = Δs².
+    /// The keyword `"faces"` (exposed faces, the default) or `"spacing2"` (A_h = Δs²).
     Keyword(String),
 }
 
@@ -404,7 +406,7 @@ impl Default for Interface {
             r_thr: 0.0,
             fluid_spacing: 0.0,
             gap_factor: 3.0,
-            area: AreaRule::Keyword("spacing2".into()),
+            area: AreaRule::Keyword("faces".into()),
         }
     }
 }
@@ -689,10 +691,10 @@ impl Validate for SolidSection {
             }
             AreaRule::Keyword(w) => {
                 p.check(
-                    w == "spacing2",
+                    w == "faces" || w == "spacing2",
                     key(prefix, "interface.area"),
                     w,
-                    "\"spacing2\" or the total surface area (a number)",
+                    "\"faces\", \"spacing2\" or the total surface area (a number)",
                 );
             }
         }

@@ -24,7 +24,7 @@ pub mod reference;
 pub mod sphere_drag;
 
 use crate::field::{Field, Velocity};
-use crate::forcing::{Forcing, SubstepInfo};
+use crate::forcing::{Forcing, StepEnd, SubstepInfo};
 use crate::grid::{Grid, Location};
 use crate::probe;
 use body::{BodyError, Motion, RigidBody, Shape};
@@ -38,7 +38,8 @@ use std::path::Path;
 /// The hydrodynamic load on one body, evaluated at the end of a step.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct BodyLoads {
-    /// Sum over the forced markers of t_h A_h (normal probes).
+    /// Sum over the forced markers of the probe forces (t_h A_h, the pressure on the vector
+    /// areas).
     pub force_probe: [f64; 3],
     /// Sum of (X_h - c) × t_h A_h about the body's reference point.
     pub torque_probe: [f64; 3],
@@ -67,9 +68,18 @@ enum Inside {
 pub struct Ibm {
     /// N_s.
     pub iterations: usize,
-    /// Inward retraction of the forcing points along n_in (absolute: `retraction * dx`); the
-    /// markers themselves (the probes' roots) stay on the surface.
+    /// Inward retraction of the forcing points from the material surface along n_in (absolute:
+    /// `retraction * dx`). The surface is at X_h + surface_offset n for each marker (rigid
+    /// bodies: on the marker; lattice particles: Δs / 2 outside).
     pub retraction: f64,
+    /// Distance from the forcing points to the wall the forcing makes, towards the fluid
+    /// (absolute: [`effective_wall_offset`] `(N_s) * dx`); the probes' root sits there.
+    pub wall_offset: f64,
+    /// The mean pressure gradient G of the drive over the last step (-f_drive), added to the
+    /// pressure the probes read.
+    pub mean_pressure_gradient: [f64; 3],
+    /// Gravity g; the fluid carries it as hydrostatic pressure rho_f g . x, which the probes add.
+    pub gravity: [f64; 3],
     /// Probe length l (absolute: `probe_length * dx`).
     pub probe_length: f64,
     /// Dynamic viscosity mu = rho_f nu (rho_f = 1).
@@ -174,6 +184,9 @@ impl Ibm {
         let mut ibm = Ibm {
             iterations,
             retraction: retraction * grid.d[0],
+            wall_offset: effective_wall_offset(iterations) * grid.d[0],
+            mean_pressure_gradient: [0.0; 3],
+            gravity: [0.0; 3],
             probe_length: probe_length * grid.d[0],
             mu: nu,
             wall_gradient: probe::WallGradient::default(),
@@ -253,7 +266,8 @@ impl Ibm {
             .zip(self.spread_weight.iter_mut())
             .zip(&self.markers)
         {
-            let x: [f64; 3] = std::array::from_fn(|a| m.position[a] + r * m.normal[a]);
+            let x: [f64; 3] =
+                std::array::from_fn(|a| m.position[a] + (r - m.surface_offset) * m.normal[a]);
             for c in 0..3 {
                 st[c] = Stencil::new(grid, Location::face(c), x);
                 sw[c] = st[c].spread_weight();
@@ -338,6 +352,22 @@ impl Ibm {
         }
     }
 
+    /// The probe the loads use: the case's rule, its root on the effective wall, the linear
+    /// pressure of the drive and of gravity.
+    pub fn probe(&self) -> probe::Probe {
+        probe::Probe {
+            length: self.probe_length,
+            mu: self.mu,
+            rule: probe::ProbeRule {
+                gradient: self.wall_gradient,
+                pressure: self.wall_pressure,
+            },
+            root_shift: self.wall_offset - self.retraction,
+            mean_pressure_gradient: self.mean_pressure_gradient,
+            gravity: self.gravity,
+        }
+    }
+
     /// The reference point (centre) of body `b` at the markers' time.
     fn reference_point(&self, b: usize) -> [f64; 3] {
         match self.bodies.get(b) {
@@ -367,17 +397,13 @@ impl Ibm {
     /// just taken (of length `dt`, ending at `time`).
     pub fn evaluate_loads(&mut self, grid: &Grid, vel: &Velocity, p: &Field, time: f64, dt: f64) {
         self.move_markers(grid, time);
+        let probe = self.probe();
         probe::probe_tractions(
             grid,
             vel,
             p,
             &self.markers,
-            self.probe_length,
-            self.mu,
-            probe::ProbeRule {
-                gradient: self.wall_gradient,
-                pressure: self.wall_pressure,
-            },
+            &probe,
             self.parallel,
             &mut self.tractions,
         );
@@ -389,7 +415,7 @@ impl Ibm {
                 if m.flags & MARKER_FORCED == 0 {
                     continue;
                 }
-                let f: [f64; 3] = std::array::from_fn(|c| self.tractions[h].traction[c] * m.area);
+                let f = self.tractions[h].force;
                 let arm: [f64; 3] = std::array::from_fn(|c| m.position[c] - c0[c]);
                 let t = cross(arm, f);
                 for c in 0..3 {
@@ -423,6 +449,16 @@ impl Ibm {
             self.impulse[b] = ([0.0; 3], [0.0; 3]);
         }
     }
+}
+
+/// Where a flat wall forced with N_s iterations sits: its distance from the forcing points
+/// towards the fluid, in units of dx (docs/ibm.md, "Where the wall is"). Measured on Couette
+/// flow between IBM planes (`explore_effective_wall`), the mean over six sub-cell positions,
+/// both planes, H/dx 16 and 32 and retractions 0 and 0.3.
+pub fn effective_wall_offset(iterations: usize) -> f64 {
+    // N_s = 1, 2, 3, 4 (range over the sub-cell positions: +-0.017 dx).
+    const MEASURED: [f64; 4] = [0.262, 0.277, 0.281, 0.282];
+    MEASURED[iterations.clamp(1, MEASURED.len()) - 1]
 }
 
 fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
@@ -467,8 +503,9 @@ impl Forcing for Ibm {
         self.force_substep(grid, vel, info.gamma_dt);
     }
 
-    fn end_of_step(&mut self, grid: &Grid, vel: &Velocity, p: &Field, time: f64, dt: f64) {
-        self.evaluate_loads(grid, vel, p, time, dt);
+    fn end_of_step(&mut self, grid: &Grid, vel: &Velocity, p: &Field, end: &StepEnd) {
+        self.mean_pressure_gradient = end.drive_force.map(|f| -f);
+        self.evaluate_loads(grid, vel, p, end.time, end.dt);
     }
 }
 

@@ -192,14 +192,14 @@ pub fn run_one(re: f64, res: usize, scale: f64, o: &Options) -> Result<Run, Stri
             WallGradient::Quadratic,
         ] {
             let rule = ProbeRule { gradient, pressure };
+            let mut probe = ibm.probe();
+            probe.rule = rule;
             probe::probe_tractions(
                 &grid,
                 solver.velocity(),
                 solver.pressure(),
                 &ibm.markers,
-                ibm.probe_length,
-                nu,
-                rule,
+                &probe,
                 true,
                 &mut tr,
             );
