@@ -9,6 +9,7 @@ use fluid_solver::boundary::{Boundary, FaceBc};
 use fluid_solver::field::{Field, Velocity};
 use fluid_solver::grid::{Grid, Location};
 use fluid_solver::ibm::Ibm;
+use fluid_solver::probe::{WallGradient, WallPressure};
 use fluid_solver::rk3::{Drive, Params, Solver};
 use solid_solver::Solid;
 
@@ -214,35 +215,73 @@ fn a_block_at_rest_feels_its_weight_less_its_buoyancy() {
 }
 
 /// A peridynamic sphere (D/dx 16) held fixed in a triply periodic box, Stokes flow driven by a
-/// mean pressure gradient G: at steady state the fluid's momentum balance gives the load on
-/// the sphere, -G V_box. The probes' total (the periodic pressure, the shear and the linear part
-/// G . x of the pressure) is within 3 % of it; without the linear part it would miss G V_s.
-/// Not met yet: the probes give 0.862 of it (the forcing 0.999); docs/ibm.md.
-#[test]
-#[ignore]
-fn pd_sphere_in_a_periodic_box_carries_the_mean_pressure_gradient() {
+/// mean pressure gradient G, and the sphere's probes with and without the linear part G . x of
+/// the pressure.
+fn periodic_box_sphere() -> (Grid, Solid, Ibm, Solver) {
     let n = 32;
     let dx = 1.0 / n as f64;
     let grid = Grid::new([n; 3], [1.0; 3], [true; 3]);
-    let solid = solid_of(&format!(
+    let mut solid = solid_of(&format!(
         "spacing = {dx}\n[[solid.geometry]]\nkind = \"sphere\"\ncentre = [0.5, 0.5, 0.5]\n\
          radius = {r}\n[solid.material]\nE = 1.0\nrho = 1.0\ns0 = 1.0\n\
          [solid.interface]\nfluid_spacing = {dx}\n",
         r = 8.0 * dx
     ));
-    let mut solid = solid;
     let mut markers = Vec::new();
     solid.interface_markers(&mut markers);
     let nu = 10.0;
-    let f = 1.0; // the driving force per unit volume, G = -f e_x
-    let mut ibm = default_ibm(&grid, &markers, nu);
+    let ibm = default_ibm(&grid, &markers, nu);
     let bc = Boundary::new([[FaceBc::Periodic; 2]; 3]);
-    let mut s = Solver::new(
+    // f = 1: the driving force per unit volume, G = -f e_x.
+    let s = Solver::new(
         grid.clone(),
         bc,
-        params(nu, Drive::PressureGradient([f, 0.0, 0.0])),
+        params(nu, Drive::PressureGradient([1.0, 0.0, 0.0])),
     )
     .unwrap();
+    (grid, solid, ibm, s)
+}
+
+/// The probes add the mean pressure gradient's part of the load. Fluid and sphere moving
+/// together with the drive's acceleration a = f (the periodic pressure and the shear zero, the
+/// wall balance dp/dn = -a . n = G . n): the sphere then feels only the linear pressure G . x,
+/// whose load is -G V_s = f V_s. Measured
+/// 0.945 f V_s at D/Δs 16: the pressure acts on the particles' face vectors a_h but is read at
+/// roots on the smooth surface, which on a staircase sphere lie inside the faces' centroids by
+/// about (1 - |n_x|) Δs / 2 on every x face: -(1/4) Δs / R = -3 % (plus -0.9 % from the root
+/// 0.023 dx inside the surface), so the check allows 7 %. On flat faces the two agree (the
+/// block under gravity is within 1 %).
+#[test]
+fn the_mean_pressure_gradient_reaches_the_solid() {
+    let (grid, solid, mut ibm, _) = periodic_box_sphere();
+    let f = [1.0, 0.0, 0.0];
+    let u0 = 0.3;
+    let mut markers = ibm.markers.clone();
+    for m in markers.iter_mut() {
+        m.velocity = [u0, 0.0, 0.0];
+        m.acceleration = f;
+    }
+    ibm.set_markers(&grid, &markers);
+    let mut vel = Velocity::zeros(&grid);
+    vel.0[0].data.iter_mut().for_each(|u| *u = u0);
+    let p = Field::zeros(&grid, Location::Center);
+    ibm.mean_pressure_gradient = f.map(|x| -x);
+    ibm.evaluate_loads(&grid, &vel, &p, 0.0, 1.0);
+    let with = load(&ibm, |_| true);
+    let v_s = solid.len() as f64 * solid.volume();
+    println!("load {with:?}, f V_s {v_s:.6}");
+    assert!((with[0] - v_s).abs() < 0.07 * v_s, "{} vs {v_s}", with[0]);
+    assert!(with[1].abs() < 1e-3 * v_s && with[2].abs() < 1e-3 * v_s);
+}
+
+/// At steady state the fluid's momentum balance gives the load on the sphere, -G V_box; the
+/// probes' total (the periodic pressure, the shear and the linear part) should be within 3 % of
+/// it. Not met yet: the probes give 0.862 of it, the forcing integral 0.999 (docs/ibm.md: the
+/// probe rule's curvature error on a body 16 cells across; the markers are not the cause).
+#[test]
+#[ignore]
+fn pd_sphere_in_a_periodic_box_carries_the_mean_pressure_gradient() {
+    let (_, solid, mut ibm, mut s) = periodic_box_sphere();
     let mut last = 0.0;
     let mut steps = 0;
     loop {
@@ -258,12 +297,15 @@ fn pd_sphere_in_a_periodic_box_carries_the_mean_pressure_gradient() {
         assert!(steps < 20_000, "no steady state");
     }
     let v_s = solid.len() as f64 * solid.volume();
-    let want = f * 1.0;
+    let want = 1.0;
     let probe = load(&ibm, |_| true)[0];
     let forcing = ibm.loads[0].force_forcing[0];
     println!(
-        "steps {steps}: probes {probe:.5}, forcing {forcing:.5}, G V_box {want:.5}, G V_s {:.5}",
-        f * v_s
+        "steps {steps}: probes {probe:.5}, forcing {forcing:.5}, G V_box {want:.5}, G V_s {v_s:.5}"
+    );
+    assert!(
+        (forcing - want).abs() < 0.003 * want,
+        "forcing {forcing} vs {want}"
     );
     assert!(
         (probe - want).abs() < 0.03 * want,
@@ -350,4 +392,77 @@ fn pd_sphere_drag_probes_and_spacing_ratio() {
         "forcing drag at ds/df 1.25: {f8b} vs {f8}"
     );
     let _ = (p8b, Traction::default());
+}
+
+/// The flow of the periodic-box test probed two ways: with the peridynamic sphere's markers
+/// that forced it, and with a rigid sphere's (Fibonacci markers on the smooth sphere of the
+/// particles' volume). Prints; not a check.
+#[test]
+#[ignore]
+fn explore_pd_and_rigid_probes_on_one_flow() {
+    use fluid_solver::ibm::body::{Motion, RigidBody, Shape};
+    let n = 32;
+    let dx = 1.0 / n as f64;
+    let grid = Grid::new([n; 3], [1.0; 3], [true; 3]);
+    let mut solid = solid_of(&format!(
+        "spacing = {dx}\n[[solid.geometry]]\nkind = \"sphere\"\ncentre = [0.5, 0.5, 0.5]\n\
+         radius = {r}\n[solid.material]\nE = 1.0\nrho = 1.0\ns0 = 1.0\n\
+         [solid.interface]\nfluid_spacing = {dx}\n",
+        r = 8.0 * dx
+    ));
+    let mut markers = Vec::new();
+    solid.interface_markers(&mut markers);
+    let nu = 10.0;
+    let mut ibm = default_ibm(&grid, &markers, nu);
+    let bc = Boundary::new([[FaceBc::Periodic; 2]; 3]);
+    let mut s = Solver::new(
+        grid.clone(),
+        bc,
+        params(nu, Drive::PressureGradient([1.0, 0.0, 0.0])),
+    )
+    .unwrap();
+    for _ in 0..2000 {
+        s.step(&mut ibm).unwrap();
+    }
+    let d_v = (6.0 * solid.len() as f64 * solid.volume() / std::f64::consts::PI).cbrt();
+    let report = |name: &str, ibm: &mut Ibm| {
+        for (g, p) in [
+            (WallGradient::Quadratic, WallPressure::Viscous),
+            (WallGradient::Tip, WallPressure::Spec),
+        ] {
+            ibm.wall_gradient = g;
+            ibm.wall_pressure = p;
+            ibm.mean_pressure_gradient = [-1.0, 0.0, 0.0];
+            ibm.evaluate_loads(&grid, s.velocity(), s.pressure(), s.time(), 1.0);
+            let (mut fp, mut fv) = (0.0, 0.0);
+            for (m, t) in ibm.markers.iter().zip(&ibm.tractions) {
+                fp -= t.pressure * m.area_vector[0];
+                fv += t.force[0] + t.pressure * m.area_vector[0];
+            }
+            println!(
+                "{name} {g:?}/{p:?}: total {:.4} (pressure {fp:.4}, viscous {fv:.4}), forcing {:.4}",
+                fp + fv,
+                ibm.loads[0].force_forcing[0]
+            );
+        }
+    };
+    println!("t = {}, D_v = {d_v}", s.time());
+    report("PD", &mut ibm);
+    for l in [2.5, 3.0, 4.0] {
+        ibm.probe_length = l * dx;
+        report(&format!("PD l {l}"), &mut ibm);
+    }
+    for r in [0.3, 0.0] {
+        let body = RigidBody::new(
+            "sphere".into(),
+            Shape::Sphere { diameter: d_v },
+            [0.5; 3],
+            Motion::Fixed,
+            [0.0; 3],
+            &grid,
+            r,
+        );
+        let mut rigid = Ibm::with_bodies(&grid, vec![body], 2, r, 2.0, nu);
+        report(&format!("rigid r {r}"), &mut rigid);
+    }
 }
