@@ -199,9 +199,9 @@ pub const MESSAGE_LEN: usize = 256;
 
 /// A report from a solver to the launcher.
 ///
-/// Layout (408 bytes): `header: Header` (kind STATUS), `report: u32, role: u32, answers: u32,
+/// Layout (432 bytes): `header: Header` (kind STATUS), `report: u32, role: u32, answers: u32,
 /// _pad: u32`, then `dt_limit, compute_s, wait_s` as `f64`, `substeps, markers, broken_bonds` as
-/// `u64`, `health: [f64; 4]`, `message: [u8; 256]` (UTF-8, zero padded).
+/// `u64`, `health: [f64; 4]`, `load: [f64; 3]`, `message: [u8; 256]` (UTF-8, zero padded).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("fsi.Status")]
@@ -232,6 +232,10 @@ pub struct Status {
     /// Health figures: fluid `[max |u|, div_max, cfl, 0]`, solid `[max |u_s|, max damage,
     /// kinetic energy, 0]`.
     pub health: [f64; 4],
+    /// The fluid's load on the solid in this step (global frame): the solid reports the force
+    /// it received, the sum of the tractions' forces (Σ F_h dV); the fluid its own forcing
+    /// integral on the markers, -Σ_r gamma_r Σ_h F_h dV_h / dt (0 when not known).
+    pub load: [f64; 3],
     /// Why a FAILED report failed (UTF-8, zero padded).
     pub message: [u8; MESSAGE_LEN],
 }
@@ -251,6 +255,7 @@ impl Default for Status {
             markers: 0,
             broken_bonds: 0,
             health: [0.0; 4],
+            load: [0.0; 3],
             message: [0; MESSAGE_LEN],
         }
     }
@@ -301,14 +306,15 @@ mod tests {
         assert_eq!(std::mem::size_of::<Traction>(), 64);
         assert_eq!(std::mem::size_of::<Header>(), 56);
         assert_eq!(std::mem::size_of::<Control>(), 72);
-        assert_eq!(std::mem::size_of::<Status>(), 408);
+        assert_eq!(std::mem::size_of::<Status>(), 432);
         assert_eq!(std::mem::offset_of!(Header, protocol), 0);
         assert_eq!(std::mem::offset_of!(Header, run_id), 8);
         assert_eq!(std::mem::offset_of!(Header, count), 48);
         assert_eq!(std::mem::offset_of!(Control, command), 56);
         assert_eq!(std::mem::offset_of!(Status, dt_limit), 72);
         assert_eq!(std::mem::offset_of!(Status, health), 120);
-        assert_eq!(std::mem::offset_of!(Status, message), 152);
+        assert_eq!(std::mem::offset_of!(Status, load), 152);
+        assert_eq!(std::mem::offset_of!(Status, message), 176);
         assert_eq!(std::mem::offset_of!(Traction, id), 56);
     }
 

@@ -155,6 +155,7 @@ fn coupled_loop(
                         wait_s,
                         markers: markers.len() as u64,
                         health: [r.cfl, r.div.unwrap_or(0.0), r.drive_force[0], 0.0],
+                        load: ibm.loads[0].force_forcing,
                         ..Default::default()
                     },
                 )?;

@@ -55,6 +55,9 @@ pub enum WallPressure {
     /// The default.
     #[default]
     Viscous,
+    /// As `Viscous`, with the Laplacian extrapolated linearly to the root from the tip and a
+    /// second point l further out: mu (2 lap u|_T - lap u|_T2) . n.
+    Extrapolated,
 }
 
 /// A probe rule: how the wall shear and the wall pressure are obtained from the tip.
@@ -207,9 +210,18 @@ pub fn probe_one(grid: &Grid, vel: &Velocity, p: &Field, m: &Marker, probe: &Pro
     let gp = pressure_gradient(grid, p, tip);
     let dpdn_t = dot(gp, n) + dot(lin, n);
     let mut dpdn_r = -dot(m.acceleration, n) + dot(probe.gravity, n);
-    if rule.pressure == WallPressure::Viscous {
-        let lap = velocity_laplacian(grid, vel, tip);
-        dpdn_r += mu * dot(lap, n);
+    match rule.pressure {
+        WallPressure::Spec => {}
+        WallPressure::Viscous => {
+            let lap = velocity_laplacian(grid, vel, tip);
+            dpdn_r += mu * dot(lap, n);
+        }
+        WallPressure::Extrapolated => {
+            let lap = velocity_laplacian(grid, vel, tip);
+            let tip2: [f64; 3] = std::array::from_fn(|a| tip[a] + length * n[a]);
+            let lap2 = velocity_laplacian(grid, vel, tip2);
+            dpdn_r += mu * (2.0 * dot(lap, n) - dot(lap2, n));
+        }
     }
     let p_r = p_t - 0.5 * length * (dpdn_r + dpdn_t);
     let g = velocity_gradient(grid, vel, tip);
@@ -444,5 +456,58 @@ mod tests {
                 assert!((t.force[a] - want * n_in[a] * m.area).abs() < 1e-15);
             }
         }
+    }
+
+    /// The extrapolated wall pressure gradient is exact when lap u . n is linear in the distance
+    /// from the wall: u_z = c z^3 has lap u_z = 6 c z, so dp/dn|_R = mu 6 c z_R, while the
+    /// viscous rule takes 6 c z_T.
+    #[test]
+    fn extrapolated_wall_pressure_gradient_is_exact_for_a_linear_laplacian() {
+        let g = Grid::new([16, 16, 16], [1.0; 3], [false; 3]);
+        let mut vel = Velocity::zeros(&g);
+        let c = 0.7;
+        fill(&g, &mut vel.0[2], |x| c * x[2].powi(3));
+        let p = Field::zeros(&g, Location::Center);
+        let z_r = 0.4;
+        let m = Marker {
+            position: [0.5, 0.5, z_r],
+            normal: [0.0, 0.0, -1.0],
+            area: 1.0,
+            area_vector: [0.0, 0.0, 1.0],
+            volume: 1.0,
+            flags: MARKER_FORCED,
+            ..Marker::default()
+        };
+        let (mu, l) = (0.01, 2.0 * g.d[0]);
+        let rule = |pressure| ProbeRule {
+            gradient: WallGradient::Tip,
+            pressure,
+        };
+        let t = probe_one(
+            &g,
+            &vel,
+            &p,
+            &m,
+            &Probe::new(l, mu, rule(WallPressure::Extrapolated)),
+        );
+        let want = -0.5 * l * mu * 6.0 * c * z_r;
+        assert!(
+            (t.pressure - want).abs() < 1e-12,
+            "{} vs {want}",
+            t.pressure
+        );
+        let t = probe_one(
+            &g,
+            &vel,
+            &p,
+            &m,
+            &Probe::new(l, mu, rule(WallPressure::Viscous)),
+        );
+        let viscous = -0.5 * l * mu * 6.0 * c * (z_r + l);
+        assert!(
+            (t.pressure - viscous).abs() < 1e-12,
+            "{} vs {viscous}",
+            t.pressure
+        );
     }
 }

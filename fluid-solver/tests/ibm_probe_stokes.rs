@@ -75,7 +75,11 @@ fn probe_drag(res: usize, mode: WallGradient, pressure: WallPressure) -> (f64, f
 #[ignore]
 fn explore_rules() {
     let exact = 6.0 * std::f64::consts::PI * 0.5;
-    for pr in [WallPressure::Spec, WallPressure::Viscous] {
+    for pr in [
+        WallPressure::Spec,
+        WallPressure::Viscous,
+        WallPressure::Extrapolated,
+    ] {
         for mode in [
             WallGradient::Tip,
             WallGradient::OneSided,

@@ -128,6 +128,10 @@ struct StepRecord {
     substeps: u64,
     markers: u64,
     broken: u64,
+    /// The load the solid received (Σ F_h dV).
+    load: [f64; 3],
+    /// The fluid's forcing integral on the markers in the same step.
+    forcing: [f64; 3],
 }
 
 fn idx_of(role_: u32) -> usize {
@@ -409,11 +413,12 @@ pub fn start(c: Checked, progress: bool) -> Result<(), RunFailure> {
 
 fn csv_of(records: &[StepRecord]) -> String {
     let mut s = String::from(
-        "step,time,dt,wall_s,fluid_s,solid_s,exchange_s,substeps,markers,broken_bonds\n",
+        "step,time,dt,wall_s,fluid_s,solid_s,exchange_s,substeps,markers,broken_bonds,\
+         load_x,load_y,load_z,forcing_x,forcing_y,forcing_z\n",
     );
     for r in records {
         s.push_str(&format!(
-            "{},{:e},{:e},{:e},{:e},{:e},{:e},{},{},{}\n",
+            "{},{:e},{:e},{:e},{:e},{:e},{:e},{},{},{},{:e},{:e},{:e},{:e},{:e},{:e}\n",
             r.step,
             r.time,
             r.dt,
@@ -423,7 +428,13 @@ fn csv_of(records: &[StepRecord]) -> String {
             (r.wall_s - r.fluid_s - r.solid_s).max(0.0),
             r.substeps,
             r.markers,
-            r.broken
+            r.broken,
+            r.load[0],
+            r.load[1],
+            r.load[2],
+            r.forcing[0],
+            r.forcing[1],
+            r.forcing[2]
         ));
     }
     s
@@ -464,6 +475,13 @@ fn print_summary(c: &Checked, records: &mut [StepRecord], wall: f64, out_dir: &P
     println!(
         "  last step: {} interface markers, {} sub-steps, {} broken bonds",
         last.markers, last.substeps, last.broken
+    );
+    let v = |a: [f64; 3]| format!("({:.4e}, {:.4e}, {:.4e})", a[0], a[1], a[2]);
+    println!(
+        "  load on the solid, last step: {} from the probes (what the solid received), {} from \
+         the fluid's forcing integral",
+        v(last.load),
+        v(last.forcing)
     );
     println!(
         "  outputs and logs in {} (per-step timings: coupling-steps.csv)",
@@ -556,6 +574,8 @@ fn drive(
             substeps: solid.substeps,
             markers: solid.markers,
             broken: solid.broken_bonds,
+            load: solid.load,
+            forcing: fluid.load,
         };
         records.push(rec);
         let phase = if fixed {

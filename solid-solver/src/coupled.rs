@@ -147,6 +147,7 @@ fn coupled_loop(
                 }
                 let t1 = Instant::now();
                 solid.set_external_forces(&tractions);
+                let load = solid.external_load();
                 let r = solid.advance(s.dt)?;
                 let step = s.step + 1;
                 if hs.enabled && step.is_multiple_of(hs.sample_every) {
@@ -188,6 +189,7 @@ fn coupled_loop(
                         markers: markers.len() as u64,
                         broken_bonds: r.broken_total,
                         health: [vmax, r.max_damage, ke, 0.0],
+                        load,
                         ..Default::default()
                     },
                 )?;

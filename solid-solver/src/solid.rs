@@ -557,6 +557,11 @@ impl Solid {
         self.forces_stale = true;
     }
 
+    /// The fluid's load the solid applies, Σ_h F_h dV (set by [`Solid::set_external_forces`]).
+    pub fn external_load(&self) -> [f64; 3] {
+        std::array::from_fn(|d| self.ext[d].iter().sum::<f64>() * self.dv)
+    }
+
     /// Advances t → t + dt_outer in R = ceil(dt_outer / dt_s) equal substeps.
     ///
     /// On return the state is at t + dt_outer (unless held fixed, when only the clock moves),

@@ -183,6 +183,59 @@ fn tiny_real_case_runs_to_completion_with_outputs_at_the_same_times() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The load the solid receives in a real two-process run: the tiny case with the block held
+/// fixed for 40 steps (the channel flow develops around it). At the last step the summed force
+/// the solid applied (`coupling-steps.csv`, load_*) points downstream and lifts the block like
+/// the fluid's own forcing integral on the markers (forcing_*): lift within 5 % (measured 2 %).
+/// Issue 9's goal, the drag within 5 % of the forcing integral, is not met: the probes give 0.64
+/// of it on this block 6 cells long and 3 high (docs/ibm.md); the bounds below guard that.
+#[test]
+fn the_load_on_a_fixed_block_matches_the_fluids_forcing() {
+    let dir = case_dir(
+        "coupled-tiny",
+        "load",
+        &[
+            ("fixed_steps = 4", "fixed_steps = 40"),
+            ("fracture_from = 8", "fracture_from = 40"),
+            ("steps = 12", "steps = 40"),
+            ("output_every = 4", "output_every = 40"),
+        ],
+    );
+    let (o, out, err) = launch("start", &dir);
+    assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
+    assert!(out.contains("load on the solid, last step:"), "{out}");
+    let csv = std::fs::read_to_string(dir.join("output/coupling-steps.csv")).unwrap();
+    let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
+    let last: Vec<f64> = csv
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .map(|x| x.parse().unwrap())
+        .collect();
+    let load: [f64; 3] = std::array::from_fn(|d| last[col(["load_x", "load_y", "load_z"][d])]);
+    let forcing: [f64; 3] =
+        std::array::from_fn(|d| last[col(["forcing_x", "forcing_y", "forcing_z"][d])]);
+    println!("last step: load {load:?}, forcing integral {forcing:?}");
+    assert!(
+        load[0] > 0.0,
+        "the flow pushes the block downstream: {load:?}"
+    );
+    assert!(
+        (load[2] - forcing[2]).abs() < 0.05 * forcing[2].abs(),
+        "lift: received {} vs forcing integral {}",
+        load[2],
+        forcing[2]
+    );
+    let ratio = load[0] / forcing[0];
+    assert!(
+        ratio > 0.6 && ratio < 1.05,
+        "drag: received / forcing integral {ratio}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn in_process_and_two_process_runs_give_the_same_bytes() {
     let two = case_dir("coupled-tiny", "two", &[]);

@@ -428,6 +428,7 @@ fn explore_pd_and_rigid_probes_on_one_flow() {
     let report = |name: &str, ibm: &mut Ibm| {
         for (g, p) in [
             (WallGradient::Quadratic, WallPressure::Viscous),
+            (WallGradient::Quadratic, WallPressure::Extrapolated),
             (WallGradient::Tip, WallPressure::Spec),
         ] {
             ibm.wall_gradient = g;

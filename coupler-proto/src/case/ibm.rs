@@ -6,7 +6,7 @@
 //! retraction = 0.3      # forcing points this far inside the surface, in units of dx
 //! probe_length = 2.0    # normal-probe length l, in units of dx
 //! probe_gradient = "quadratic"  # tip (SPEC) | one_sided | quadratic
-//! probe_pressure = "viscous"    # spec (SPEC) | viscous
+//! probe_pressure = "viscous"    # spec (SPEC) | viscous | extrapolated
 //!
 //! [[fluid.ibm.bodies]]
 //! kind = "sphere"       # sphere | cylinder | plane | file
@@ -39,7 +39,8 @@ pub struct IbmSection {
     /// through the wall velocity, the tip velocity and the tip gradient).
     pub probe_gradient: ProbeGradient,
     /// The wall-normal pressure gradient the probes extrapolate with: "spec" (SPEC §3, the
-    /// wall acceleration) or "viscous" (adds mu (lap u) . n taken at the tip).
+    /// wall acceleration), "viscous" (adds mu (lap u) . n taken at the tip; the default) or
+    /// "extrapolated" (lap u extrapolated to the wall from two points).
     pub probe_pressure: ProbePressure,
     /// The rigid bodies.
     pub bodies: Vec<BodySection>,
@@ -69,6 +70,9 @@ pub enum ProbePressure {
     /// default).
     #[default]
     Viscous,
+    /// As `viscous`, with lap u extrapolated linearly to the root from the tip and a second point
+    /// l further out (docs/ibm.md: closer on curved walls, not yet validated as a default).
+    Extrapolated,
 }
 
 impl Default for IbmSection {

@@ -158,6 +158,7 @@ impl Ibm {
         self.wall_pressure = match section.probe_pressure {
             ProbePressure::Spec => probe::WallPressure::Spec,
             ProbePressure::Viscous => probe::WallPressure::Viscous,
+            ProbePressure::Extrapolated => probe::WallPressure::Extrapolated,
         };
     }
 
