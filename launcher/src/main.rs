@@ -4,6 +4,7 @@
 //! ```text
 //! launcher check CASE_DIR          validate the whole case, list every problem, start nothing
 //! launcher start CASE_DIR          validate, then run (progress bar, summary)
+//! launcher validate NAME           coupled cases with known answers (load-transfer)
 //! ```
 //!
 //! Exit status: 0 the run finished; 1 a solver failed or died (the message names it);
@@ -12,6 +13,7 @@
 
 mod check;
 mod drive;
+mod validate;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -39,6 +41,15 @@ enum Cmd {
         #[arg(long)]
         no_progress: bool,
     },
+    /// Run a coupled validation through the launcher and both programs: `load-transfer`.
+    /// Ends with `<name>: error=<e> goal=<g> pass|fail`; exit status 0 on pass, 1 on fail.
+    Validate {
+        /// The validation.
+        name: String,
+        /// Where its case folders and outputs go.
+        #[arg(long, default_value = "validate-output")]
+        out: PathBuf,
+    },
 }
 
 fn main() -> ExitCode {
@@ -57,6 +68,14 @@ fn main() -> ExitCode {
             }
             Err(e) => {
                 eprintln!("launcher: case refused: {e}");
+                ExitCode::from(2)
+            }
+        },
+        Cmd::Validate { name, out } => match validate::validate(&name, &out.join(&name)) {
+            Ok(true) => ExitCode::SUCCESS,
+            Ok(false) => ExitCode::from(1),
+            Err(e) => {
+                eprintln!("launcher: validate {name}: {e}");
                 ExitCode::from(2)
             }
         },
