@@ -48,10 +48,7 @@ fn band_error(cd: f64, (lo, hi): (f64, f64)) -> f64 {
     }
 }
 
-fn list<T: std::str::FromStr>(name: &str, default: &[T]) -> Result<Vec<T>, String>
-where
-    T: Clone,
-{
+fn list<T: std::str::FromStr + Clone>(name: &str, default: &[T]) -> Result<Vec<T>, String> {
     match std::env::var(name) {
         Ok(v) => v
             .split(',')
