@@ -20,9 +20,9 @@ pub const MARKER_CRACK_SURFACE: u32 = 1 << 1;
 
 /// One interface particle of the solid, as a Lagrangian marker of the immersed boundary at t_n.
 ///
-/// Layout (208 bytes, 8-byte aligned): `position[3] velocity[3] acceleration[3] normal[3]
-/// tangent[3] binormal[3] area_vector[3] area volume surface_offset` as `f64`, then `id: u64`,
-/// `flags: u32`, `_pad: u32`.
+/// Layout (232 bytes, 8-byte aligned): `position[3] velocity[3] acceleration[3] normal[3]
+/// tangent[3] binormal[3] area_vector[3] pressure_point[3] area volume surface_offset` as
+/// `f64`, then `id: u64`, `flags: u32`, `_pad: u32`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("fsi.Marker")]
@@ -43,6 +43,9 @@ pub struct Marker {
     /// (over a closed body these add up to zero, so a uniform pressure gives no force): A_h n for
     /// a marker on a smooth surface, the sum of its exposed lattice faces for a particle.
     pub area_vector: [f64; 3],
+    /// Where the pressure on `area_vector` acts: the centroid of a particle's exposed faces, the
+    /// surface point for a marker on a smooth surface (X_h + surface_offset n).
+    pub pressure_point: [f64; 3],
     /// A_h, the particle's share of the wetted surface (the A_h of a body add up to its area).
     pub area: f64,
     /// dV_h, the volume the forcing spreads the marker's force over: a shell of the fluid's
@@ -69,8 +72,9 @@ pub struct Marker {
 #[type_name("fsi.Traction")]
 pub struct Traction {
     /// The fluid's force on the marker's share of the surface (global frame; zero for a marker
-    /// that is not `MARKER_FORCED`): the pressure on the vector area plus the viscous traction
-    /// on the area, -p_R a_h + (t_h + p_R n) A_h (= t_h A_h where a_h = A_h n).
+    /// that is not `MARKER_FORCED`): the pressure at the pressure point on the vector area plus
+    /// the viscous traction on the area, -p_c a_h + (t_h + p_R n) A_h (= t_h A_h where
+    /// a_h = A_h n and the pressure point is the root).
     pub force: [f64; 3],
     /// t_h = -p_R n + μ (∇u + ∇uᵀ)|_R · n, traction on the solid (global frame).
     pub traction: [f64; 3],
@@ -298,10 +302,11 @@ mod tests {
 
     #[test]
     fn layouts_are_as_documented() {
-        assert_eq!(std::mem::size_of::<Marker>(), 208);
+        assert_eq!(std::mem::size_of::<Marker>(), 232);
         assert_eq!(std::mem::offset_of!(Marker, area_vector), 144);
-        assert_eq!(std::mem::offset_of!(Marker, surface_offset), 184);
-        assert_eq!(std::mem::offset_of!(Marker, id), 192);
+        assert_eq!(std::mem::offset_of!(Marker, pressure_point), 168);
+        assert_eq!(std::mem::offset_of!(Marker, surface_offset), 208);
+        assert_eq!(std::mem::offset_of!(Marker, id), 216);
         assert_eq!(std::mem::align_of::<Marker>(), 8);
         assert_eq!(std::mem::size_of::<Traction>(), 64);
         assert_eq!(std::mem::size_of::<Header>(), 56);

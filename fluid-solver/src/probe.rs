@@ -16,8 +16,9 @@
 //! whole pressure, the mean pressure gradient and the hydrostatic part included.
 //!
 //! ```text
-//! force    = -p_R a_h + (t_h + p_R n) A_h   (a_h the vector area; = t_h A_h when a_h = A_h n;
-//!                                          the solid divides by its particle volume)
+//! p_c      = p_R + (grad p|_T)_tangential . d + dp/dn|_R (d . n),   d = pressure point - R
+//! force    = -p_c a_h + (t_h + p_R n) A_h   (a_h the vector area; = t_h A_h when a_h = A_h n
+//!                                          and d = 0; the solid divides by its particle volume)
 //! ```
 //!
 //! Each derivative is evaluated at its natural staggered point (dp/dx on x faces, du/dx at
@@ -239,9 +240,16 @@ pub fn probe_one(grid: &Grid, vel: &Velocity, p: &Field, m: &Marker, probe: &Pro
     }
     let traction: [f64; 3] = std::array::from_fn(|a| -p_r * n[a] + mu * (dudn[a] + transposed[a]));
     let forced = m.flags & MARKER_FORCED != 0;
-    // The pressure acts on the vector area, the viscous traction t + p_R n on the area.
+    // The pressure acts on the vector area at the pressure point, carried there from the root
+    // with the wall balance along n and the tip's gradient across n (exact for a linear
+    // pressure); the viscous traction t + p_R n acts on the area.
+    let d: [f64; 3] = std::array::from_fn(|a| m.pressure_point[a] - root[a]);
+    let grad_t: [f64; 3] = std::array::from_fn(|a| gp[a] + lin[a]);
+    let gn = dot(grad_t, n);
+    let across: [f64; 3] = std::array::from_fn(|a| grad_t[a] - gn * n[a]);
+    let p_c = p_r + dot(across, d) + dpdn_r * dot(d, n);
     let force: [f64; 3] = if forced {
-        std::array::from_fn(|a| -p_r * m.area_vector[a] + (traction[a] + p_r * n[a]) * m.area)
+        std::array::from_fn(|a| -p_c * m.area_vector[a] + (traction[a] + p_r * n[a]) * m.area)
     } else {
         [0.0; 3]
     };
@@ -312,6 +320,7 @@ mod tests {
             acceleration: [0.0, 0.0, 3.0],
             area: 2.0,
             area_vector: [0.0, 0.0, 2.0],
+            pressure_point: [0.5, 0.5, 0.4],
             volume: 0.5,
             flags: MARKER_FORCED,
             ..Marker::default()
@@ -424,6 +433,8 @@ mod tests {
             acceleration: grad.map(|x| -x),
             area: 0.01,
             area_vector: n_in.map(|c| -0.01 * c),
+            // The material surface, 0.03 outside the marker.
+            pressure_point: [0.5 - 0.03 * 0.6, 0.4, 0.3 + 0.03 * 0.8],
             volume: 0.01 / 16.0,
             surface_offset: 0.03,
             flags: MARKER_FORCED,
@@ -450,10 +461,12 @@ mod tests {
                 "{} vs {want}",
                 t.pressure
             );
+            // The force: the pressure at the pressure point (the surface) on the vector area.
+            let at_surface: f64 = (0..3).map(|a| lin[a] * m.pressure_point[a]).sum();
             for a in 0..3 {
-                // t = -p_R n with n = -n_in, the force t A_h.
+                // t = -p_R n with n = -n_in.
                 assert!((t.traction[a] - want * n_in[a]).abs() < 1e-13);
-                assert!((t.force[a] - want * n_in[a] * m.area).abs() < 1e-15);
+                assert!((t.force[a] + at_surface * m.area_vector[a]).abs() < 1e-15);
             }
         }
     }
@@ -474,6 +487,7 @@ mod tests {
             normal: [0.0, 0.0, -1.0],
             area: 1.0,
             area_vector: [0.0, 0.0, 1.0],
+            pressure_point: [0.5, 0.5, z_r],
             volume: 1.0,
             flags: MARKER_FORCED,
             ..Marker::default()

@@ -169,6 +169,16 @@ impl InterfaceState {
         (empty, broken)
     }
 
+    /// Where the pressure on particle `c`'s vector area acts, relative to its centre, in
+    /// spacings: half the sum of its open (exposed or broken) faces' unit vectors. That is the
+    /// face's centre for one face, the cube's edge or corner where two or three meet, and it
+    /// makes the load of a linear pressure along its gradient exact, face by face, for any
+    /// particle without two opposite open faces.
+    pub fn face_centroid(&self, s: &Solid, c: usize) -> [f64; 3] {
+        let (e, b) = self.face_vectors(s, c);
+        std::array::from_fn(|d| 0.5 * (e[d] + b[d]))
+    }
+
     /// A_h / Δs² of particle `c` by the exposed-faces rule: A0_h plus its broken faces.
     pub fn face_area(&self, s: &Solid, c: usize) -> f64 {
         let (_, b) = self.face_vectors(s, c);
@@ -515,24 +525,34 @@ impl Solid {
                 flags |= MARKER_FORCED;
             }
             let area = self.interface_area(c);
-            let area_vector = match &self.sec.interface.area {
+            let x = self.position(c);
+            let offset = if crack { 0.5 } else { self.iface.offset0[c] } * dx;
+            let (area_vector, pressure_point) = match &self.sec.interface.area {
                 AreaRule::Keyword(w) if w == "faces" => {
                     let (e, b) = self.iface.face_vectors(self, c);
-                    std::array::from_fn(|d| (e[d] + b[d]) * dx * dx)
+                    let centroid = self.iface.face_centroid(self, c);
+                    (
+                        std::array::from_fn(|d| (e[d] + b[d]) * dx * dx),
+                        std::array::from_fn(|d| x[d] + centroid[d] * dx),
+                    )
                 }
-                _ => n.map(|x| -area * x),
+                _ => (
+                    n.map(|v| -area * v),
+                    std::array::from_fn(|d| x[d] - offset * n[d]),
+                ),
             };
             out.push(Marker {
-                position: self.position(c),
+                position: x,
                 velocity: self.velocity(c),
                 acceleration: self.acceleration(c),
                 normal: n,
                 tangent: t,
                 binormal: b,
                 area_vector,
+                pressure_point,
                 area,
                 volume: area * df,
-                surface_offset: if crack { 0.5 } else { self.iface.offset0[c] } * dx,
+                surface_offset: offset,
                 id: c as u64,
                 flags,
                 _pad: 0,

@@ -161,7 +161,7 @@ fn pd_slab_couette_wall_shear_within_two_percent() {
 
 /// A peridynamic block (16^3 particles) at rest in fluid at rest under gravity, through the
 /// coupled set-up (`[coupling] gravity`): the total force the solid feels, the fluid's probe
-/// loads plus its weight, is (rho_s - rho_f) V_s g within 1 %.
+/// loads plus its weight, is (rho_s - rho_f) V_s g, to round-off.
 #[test]
 fn a_block_at_rest_feels_its_weight_less_its_buoyancy() {
     let n = 32;
@@ -204,9 +204,11 @@ fn a_block_at_rest_feels_its_weight_less_its_buoyancy() {
     let buoyancy: [f64; 3] = std::array::from_fn(|d| load(&ibm, |_| true)[d]);
     println!("total {total:?}, (rho_s - rho_f) V g = {want:?}, fluid's part {buoyancy:?}");
     let size = (want[0] * want[0] + want[2] * want[2]).sqrt();
+    // Exact for a linear pressure (the issue asks 1 %): the pressure acts at each particle's
+    // pressure point on its face vector.
     for d in 0..3 {
         assert!(
-            (total[d] - want[d]).abs() < 0.01 * size,
+            (total[d] - want[d]).abs() < 1e-9 * size,
             "component {d}: {} vs {}",
             total[d],
             want[d]
@@ -245,12 +247,10 @@ fn periodic_box_sphere() -> (Grid, Solid, Ibm, Solver) {
 /// The probes add the mean pressure gradient's part of the load. Fluid and sphere moving
 /// together with the drive's acceleration a = f (the periodic pressure and the shear zero, the
 /// wall balance dp/dn = -a . n = G . n): the sphere then feels only the linear pressure G . x,
-/// whose load is -G V_s = f V_s. Measured
-/// 0.945 f V_s at D/Δs 16: the pressure acts on the particles' face vectors a_h but is read at
-/// roots on the smooth surface, which on a staircase sphere lie inside the faces' centroids by
-/// about (1 - |n_x|) Δs / 2 on every x face: -(1/4) Δs / R = -3 % (plus -0.9 % from the root
-/// 0.023 dx inside the surface), so the check allows 7 %. On flat faces the two agree (the
-/// block under gravity is within 1 %).
+/// whose load is -G V_s = f V_s, exactly: the pressure on each particle's face vector a_h is
+/// carried from the probe's root to its pressure point (half the sum of its open faces), which
+/// makes a linear pressure's load exact face by face. (Read at the roots instead, it was 0.945
+/// of f V_s: on a staircase sphere the roots lie inside the faces by about (1 - |n_x|) Δs / 2.)
 #[test]
 fn the_mean_pressure_gradient_reaches_the_solid() {
     let (grid, solid, mut ibm, _) = periodic_box_sphere();
@@ -270,7 +270,7 @@ fn the_mean_pressure_gradient_reaches_the_solid() {
     let with = load(&ibm, |_| true);
     let v_s = solid.len() as f64 * solid.volume();
     println!("load {with:?}, f V_s {v_s:.6}");
-    assert!((with[0] - v_s).abs() < 0.07 * v_s, "{} vs {v_s}", with[0]);
+    assert!((with[0] - v_s).abs() < 1e-9 * v_s, "{} vs {v_s}", with[0]);
     assert!(with[1].abs() < 1e-3 * v_s && with[2].abs() < 1e-3 * v_s);
 }
 
@@ -316,6 +316,15 @@ fn pd_sphere_in_a_periodic_box_carries_the_mean_pressure_gradient() {
 /// Uniform flow (Re 20) past a peridynamic sphere held fixed: probe drag and forcing drag with
 /// the coupled defaults, at D/dx 8 and 12, and at D/dx 8 with Δs / Δf = 1.25.
 fn pd_sphere_drag(res: usize, ds_over_df: f64) -> (f64, f64) {
+    pd_sphere_drag_with(res, ds_over_df, |_, _| {})
+}
+
+/// [`pd_sphere_drag`] with `edit` applied to the markers and the forcing before the run.
+fn pd_sphere_drag_with(
+    res: usize,
+    ds_over_df: f64,
+    edit: impl Fn(&mut Vec<Marker>, &mut Ibm),
+) -> (f64, f64) {
     let re = 20.0;
     let dx = 1.0 / res as f64;
     let (len, width, upstream) = (10.0, 5.0, 3.0);
@@ -336,6 +345,8 @@ fn pd_sphere_drag(res: usize, ds_over_df: f64) -> (f64, f64) {
     solid.interface_markers(&mut markers);
     let nu = 1.0 / re;
     let mut ibm = default_ibm(&grid, &markers, nu);
+    edit(&mut markers, &mut ibm);
+    ibm.set_markers(&grid, &markers);
     let bc = Boundary::new([
         [
             FaceBc::Inflow {
@@ -466,4 +477,45 @@ fn explore_pd_and_rigid_probes_on_one_flow() {
         let mut rigid = Ibm::with_bodies(&grid, vec![body], 2, r, 2.0, nu);
         report(&format!("rigid r {r}"), &mut rigid);
     }
+}
+
+/// Variants of the PD sphere at Re 20, D/dx 8, to find what the probes' deficit comes from
+/// (prints; not a check): N_s 4; equal spreading volumes; markers at the smooth surface (the
+/// surface offset folded into the position).
+#[test]
+#[ignore]
+fn explore_pd_sphere_variants() {
+    let _ = pd_sphere_drag_with(8, 1.0, |_, _| {});
+    let _ = pd_sphere_drag_with(8, 1.0, |_, ibm| ibm.iterations = 4);
+    let _ = pd_sphere_drag_with(8, 1.0, |m, _| {
+        let forced: Vec<&Marker> = m.iter().filter(|x| x.area > 0.0).collect();
+        let mean = forced.iter().map(|x| x.volume).sum::<f64>() / forced.len() as f64;
+        for x in m.iter_mut() {
+            if x.area > 0.0 {
+                x.volume = mean;
+            }
+        }
+    });
+    let _ = pd_sphere_drag_with(8, 1.0, |m, _| m.retain(|x| x.area > 0.0));
+    // Radial normals (the sphere's centre is the one of the case), root on the same surface.
+    let radial = |m: &mut Vec<Marker>, vec_area: bool, normals: bool| {
+        for x in m.iter_mut() {
+            let c = [3.0, 2.5, 2.5];
+            let root: [f64; 3] =
+                std::array::from_fn(|d| x.position[d] - x.surface_offset * x.normal[d]);
+            let r: [f64; 3] = std::array::from_fn(|d| root[d] - c[d]);
+            let len = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
+            if normals {
+                x.normal = r.map(|v| -v / len);
+                x.position = root;
+                x.surface_offset = 0.0;
+            }
+            if vec_area {
+                x.area_vector = x.normal.map(|v| -v * x.area);
+            }
+        }
+    };
+    let _ = pd_sphere_drag_with(8, 1.0, |m, _| radial(m, true, false));
+    let _ = pd_sphere_drag_with(8, 1.0, |m, _| radial(m, false, true));
+    let _ = pd_sphere_drag_with(8, 1.0, |m, _| radial(m, true, true));
 }

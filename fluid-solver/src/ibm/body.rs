@@ -308,14 +308,16 @@ impl RigidBody {
             out.iter_mut().zip(self.template.iter()).enumerate()
         {
             let (tangent, binormal) = frame(n);
+            let position = std::array::from_fn(|c| self.center[c] + d[c] + off[c]);
             *o = Marker {
-                position: std::array::from_fn(|c| self.center[c] + d[c] + off[c]),
+                position,
                 velocity: std::array::from_fn(|c| v[c] + self.surface_velocity[c]),
                 acceleration: a,
                 normal: n,
                 tangent,
                 binormal,
                 area_vector: n.map(|c| -area * c),
+                pressure_point: position,
                 area,
                 volume,
                 surface_offset: 0.0,
