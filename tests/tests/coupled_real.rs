@@ -186,8 +186,8 @@ fn tiny_real_case_runs_to_completion_with_outputs_at_the_same_times() {
 /// The load the solid receives in a real two-process run: the tiny case with the block held
 /// fixed for 40 steps (the channel flow develops around it). At the last step the summed force
 /// the solid applied (`coupling-steps.csv`, load_*) points downstream and lifts the block like
-/// the fluid's own forcing integral on the markers (forcing_*): lift within 5 % (measured 2 %).
-/// Issue 9's goal, the drag within 5 % of the forcing integral, is not met: the probes give 0.64
+/// the fluid's own forcing integral on the markers (forcing_*): lift within 5 % (measured 0.7 %).
+/// Issue 9's goal, the drag within 5 % of the forcing integral, is not met: the probes give 0.634
 /// of it on this block 6 cells long and 3 high (docs/ibm.md); the bounds below guard that.
 #[test]
 fn the_load_on_a_fixed_block_matches_the_fluids_forcing() {

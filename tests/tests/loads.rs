@@ -276,7 +276,7 @@ fn the_mean_pressure_gradient_reaches_the_solid() {
 
 /// At steady state the fluid's momentum balance gives the load on the sphere, -G V_box; the
 /// probes' total (the periodic pressure, the shear and the linear part) should be within 3 % of
-/// it. Not met yet: the probes give 0.862 of it, the forcing integral 0.999 (docs/ibm.md: the
+/// it. Not met yet: the probes give 0.855 of it, the forcing integral 0.999 (docs/ibm.md: the
 /// probe rule's curvature error on a body 16 cells across; the markers are not the cause).
 #[test]
 #[ignore]
