@@ -4,7 +4,7 @@
 
 use coupler_proto::case::Case;
 use coupler_proto::case::ibm::IbmSection;
-use coupler_proto::messages::{MARKER_FORCED, Marker, Traction};
+use coupler_proto::messages::{MARKER_FORCED, Marker};
 use fluid_solver::boundary::{Boundary, FaceBc};
 use fluid_solver::field::{Field, Velocity};
 use fluid_solver::grid::{Grid, Location};
@@ -402,7 +402,7 @@ fn pd_sphere_drag_probes_and_spacing_ratio() {
         ((f8b - f8) / f8).abs() < 0.01,
         "forcing drag at ds/df 1.25: {f8b} vs {f8}"
     );
-    let _ = (p8b, Traction::default());
+    let _ = p8b;
 }
 
 /// The flow of the periodic-box test probed two ways: with the peridynamic sphere's markers
@@ -412,26 +412,8 @@ fn pd_sphere_drag_probes_and_spacing_ratio() {
 #[ignore]
 fn explore_pd_and_rigid_probes_on_one_flow() {
     use fluid_solver::ibm::body::{Motion, RigidBody, Shape};
-    let n = 32;
-    let dx = 1.0 / n as f64;
-    let grid = Grid::new([n; 3], [1.0; 3], [true; 3]);
-    let mut solid = solid_of(&format!(
-        "spacing = {dx}\n[[solid.geometry]]\nkind = \"sphere\"\ncentre = [0.5, 0.5, 0.5]\n\
-         radius = {r}\n[solid.material]\nE = 1.0\nrho = 1.0\ns0 = 1.0\n\
-         [solid.interface]\nfluid_spacing = {dx}\n",
-        r = 8.0 * dx
-    ));
-    let mut markers = Vec::new();
-    solid.interface_markers(&mut markers);
-    let nu = 10.0;
-    let mut ibm = default_ibm(&grid, &markers, nu);
-    let bc = Boundary::new([[FaceBc::Periodic; 2]; 3]);
-    let mut s = Solver::new(
-        grid.clone(),
-        bc,
-        params(nu, Drive::PressureGradient([1.0, 0.0, 0.0])),
-    )
-    .unwrap();
+    let (grid, solid, mut ibm, mut s) = periodic_box_sphere();
+    let nu = ibm.mu;
     for _ in 0..2000 {
         s.step(&mut ibm).unwrap();
     }
@@ -461,7 +443,7 @@ fn explore_pd_and_rigid_probes_on_one_flow() {
     println!("t = {}, D_v = {d_v}", s.time());
     report("PD", &mut ibm);
     for l in [2.5, 3.0, 4.0] {
-        ibm.probe_length = l * dx;
+        ibm.probe_length = l * grid.d[0];
         report(&format!("PD l {l}"), &mut ibm);
     }
     for r in [0.3, 0.0] {
