@@ -13,17 +13,18 @@
 //! r_hk − mean |ξ| over its broken sectors); until then it is flagged unforced.
 //!
 //! Areas (`interface.area = "faces"`, the default): a particle's exposed lattice faces are the
-//! six faces of its cube whose neighbour site is empty. Their vector sum a_h (in Δs²) projected
-//! on the particle's outward normal is its share of the initial surface, A0_h = max(a_h · n, 0)
-//! Δs²: on a plane at any angle these add up to the plane's area (the vector area of a
-//! staircase equals that of the plane it follows), on a smooth body to its area up to the
-//! accuracy of the normals. A face whose bond broke adds |b_h| Δs², b_h the vector sum of the
-//! broken faces, as the crack opens: A_h = A0_h + |b_h| Δs² (docs/ibm.md, "Areas"). The
-//! pressure acts on the vector area (a_h + b_h) Δs², which closes exactly over any body (a
-//! uniform pressure gives no force, a linear one the buoyancy of the particles' volume), while
-//! the smooth normal n_h, which the probes follow, is tilted near edges.
-//! The forcing's spreading volume is a shell of the fluid's spacing, dV_h = A_h Δf, and the
-//! material surface lies Δs / 2 outside the particle centre (`Marker::surface_offset`).
+//! six faces of its cube whose neighbour site is empty. Each counts e_f · n(x_f), with n(x_f)
+//! the outward normal at the face's centre (extrapolated from the particle's normal with a
+//! least-squares fit of its gradient), which gives its share of the initial surface A0_h: on a
+//! plane at any angle these add up to the plane's area, on a smooth body to its area. A face
+//! whose bond broke adds |b_h| Δs², b_h the vector sum of the broken faces, as the crack opens:
+//! A_h = A0_h + |b_h| Δs² (docs/ibm.md, "What the solid receives"). The pressure acts on the
+//! vector area (a_h + b_h) Δs², which closes exactly over any body, at the pressure point
+//! ([`Solid::interface_markers`]), while the smooth normal n_h, which the probes follow, is
+//! tilted near edges. The forcing's spreading volume is a shell of the fluid's spacing,
+//! dV_h = A_h Δf, and the material surface lies at the 1/2 level of the Roma-smoothed lattice
+//! occupancy along the normal (Δs / 2 on a flat face and on crack faces;
+//! `Marker::surface_offset`).
 
 use crate::solid::Solid;
 use coupler_proto::case::solid::AreaRule;
@@ -74,6 +75,14 @@ pub struct InterfaceState {
     /// outward normal (the 1/2 level of the smoothed occupancy; 1/2 on a flat face), for the
     /// particles of the initial surface.
     pub offset0: Vec<f64>,
+}
+
+/// What a marker carries of its particle's surface (see [`Solid::interface_markers`]).
+struct MarkerSurface {
+    area: f64,
+    area_vector: [f64; 3],
+    pressure_point: [f64; 3],
+    offset: f64,
 }
 
 /// The unit vectors of the six faces, in the order of [`InterfaceState::faces`].
@@ -137,11 +146,22 @@ impl InterfaceState {
         for c in 0..n {
             st.on[c] = st.classify(s, c).0;
         }
-        st.area0 = initial_face_areas(&st, s);
+        // Outward normals of the particles on the surface (exposed faces or found by the
+        // sector rule), each computed once for the areas and the surface offsets.
+        let empty: Vec<[f64; 3]> = (0..n).map(|c| st.face_vectors(s, c).0).collect();
+        let normal: Vec<[f64; 3]> = (0..n)
+            .map(|c| {
+                if st.on[c] || empty[c] != [0.0; 3] {
+                    frame(s, c)[0].map(|x| -x)
+                } else {
+                    [0.0; 3]
+                }
+            })
+            .collect();
+        st.area0 = initial_face_areas(&st, s, &empty, &normal);
         for c in 0..n {
             if st.on[c] {
-                let n_out = frame(s, c)[0].map(|x| -x);
-                st.offset0[c] = surface_distance(s, c, n_out);
+                st.offset0[c] = surface_distance(s, c, normal[c]);
             }
         }
         st.initial = st.on.clone();
@@ -167,22 +187,6 @@ impl InterfaceState {
             }
         }
         (empty, broken)
-    }
-
-    /// Where the pressure on particle `c`'s vector area acts, relative to its centre, in
-    /// spacings: half the sum of its open (exposed or broken) faces' unit vectors. That is the
-    /// face's centre for one face, the cube's edge or corner where two or three meet, and it
-    /// makes the load of a linear pressure along its gradient exact, face by face, for any
-    /// particle without two opposite open faces.
-    pub fn face_centroid(&self, s: &Solid, c: usize) -> [f64; 3] {
-        let (e, b) = self.face_vectors(s, c);
-        std::array::from_fn(|d| 0.5 * (e[d] + b[d]))
-    }
-
-    /// A_h / Δs² of particle `c` by the exposed-faces rule: A0_h plus its broken faces.
-    pub fn face_area(&self, s: &Solid, c: usize) -> f64 {
-        let (_, b) = self.face_vectors(s, c);
-        self.area0[c] + (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt()
     }
 
     /// (on the interface, crack opening) of particle `c` now.
@@ -251,18 +255,16 @@ impl InterfaceState {
 /// surface's curvature over half a spacing (0.92 of pi D^2 on a voxel sphere of D / Δs = 8,
 /// 0.96 at 16). So n(x_f) = n_h + S e_f Δs / 2, with S the gradient of the normal, fitted by
 /// least squares to the normals of the surface particles among the 26 lattice neighbours.
-fn initial_face_areas(st: &InterfaceState, s: &Solid) -> Vec<f64> {
+///
+/// `empty[c]`: the vector sum of `c`'s faces whose neighbour site is empty; `normal[c]`: its
+/// outward normal (set wherever `empty[c]` is not zero).
+fn initial_face_areas(
+    st: &InterfaceState,
+    s: &Solid,
+    empty: &[[f64; 3]],
+    normal: &[[f64; 3]],
+) -> Vec<f64> {
     let n = s.len();
-    let empty: Vec<[f64; 3]> = (0..n).map(|c| st.face_vectors(s, c).0).collect();
-    let normal: Vec<[f64; 3]> = (0..n)
-        .map(|c| {
-            if empty[c] == [0.0; 3] {
-                [0.0; 3]
-            } else {
-                frame(s, c)[0].map(|x| -x)
-            }
-        })
-        .collect();
     let unit = |v: [f64; 3]| {
         let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
         if l > 0.0 { v.map(|x| x / l) } else { v }
@@ -483,22 +485,50 @@ impl Solid {
         self.iface.on[c]
     }
 
-    /// A_h of interface particle `c` by the case's rule (`interface.area`).
-    pub fn interface_area(&self, c: usize) -> f64 {
+    /// The surface share of interface particle `c` (inward normal `n_in`): its area A_h, the
+    /// vector area and the point the pressure acts at, and the distance from its centre to the
+    /// material surface, by the case's rule (`interface.area`).
+    ///
+    /// `"faces"`: A_h = A0_h + |b_h| Δs², the vector area (a_h + b_h) Δs² (exposed and broken
+    /// faces), the pressure point X_h + (a_h + b_h) Δs / 2, i.e. half the sum of the open
+    /// faces' unit vectors: the face's centre for one face, the cube's edge or corner where two
+    /// or three meet. That makes a linear pressure's load along its gradient exact, face by
+    /// face, for any particle without two opposite open faces. The other rules: A_h n on the
+    /// material surface.
+    fn marker_surface(&self, c: usize, n_in: [f64; 3], crack: bool) -> MarkerSurface {
         let dx = self.lat.spacing;
-        let crack = !self.iface.initial[c];
+        let x = self.position(c);
+        let offset = if crack { 0.5 } else { self.iface.offset0[c] } * dx;
+        let on_surface = |area: f64| MarkerSurface {
+            area,
+            area_vector: n_in.map(|v| -area * v),
+            pressure_point: std::array::from_fn(|d| x[d] - offset * n_in[d]),
+            offset,
+        };
         match &self.sec.interface.area {
             AreaRule::Total(a) if !crack && self.iface.n_initial > 0 => {
-                a / self.iface.n_initial as f64
+                on_surface(a / self.iface.n_initial as f64)
             }
-            AreaRule::Keyword(w) if w == "faces" => self.iface.face_area(self, c) * dx * dx,
-            _ => dx * dx,
+            AreaRule::Keyword(w) if w == "faces" => {
+                let (e, b) = self.iface.face_vectors(self, c);
+                let open: [f64; 3] = std::array::from_fn(|d| e[d] + b[d]);
+                MarkerSurface {
+                    area: (self.iface.area0[c] + (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt())
+                        * dx
+                        * dx,
+                    area_vector: open.map(|v| v * dx * dx),
+                    pressure_point: std::array::from_fn(|d| x[d] + 0.5 * open[d] * dx),
+                    offset,
+                }
+            }
+            _ => on_surface(dx * dx),
         }
     }
 
     /// Fills `out` with one marker per interface particle at the current state: X_h, V_h,
-    /// dV_h/dt, the frame with the normal pointing into the solid, A_h, dV_h = A_h Δf, the
-    /// surface offset Δs / 2, id = particle index, and the flags: `MARKER_CRACK_SURFACE` for
+    /// dV_h/dt, the frame with the normal pointing into the solid, A_h, its vector area and
+    /// pressure point, dV_h = A_h Δf, the surface offset, id = particle index, and the flags:
+    /// `MARKER_CRACK_SURFACE` for
     /// particles exposed by a crack, and `MARKER_FORCED` unless a crack face has opened by less
     /// than gap_factor · Δf.
     pub fn interface_markers(&mut self, out: &mut Vec<Marker>) {
@@ -524,35 +554,19 @@ impl Solid {
             if !crack || self.iface.gap[c] > gap_min {
                 flags |= MARKER_FORCED;
             }
-            let area = self.interface_area(c);
-            let x = self.position(c);
-            let offset = if crack { 0.5 } else { self.iface.offset0[c] } * dx;
-            let (area_vector, pressure_point) = match &self.sec.interface.area {
-                AreaRule::Keyword(w) if w == "faces" => {
-                    let (e, b) = self.iface.face_vectors(self, c);
-                    let centroid = self.iface.face_centroid(self, c);
-                    (
-                        std::array::from_fn(|d| (e[d] + b[d]) * dx * dx),
-                        std::array::from_fn(|d| x[d] + centroid[d] * dx),
-                    )
-                }
-                _ => (
-                    n.map(|v| -area * v),
-                    std::array::from_fn(|d| x[d] - offset * n[d]),
-                ),
-            };
+            let sh = self.marker_surface(c, n, crack);
             out.push(Marker {
-                position: x,
+                position: self.position(c),
                 velocity: self.velocity(c),
                 acceleration: self.acceleration(c),
                 normal: n,
                 tangent: t,
                 binormal: b,
-                area_vector,
-                pressure_point,
-                area,
-                volume: area * df,
-                surface_offset: offset,
+                area_vector: sh.area_vector,
+                pressure_point: sh.pressure_point,
+                area: sh.area,
+                volume: sh.area * df,
+                surface_offset: sh.offset,
                 id: c as u64,
                 flags,
                 _pad: 0,

@@ -27,10 +27,10 @@ pub struct IbmSection {
     /// N_s, multi-direct forcing iterations per RK substep (SPEC §3: 2 by default).
     pub iterations: u32,
     /// Inward retraction of the forcing points from the material surface along n_in, in units
-    /// of dx (Breugem 2012: 0.3, the default for every kind of marker). The surface is the
-    /// markers' own position for rigid bodies and Δs / 2 outside the particle centres for a
-    /// peridynamic solid (each marker says so); the probes' root sits on the wall the forcing
-    /// makes, wherever that is.
+    /// of dx (Breugem 2012: 0.3, the default for every kind of marker). The surface is where
+    /// each marker's `surface_offset` puts it: on the markers of rigid bodies, on the body's
+    /// smooth surface outside the particle centres of a peridynamic solid (Δs / 2 on a flat
+    /// face); the probes' root sits on the wall the forcing makes, wherever that is.
     pub retraction: f64,
     /// Normal-probe length l in units of dx (SPEC §3: 2).
     pub probe_length: f64,

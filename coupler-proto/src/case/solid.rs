@@ -382,8 +382,8 @@ pub struct Interface {
     pub fluid_spacing: f64,
     /// Gap (in Δf) a fresh crack face must open before it gets a fluid force (3).
     pub gap_factor: f64,
-    /// A_h: `"faces"` (the default: the particle's exposed lattice faces projected on its
-    /// normal, crack faces added as they open), `"spacing2"` (Δs² for every interface particle)
+    /// A_h: `"faces"` (the default: the particle's exposed lattice faces, each weighted by the
+    /// outward normal at its centre, crack faces added as they open), `"spacing2"` (Δs² for every interface particle)
     /// or a number: the solid's surface area, shared among the interface particles found at
     /// start.
     pub area: AreaRule,

@@ -70,7 +70,8 @@ pub struct Ibm {
     pub iterations: usize,
     /// Inward retraction of the forcing points from the material surface along n_in (absolute:
     /// `retraction * dx`). The surface is at X_h + surface_offset n for each marker (rigid
-    /// bodies: on the marker; lattice particles: Δs / 2 outside).
+    /// bodies: on the marker; lattice particles: the body's smooth surface, Δs / 2 outside
+    /// on a flat face).
     pub retraction: f64,
     /// Distance from the forcing points to the wall the forcing makes, towards the fluid
     /// (absolute: [`effective_wall_offset`] `(N_s) * dx`); the probes' root sits there.
