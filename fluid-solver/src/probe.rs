@@ -208,21 +208,20 @@ pub fn probe_one(grid: &Grid, vel: &Velocity, p: &Field, m: &Marker, probe: &Pro
     let lin = probe.linear_pressure_gradient();
     let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
     let p_t = Stencil::new(grid, p.loc, tip).interpolate(&p.data) + dot(lin, tip);
+    // The whole pressure gradient at the tip: the periodic field's plus the linear part.
     let gp = pressure_gradient(grid, p, tip);
-    let dpdn_t = dot(gp, n) + dot(lin, n);
+    let grad_t: [f64; 3] = std::array::from_fn(|a| gp[a] + lin[a]);
+    let dpdn_t = dot(grad_t, n);
     let mut dpdn_r = -dot(m.acceleration, n) + dot(probe.gravity, n);
-    match rule.pressure {
-        WallPressure::Spec => {}
-        WallPressure::Viscous => {
-            let lap = velocity_laplacian(grid, vel, tip);
-            dpdn_r += mu * dot(lap, n);
-        }
-        WallPressure::Extrapolated => {
-            let lap = velocity_laplacian(grid, vel, tip);
+    if rule.pressure != WallPressure::Spec {
+        let lap_t = dot(velocity_laplacian(grid, vel, tip), n);
+        let lap_r = if rule.pressure == WallPressure::Extrapolated {
             let tip2: [f64; 3] = std::array::from_fn(|a| tip[a] + length * n[a]);
-            let lap2 = velocity_laplacian(grid, vel, tip2);
-            dpdn_r += mu * (2.0 * dot(lap, n) - dot(lap2, n));
-        }
+            2.0 * lap_t - dot(velocity_laplacian(grid, vel, tip2), n)
+        } else {
+            lap_t
+        };
+        dpdn_r += mu * lap_r;
     }
     let p_r = p_t - 0.5 * length * (dpdn_r + dpdn_t);
     let g = velocity_gradient(grid, vel, tip);
@@ -244,9 +243,7 @@ pub fn probe_one(grid: &Grid, vel: &Velocity, p: &Field, m: &Marker, probe: &Pro
     // with the wall balance along n and the tip's gradient across n (exact for a linear
     // pressure); the viscous traction t + p_R n acts on the area.
     let d: [f64; 3] = std::array::from_fn(|a| m.pressure_point[a] - root[a]);
-    let grad_t: [f64; 3] = std::array::from_fn(|a| gp[a] + lin[a]);
-    let gn = dot(grad_t, n);
-    let across: [f64; 3] = std::array::from_fn(|a| grad_t[a] - gn * n[a]);
+    let across: [f64; 3] = std::array::from_fn(|a| grad_t[a] - dpdn_t * n[a]);
     let p_c = p_r + dot(across, d) + dpdn_r * dot(d, n);
     let force: [f64; 3] = if forced {
         std::array::from_fn(|a| -p_c * m.area_vector[a] + (traction[a] + p_r * n[a]) * m.area)
@@ -326,56 +323,29 @@ mod tests {
             ..Marker::default()
         };
         let mu = 0.01;
-        let t = probe_one(
-            &g,
-            &vel,
-            &p,
-            &m,
-            &Probe::new(2.0 * g.d[0], mu, WallGradient::Tip),
-        );
+        let l = 2.0 * g.d[0];
+        let probe =
+            |vel: &Velocity, rule: ProbeRule| probe_one(&g, vel, &p, &m, &Probe::new(l, mu, rule));
+        let t = probe(&vel, WallGradient::Tip.into());
         // A linear profile through the wall velocity (0 at the root): both modes agree.
         let mut vel2 = Velocity::zeros(&g);
         fill(&g, &mut vel2.0[0], |x| s * (x[2] - z_r));
-        let t0 = probe_one(
-            &g,
-            &vel2,
-            &p,
-            &m,
-            &Probe::new(2.0 * g.d[0], mu, WallGradient::Tip),
-        );
-        let t1 = probe_one(
-            &g,
-            &vel2,
-            &p,
-            &m,
-            &Probe::new(2.0 * g.d[0], mu, WallGradient::Quadratic),
-        );
+        let t0 = probe(&vel2, WallGradient::Tip.into());
+        let t1 = probe(&vel2, WallGradient::Quadratic.into());
         assert!((t0.traction[0] - t1.traction[0]).abs() < 1e-12);
         // A quadratic profile u = s r + c r^2 from the wall: only the quadratic mode is exact.
         let c = 1.3;
         fill(&g, &mut vel2.0[0], |x| {
             s * (x[2] - z_r) + c * (x[2] - z_r).powi(2)
         });
-        let t1 = probe_one(
-            &g,
-            &vel2,
-            &p,
-            &m,
-            &Probe::new(2.0 * g.d[0], mu, WallGradient::Quadratic),
-        );
+        let t1 = probe(&vel2, WallGradient::Quadratic.into());
         // The kernel interpolates a quadratic with an O(dx^2) second-moment error.
         assert!(
             (t1.traction[0] - mu * s).abs() < mu * c * g.d[0],
             "{:?}",
             t1.traction
         );
-        let t0 = probe_one(
-            &g,
-            &vel2,
-            &p,
-            &m,
-            &Probe::new(2.0 * g.d[0], mu, WallGradient::Tip),
-        );
+        let t0 = probe(&vel2, WallGradient::Tip.into());
         assert!((t0.traction[0] - mu * (s + 4.0 * c * g.d[0])).abs() < 1e-12);
         let p_exact = 2.0 - 3.0 * z_r;
         let tol = 1e-12;
@@ -390,14 +360,7 @@ mod tests {
         assert!((t.traction[2] + p_exact).abs() < tol);
         assert!((t.force[0] - mu * s * 2.0).abs() < tol);
         // One-sided: (u_T - V_h) / l = s + c l for the quadratic profile.
-        let l = 2.0 * g.d[0];
-        let t2 = probe_one(
-            &g,
-            &vel2,
-            &p,
-            &m,
-            &Probe::new(l, mu, WallGradient::OneSided),
-        );
+        let t2 = probe(&vel2, WallGradient::OneSided.into());
         assert!((t2.traction[0] - mu * (s + c * l)).abs() < mu * c * g.d[0]);
         // Viscous wall pressure gradient: u_z = c x^2 has lap u . n = 2 c, so
         // p_R = p_exact - (l / 2) 2 mu c.
@@ -408,7 +371,7 @@ mod tests {
         };
         let lap = velocity_laplacian(&g, &vel2, [0.5, 0.5, z_r + l]);
         assert!((lap[2] - 2.0 * c).abs() < 1e-9, "{lap:?}");
-        let t3 = probe_one(&g, &vel2, &p, &m, &Probe::new(l, mu, rule));
+        let t3 = probe(&vel2, rule);
         let want = p_exact - l * mu * c;
         assert!(
             (t3.pressure - want).abs() < 1e-9,
