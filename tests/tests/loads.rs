@@ -8,7 +8,7 @@ use coupler_proto::messages::{MARKER_FORCED, Marker};
 use fluid_solver::boundary::{Boundary, FaceBc};
 use fluid_solver::field::{Field, Velocity};
 use fluid_solver::grid::{Grid, Location};
-use fluid_solver::ibm::Ibm;
+use fluid_solver::ibm::{Ibm, sphere_drag};
 use fluid_solver::probe::{WallGradient, WallPressure};
 use fluid_solver::rk3::{Drive, Params, Solver};
 use solid_solver::Solid;
@@ -326,14 +326,14 @@ fn pd_sphere_drag_with(
     edit: impl Fn(&mut Vec<Marker>, &mut Ibm),
 ) -> (f64, f64) {
     let re = 20.0;
-    let dx = 1.0 / res as f64;
-    let (len, width, upstream) = (10.0, 5.0, 3.0);
-    let nl = (len * res as f64).round() as usize;
-    let nw = (width * res as f64).round() as usize;
-    let l = [nl as f64 * dx, nw as f64 * dx, nw as f64 * dx];
-    let grid = Grid::new([nl, nw, nw], l, [false; 3]);
+    let o = sphere_drag::Options {
+        threads: 2,
+        ..Default::default()
+    };
+    let (mut s, centre) = sphere_drag::uniform_flow(re, res, 1.0, &o).unwrap();
+    let grid = s.grid().clone();
+    let dx = grid.d[0];
     let ds = ds_over_df * dx;
-    let centre = [upstream, 0.5 * l[1], 0.5 * l[2]];
     // The lattice origin puts a site at the centre.
     let origin = centre.map(|c| c - 0.5 * ds);
     let mut solid = solid_of(&format!(
@@ -343,35 +343,10 @@ fn pd_sphere_drag_with(
     ));
     let mut markers = Vec::new();
     solid.interface_markers(&mut markers);
-    let nu = 1.0 / re;
-    let mut ibm = default_ibm(&grid, &markers, nu);
+    let mut ibm = default_ibm(&grid, &[], 1.0 / re);
     edit(&mut markers, &mut ibm);
     ibm.set_markers(&grid, &markers);
-    let bc = Boundary::new([
-        [
-            FaceBc::Inflow {
-                velocity: [1.0, 0.0, 0.0],
-            },
-            FaceBc::Outflow,
-        ],
-        [FaceBc::FreeSlip; 2],
-        [FaceBc::FreeSlip; 2],
-    ]);
-    let mut s = Solver::new(grid.clone(), bc, params(nu, Drive::None)).unwrap();
-    let mut vel = Velocity::zeros(&grid);
-    vel.0[0].data.iter_mut().for_each(|u| *u = 1.0);
-    s.set_state(vel, Field::zeros(&grid, Location::Center));
-    let mut history: Vec<(f64, f64)> = Vec::new();
-    loop {
-        s.step(&mut ibm).unwrap();
-        let t = s.time();
-        let fd = ibm.loads[0].force_forcing[0];
-        history.push((t, fd));
-        let back = history.iter().rev().find(|(tb, _)| t - tb >= 1.0);
-        if t > 6.0 && back.is_some_and(|b| ((fd - b.1) / fd).abs() < 1e-3) || t > 20.0 {
-            break;
-        }
-    }
+    sphere_drag::run_to_steady(&mut s, &mut ibm, 1e-3, 20.0).unwrap();
     let probe = load(&ibm, |m| m.flags & MARKER_FORCED != 0)[0];
     let forcing = ibm.loads[0].force_forcing[0];
     let q = 0.5 * std::f64::consts::PI / 4.0;

@@ -113,8 +113,16 @@ fn cd_of(force: f64) -> f64 {
     force / (0.5 * std::f64::consts::PI / 4.0)
 }
 
-/// One run of a fixed sphere in uniform inflow, in the base domain scaled by `scale`.
-pub fn run_one(re: f64, res: usize, scale: f64, o: &Options) -> Result<Run, String> {
+/// The flow of a sphere-drag run before the sphere is put in: the base domain scaled by `scale`
+/// at D/dx = `res` (D = 1), uniform inflow U = 1 at x_lo, outflow at x_hi, free-slip sides,
+/// started from u = U e_x. Returns the solver and the sphere's centre (`upstream` from the
+/// inflow, mid-width). The PD-sphere tests of the coupled loads build their flow here too.
+pub fn uniform_flow(
+    re: f64,
+    res: usize,
+    scale: f64,
+    o: &Options,
+) -> Result<(Solver, [f64; 3]), String> {
     let dx = 1.0 / res as f64;
     let width = o.width * scale;
     let nw = (width * res as f64).round() as usize;
@@ -122,7 +130,6 @@ pub fn run_one(re: f64, res: usize, scale: f64, o: &Options) -> Result<Run, Stri
     let n = [nl, nw, nw];
     let l = [nl as f64 * dx, nw as f64 * dx, nw as f64 * dx];
     let grid = Grid::new(n, l, [false; 3]);
-    let nu = 1.0 / re;
     let bc = Boundary::new([
         [
             FaceBc::Inflow {
@@ -134,7 +141,7 @@ pub fn run_one(re: f64, res: usize, scale: f64, o: &Options) -> Result<Run, Stri
         [FaceBc::FreeSlip; 2],
     ]);
     let params = Params {
-        nu,
+        nu: 1.0 / re,
         drive: Drive::None,
         cfl: o.cfl,
         dt_fixed: None,
@@ -150,7 +157,44 @@ pub fn run_one(re: f64, res: usize, scale: f64, o: &Options) -> Result<Run, Stri
     let mut vel = Velocity::zeros(&grid);
     vel.0[0].data.iter_mut().for_each(|u| *u = 1.0);
     solver.set_state(vel, Field::zeros(&grid, Location::Center));
-    let centre = [o.upstream * scale, 0.5 * l[1], 0.5 * l[2]];
+    Ok((solver, [o.upstream * scale, 0.5 * l[1], 0.5 * l[2]]))
+}
+
+/// Steps until the forcing drag of body 0 changes by less than `tol` of itself over one D/U
+/// (judged from t = 6 D/U on), or until t >= `t_max`. Returns the history (t, Cd forcing).
+pub fn run_to_steady(
+    solver: &mut Solver,
+    ibm: &mut Ibm,
+    tol: f64,
+    t_max: f64,
+) -> Result<Vec<(f64, f64)>, String> {
+    let mut history: Vec<(f64, f64)> = Vec::with_capacity(100_000);
+    loop {
+        solver.step(ibm).map_err(|e| e.to_string())?;
+        let t = solver.time();
+        let cd = cd_of(ibm.loads[0].force_forcing[0]);
+        history.push((t, cd));
+        // Compare with the value one D/U earlier.
+        let steady = t > 6.0 && {
+            let back = history
+                .iter()
+                .rev()
+                .find(|(tb, _)| t - tb >= 1.0)
+                .map(|h| h.1);
+            back.is_some_and(|b| ((cd - b) / cd).abs() < tol)
+        };
+        if steady || t >= t_max {
+            return Ok(history);
+        }
+    }
+}
+
+/// One run of a fixed sphere in uniform inflow, in the base domain scaled by `scale`.
+pub fn run_one(re: f64, res: usize, scale: f64, o: &Options) -> Result<Run, String> {
+    let nu = 1.0 / re;
+    let (mut solver, centre) = uniform_flow(re, res, scale, o)?;
+    let grid = solver.grid().clone();
+    let n = grid.n;
     let body = RigidBody::new(
         "sphere".into(),
         Shape::Sphere { diameter: 1.0 },
@@ -162,25 +206,7 @@ pub fn run_one(re: f64, res: usize, scale: f64, o: &Options) -> Result<Run, Stri
     );
     let mut ibm = Ibm::with_bodies(&grid, vec![body], o.iterations, o.retraction, 2.0, nu);
     let start = Instant::now();
-    let mut history: Vec<(f64, f64)> = Vec::with_capacity(100_000);
-    loop {
-        solver.step(&mut ibm).map_err(|e| e.to_string())?;
-        let t = solver.time();
-        let cd = cd_of(ibm.loads[0].force_forcing[0]);
-        history.push((t, cd));
-        // Compare with the value one D/U earlier.
-        let steady = t > 6.0 && {
-            let back = history
-                .iter()
-                .rev()
-                .find(|(tb, _)| t - tb >= 1.0)
-                .map(|h| h.1);
-            back.is_some_and(|b| ((cd - b) / cd).abs() < o.tol)
-        };
-        if steady || t >= o.t_max {
-            break;
-        }
-    }
+    let history = run_to_steady(&mut solver, &mut ibm, o.tol, o.t_max)?;
     let wall = start.elapsed().as_secs_f64();
     // Probes on the final state, every rule: (rule, Cd, pressure part, viscous part).
     let mut tr = vec![Traction::default(); ibm.markers.len()];
@@ -224,7 +250,7 @@ pub fn run_one(re: f64, res: usize, scale: f64, o: &Options) -> Result<Run, Stri
     Ok(Run {
         re,
         res,
-        width,
+        width: o.width * scale,
         upstream: o.upstream * scale,
         n,
         steps: solver.steps(),
