@@ -183,6 +183,26 @@ fn tiny_real_case_runs_to_completion_with_outputs_at_the_same_times() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The last step's load the solid received and the fluid's forcing integral, from a run's
+/// `coupling-steps.csv` in `out`.
+fn last_loads(out: &Path) -> ([f64; 3], [f64; 3]) {
+    let csv = std::fs::read_to_string(out.join("coupling-steps.csv")).unwrap();
+    let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
+    let last: Vec<f64> = csv
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .map(|x| x.parse().unwrap())
+        .collect();
+    let pick = |names: [&str; 3]| std::array::from_fn(|d| last[col(names[d])]);
+    (
+        pick(["load_x", "load_y", "load_z"]),
+        pick(["forcing_x", "forcing_y", "forcing_z"]),
+    )
+}
+
 /// The load the solid receives in a real two-process run: the tiny case with the block held
 /// fixed for 40 steps (the channel flow develops around it). At the last step the summed force
 /// the solid applied (`coupling-steps.csv`, load_*) points downstream and lifts the block like
@@ -204,19 +224,7 @@ fn the_load_on_a_fixed_block_matches_the_fluids_forcing() {
     let (o, out, err) = launch("start", &dir);
     assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
     assert!(out.contains("load on the solid, last step:"), "{out}");
-    let csv = std::fs::read_to_string(dir.join("output/coupling-steps.csv")).unwrap();
-    let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
-    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
-    let last: Vec<f64> = csv
-        .lines()
-        .last()
-        .unwrap()
-        .split(',')
-        .map(|x| x.parse().unwrap())
-        .collect();
-    let load: [f64; 3] = std::array::from_fn(|d| last[col(["load_x", "load_y", "load_z"][d])]);
-    let forcing: [f64; 3] =
-        std::array::from_fn(|d| last[col(["forcing_x", "forcing_y", "forcing_z"][d])]);
+    let (load, forcing) = last_loads(&dir.join("output"));
     println!("last step: load {load:?}, forcing integral {forcing:?}");
     assert!(
         load[0] > 0.0,
@@ -349,7 +357,8 @@ fn stability_study_density_ratios() {
 
 /// The default case `configs/channel-fibres` end to end (about 6.5 min on 2 busy cores): it runs to
 /// completion, bonds break once fracture is enabled, both VTK series have the same times, and the
-/// histograms of the windows before and after fracture exist.
+/// histograms of the windows before and after fracture exist, and the load on the solid points
+/// downstream at the size the probes give.
 /// `cargo test --release -p e2e-tests --test coupled_real -- --ignored --nocapture channel_fibres`
 #[test]
 #[ignore]
@@ -396,6 +405,15 @@ fn channel_fibres_default_case() {
             assert!(o_dir.join(format!("{h}_{w}.csv")).exists(), "{h}_{w}");
         }
     }
+    // The load that reaches the fibres points downstream; the probes give 0.60-0.62 of the
+    // fluid's forcing integral on this block (docs/ibm.md: fibres 3 cells thick), guarded here.
+    let (load, forcing) = last_loads(&o_dir);
+    println!("last step: load {load:?}, forcing integral {forcing:?}");
+    let ratio = load[0] / forcing[0];
+    assert!(
+        load[0] > 0.0 && ratio > 0.5 && ratio < 1.05,
+        "received / forcing {ratio}"
+    );
     println!("output kept in {}", o_dir.display());
 }
 
