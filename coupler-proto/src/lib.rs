@@ -6,10 +6,12 @@
 //! - [`coupling`]: the trait the solvers talk to (markers out, tractions in), so that the solvers
 //!   never see the transport.
 //! - [`transport`]: the two-process transport over iceoryx2 (services, handshake, deadlines).
+//! - [`files`]: atomic writes and `.pvd` series, the same for every program.
 
 #![warn(missing_docs)]
 
 pub mod case;
 pub mod coupling;
+pub mod files;
 pub mod messages;
 pub mod transport;

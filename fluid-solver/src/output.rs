@@ -5,25 +5,14 @@
 
 use crate::field::{Field, Velocity};
 use crate::grid::Grid;
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use coupler_proto::files::PvdSeries;
+use std::path::PathBuf;
 
 /// Writes a time series `<dir>/<name>_<step>.vti` plus `<dir>/<name>.pvd`.
 #[derive(Debug)]
 pub struct VtkSeries {
-    dir: PathBuf,
-    name: String,
-    entries: Vec<(f64, String)>,
-}
-
-fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let tmp = path.with_extension("tmp");
-    {
-        let mut f = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
-        f.write_all(bytes)?;
-        f.flush()?;
-    }
-    std::fs::rename(&tmp, path)
+    /// The collection (its entries are part of a checkpoint).
+    pub pvd: PvdSeries,
 }
 
 /// The cell-centred velocity (3 components interleaved) and pressure as f32, x fastest.
@@ -101,9 +90,7 @@ impl VtkSeries {
         let dir = dir.into();
         std::fs::create_dir_all(&dir)?;
         Ok(VtkSeries {
-            dir,
-            name: name.to_string(),
-            entries: Vec::new(),
+            pvd: PvdSeries::new(&dir, name),
         })
     }
 
@@ -116,25 +103,12 @@ impl VtkSeries {
         time: f64,
         step: u64,
     ) -> std::io::Result<PathBuf> {
-        let file = format!("{}_{:08}.vti", self.name, step);
-        let path = self.dir.join(&file);
-        write_atomic(&path, &vti_bytes(grid, vel, p, time))?;
-        self.entries.push((time, file));
-        let mut pvd = String::from(
-            "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"1.0\" byte_order=\"LittleEndian\">\n  <Collection>\n",
-        );
-        for (t, f) in &self.entries {
-            pvd.push_str(&format!(
-                "    <DataSet timestep=\"{t:e}\" group=\"\" part=\"0\" file=\"{f}\"/>\n"
-            ));
-        }
-        pvd.push_str("  </Collection>\n</VTKFile>\n");
-        write_atomic(&self.dir.join(format!("{}.pvd", self.name)), pvd.as_bytes())?;
-        Ok(path)
+        self.pvd
+            .write(step, time, "vti", &vti_bytes(grid, vel, p, time))
     }
 
     /// The `.pvd` path.
     pub fn pvd_path(&self) -> PathBuf {
-        self.dir.join(format!("{}.pvd", self.name))
+        self.pvd.pvd_path()
     }
 }

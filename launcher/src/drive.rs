@@ -10,12 +10,12 @@
 
 use crate::check::Checked;
 use coupler_proto::coupling::StepInfo;
+use coupler_proto::files::write_atomic;
 use coupler_proto::messages::{
     PROTOCOL_VERSION, Status, command, control_flags, report, role, role_name,
 };
 use coupler_proto::transport::{self, RunId, Supervisor};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use std::io::Write;
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -270,16 +270,6 @@ fn spawn(
         .spawn()
 }
 
-fn write_atomic(path: &Path, text: &str) -> std::io::Result<()> {
-    let tmp = path.with_extension("tmp");
-    {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(text.as_bytes())?;
-        f.sync_all()?;
-    }
-    std::fs::rename(tmp, path)
-}
-
 fn median(v: &mut [f64]) -> f64 {
     if v.is_empty() {
         return 0.0;
@@ -395,7 +385,7 @@ pub fn start(c: Checked, progress: bool) -> Result<(), RunFailure> {
         Err(stop) => Err(report_stop(&mut d, stop)),
     };
     let csv = csv_of(&records);
-    let _ = write_atomic(&out_dir.join("coupling-steps.csv"), &csv);
+    let _ = write_atomic(&out_dir.join("coupling-steps.csv"), csv.as_bytes());
     let step = d.step;
     drop(d);
     transport::remove_run_files(run);

@@ -19,7 +19,6 @@ use coupler_proto::messages::{
     Marker, PROTOCOL_VERSION, Status, Traction, command, control_flags, role,
 };
 use coupler_proto::transport::{Endpoint, EndpointOptions, RunId};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -86,12 +85,7 @@ pub fn parse_args(args: &[String]) -> Result<FakeArgs, String> {
 }
 
 fn write_atomic(path: &Path, text: &str) -> std::io::Result<()> {
-    let tmp = path.with_extension("tmp");
-    {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(text.as_bytes())?;
-    }
-    std::fs::rename(tmp, path)
+    coupler_proto::files::write_atomic(path, text.as_bytes())
 }
 
 fn now_ns() -> u128 {

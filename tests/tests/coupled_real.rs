@@ -139,7 +139,7 @@ fn tiny_real_case_runs_to_completion_with_outputs_at_the_same_times() {
     assert!(out.contains("run finished: 12 steps"), "{out}");
     let o_dir = dir.join("output");
     for k in [0, 4, 8, 12] {
-        for f in [format!("fluid_{k:08}.vti"), format!("solid_{k:06}.vtp")] {
+        for f in [format!("fluid_{k:08}.vti"), format!("solid_{k:08}.vtp")] {
             let bytes = std::fs::read(o_dir.join(&f)).unwrap_or_else(|e| panic!("{f}: {e}"));
             assert!(bytes.starts_with(b"<?xml"), "{f}");
             let tail = String::from_utf8_lossy(&bytes[bytes.len() - 40..]).into_owned();
@@ -254,8 +254,8 @@ fn in_process_and_two_process_runs_give_the_same_bytes() {
     for f in [
         "fluid_00000004.vti",
         "fluid_00000012.vti",
-        "solid_000008.vtp",
-        "solid_000012.vtp",
+        "solid_00000008.vtp",
+        "solid_00000012.vtp",
     ] {
         let a = std::fs::read(two.join("output").join(f)).unwrap();
         let b = std::fs::read(one.join("output").join(f)).unwrap();
@@ -265,8 +265,8 @@ fn in_process_and_two_process_runs_give_the_same_bytes() {
         );
     }
     // The solid really moved (otherwise equality would say little).
-    let a = std::fs::read(two.join("output/solid_000000.vtp")).unwrap();
-    let b = std::fs::read(two.join("output/solid_000012.vtp")).unwrap();
+    let a = std::fs::read(two.join("output/solid_00000000.vtp")).unwrap();
+    let b = std::fs::read(two.join("output/solid_00000012.vtp")).unwrap();
     assert!(a != b);
     let _ = std::fs::remove_dir_all(&two);
     let _ = std::fs::remove_dir_all(&one);

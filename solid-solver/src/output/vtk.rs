@@ -5,6 +5,7 @@
 use super::write_atomic;
 use crate::solid::Solid;
 use crate::stress::von_mises;
+use coupler_proto::files::PvdSeries;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -115,42 +116,24 @@ pub fn write_vtp(solid: &mut Solid, path: &Path) -> std::io::Result<()> {
     write_atomic(path, &bytes)
 }
 
-/// A `.pvd` collection, rewritten (atomically) after every new file.
+/// A `.pvd` collection of `.vtp` files, rewritten (atomically) after every new file.
 #[derive(Debug, Clone)]
 pub struct Series {
-    dir: PathBuf,
-    stem: String,
-    entries: Vec<(f64, String)>,
+    /// The collection (its entries are part of a checkpoint).
+    pub pvd: PvdSeries,
 }
 
 impl Series {
-    /// A series `dir/stem.pvd` of files `dir/stem_NNNNNN.vtp`.
+    /// A series `dir/stem.pvd` of files `dir/stem_NNNNNNNN.vtp`.
     pub fn new(dir: &Path, stem: &str) -> Series {
         Series {
-            dir: dir.to_path_buf(),
-            stem: stem.into(),
-            entries: vec![],
+            pvd: PvdSeries::new(dir, stem),
         }
     }
 
     /// Writes the solid at `step`, time `t`, and updates the `.pvd`.
     pub fn write(&mut self, solid: &mut Solid, step: u64, t: f64) -> std::io::Result<PathBuf> {
-        let name = format!("{}_{step:06}.vtp", self.stem);
-        let path = self.dir.join(&name);
-        write_vtp(solid, &path)?;
-        self.entries.push((t, name));
-        let mut s = String::from(
-            "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\" byte_order=\"LittleEndian\">\n<Collection>\n",
-        );
-        for (t, f) in &self.entries {
-            let _ = writeln!(
-                s,
-                "<DataSet timestep=\"{t:e}\" group=\"\" part=\"0\" file=\"{f}\"/>"
-            );
-        }
-        s.push_str("</Collection>\n</VTKFile>\n");
-        write_atomic(&self.dir.join(format!("{}.pvd", self.stem)), s.as_bytes())?;
-        Ok(path)
+        self.pvd.write(step, t, "vtp", &vtp_bytes(solid))
     }
 }
 
