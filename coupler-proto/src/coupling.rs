@@ -24,8 +24,8 @@
 //! ```
 
 use crate::messages::{Marker, Traction};
-use std::cell::RefCell;
-use std::rc::Rc;
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::{Duration, Instant};
 
 /// The step a coupling call belongs to.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -157,18 +157,26 @@ impl Coupling for NoCoupling {
     }
 }
 
+/// A message of one step in the mailbox.
+type Slot<T> = Option<(StepInfo, Vec<T>)>;
+
 #[derive(Debug, Default)]
 struct Mailbox {
-    markers: Option<(StepInfo, Vec<Marker>)>,
-    tractions: Option<(StepInfo, Vec<Traction>)>,
+    markers: Slot<Marker>,
+    tractions: Slot<Traction>,
 }
 
 /// In-process coupling: two ends sharing one mailbox, for a coupled loop that calls both
-/// solver libraries in one thread. It checks the step numbers exactly as the iceoryx2 transport
-/// does, so a loop that passes here keeps the order there.
+/// solver libraries in one process. It checks the step numbers exactly as the iceoryx2
+/// transport does, so a loop that passes here keeps the order there.
+///
+/// [`InProcess::pair`] never waits (a receive with nothing sent is an error: one thread calls
+/// both ends in order); [`InProcess::threaded_pair`] waits for the peer's message of the step,
+/// up to a deadline, so that each solver's whole step can run on its own thread.
 #[derive(Debug, Clone, Default)]
 pub struct InProcess {
-    mailbox: Rc<RefCell<Mailbox>>,
+    mailbox: Arc<(Mutex<Mailbox>, Condvar)>,
+    wait: Duration,
 }
 
 impl InProcess {
@@ -177,6 +185,61 @@ impl InProcess {
         let a = InProcess::default();
         let b = a.clone();
         (a, b)
+    }
+
+    /// Two ends whose receives wait up to `wait` for the peer's message of the step.
+    pub fn threaded_pair(wait: Duration) -> (InProcess, InProcess) {
+        let a = InProcess {
+            wait,
+            ..Default::default()
+        };
+        let b = a.clone();
+        (a, b)
+    }
+
+    fn put(&self, f: impl FnOnce(&mut Mailbox)) {
+        let (lock, bell) = &*self.mailbox;
+        f(&mut lock.lock().expect("the mailbox lock"));
+        bell.notify_all();
+    }
+
+    /// Waits until `slot` holds a message of step `s.step` or later (or the wait is over),
+    /// then copies it out.
+    fn take<T: Copy>(
+        &self,
+        what: &str,
+        s: &StepInfo,
+        slot: fn(&Mailbox) -> &Slot<T>,
+        out: &mut Vec<T>,
+    ) -> Result<(), CouplingError> {
+        let (lock, bell) = &*self.mailbox;
+        let t0 = Instant::now();
+        let mut m = lock.lock().expect("the mailbox lock");
+        loop {
+            let ready = slot(&m).as_ref().is_some_and(|(i, _)| i.step >= s.step);
+            let left = self.wait.saturating_sub(t0.elapsed());
+            if ready || left.is_zero() {
+                break;
+            }
+            m = bell.wait_timeout(m, left).expect("the mailbox lock").0;
+        }
+        let Some((info, buf)) = slot(&m) else {
+            return Err(if self.wait.is_zero() {
+                CouplingError::Missing {
+                    what: what.into(),
+                    step: s.step,
+                }
+            } else {
+                CouplingError::Deadline {
+                    what: what.into(),
+                    waited_s: t0.elapsed().as_secs_f64(),
+                }
+            });
+        };
+        check_step(what, s, info)?;
+        out.clear();
+        out.extend_from_slice(buf);
+        Ok(())
     }
 }
 
@@ -193,32 +256,24 @@ fn check_step(what: &str, s: &StepInfo, got: &StepInfo) -> Result<(), CouplingEr
 
 impl Coupling for InProcess {
     fn send_markers(&mut self, s: &StepInfo, markers: &[Marker]) -> Result<(), CouplingError> {
-        let mut m = self.mailbox.borrow_mut();
-        let (info, buf) = m.markers.get_or_insert_with(|| (*s, Vec::new()));
-        *info = *s;
-        buf.clear();
-        buf.extend_from_slice(markers);
+        self.put(|m| {
+            let (info, buf) = m.markers.get_or_insert_with(|| (*s, Vec::new()));
+            *info = *s;
+            buf.clear();
+            buf.extend_from_slice(markers);
+        });
         Ok(())
     }
     fn recv_markers(&mut self, s: &StepInfo, out: &mut Vec<Marker>) -> Result<(), CouplingError> {
-        let m = self.mailbox.borrow();
-        let Some((info, buf)) = &m.markers else {
-            return Err(CouplingError::Missing {
-                what: "markers".into(),
-                step: s.step,
-            });
-        };
-        check_step("markers", s, info)?;
-        out.clear();
-        out.extend_from_slice(buf);
-        Ok(())
+        self.take("markers", s, |m| &m.markers, out)
     }
     fn send_tractions(&mut self, s: &StepInfo, t: &[Traction]) -> Result<(), CouplingError> {
-        let mut m = self.mailbox.borrow_mut();
-        let (info, buf) = m.tractions.get_or_insert_with(|| (*s, Vec::new()));
-        *info = *s;
-        buf.clear();
-        buf.extend_from_slice(t);
+        self.put(|m| {
+            let (info, buf) = m.tractions.get_or_insert_with(|| (*s, Vec::new()));
+            *info = *s;
+            buf.clear();
+            buf.extend_from_slice(t);
+        });
         Ok(())
     }
     fn recv_tractions(
@@ -226,17 +281,7 @@ impl Coupling for InProcess {
         s: &StepInfo,
         out: &mut Vec<Traction>,
     ) -> Result<(), CouplingError> {
-        let m = self.mailbox.borrow();
-        let Some((info, buf)) = &m.tractions else {
-            return Err(CouplingError::Missing {
-                what: "tractions".into(),
-                step: s.step,
-            });
-        };
-        check_step("tractions", s, info)?;
-        out.clear();
-        out.extend_from_slice(buf);
-        Ok(())
+        self.take("tractions", s, |m| &m.tractions, out)
     }
 }
 

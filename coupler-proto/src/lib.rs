@@ -7,11 +7,18 @@
 //!   never see the transport.
 //! - [`transport`]: the two-process transport over iceoryx2 (services, handshake, deadlines).
 //! - [`files`]: atomic writes and `.pvd` series, the same for every program.
+//! - [`plan`]: each step's dt, phase, outputs and checkpoints, as the launcher plans them.
+//! - [`participant`]: what a program of a coupled run implements, and the command loop that
+//!   serves it.
+//! - [`checkpoint`]: the checkpoint files, their manifest and their checks.
 
 #![warn(missing_docs)]
 
 pub mod case;
+pub mod checkpoint;
 pub mod coupling;
 pub mod files;
 pub mod messages;
+pub mod participant;
+pub mod plan;
 pub mod transport;

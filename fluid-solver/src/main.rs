@@ -29,6 +29,9 @@ enum Cmd {
         /// The run id the launcher made (16 hex digits).
         #[arg(long)]
         run_id: String,
+        /// A checkpoint folder to restore the state from before READY (`launcher resume`).
+        #[arg(long)]
+        restore: Option<PathBuf>,
     },
     /// Runs a fluid-only case: CASE_DIR/case.toml, output into CASE_DIR/<run.output_dir>.
     Run {
@@ -192,7 +195,11 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.cmd {
         Cmd::Run { case, quiet } => run(case, quiet),
-        Cmd::Coupled { case, run_id } => fluid_solver::coupled::run_coupled(&case, &run_id),
+        Cmd::Coupled {
+            case,
+            run_id,
+            restore,
+        } => fluid_solver::coupled::run_coupled(&case, &run_id, restore.as_deref()),
         Cmd::Check { case } => {
             load(&case)?;
             println!("{}: ok", case.display());

@@ -90,6 +90,23 @@ pub struct StepReport {
     pub drive_force: [f64; 3],
 }
 
+/// The fluid's state in a checkpoint (see [`Solver::snapshot`]).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Snapshot {
+    /// The grid's cells per axis (checked on restore).
+    pub n: [usize; 3],
+    /// t.
+    pub time: f64,
+    /// Steps taken.
+    pub step: u64,
+    /// The dt of the last step.
+    pub dt: f64,
+    /// The three face-velocity components, ghosts included.
+    pub vel: [Vec<f64>; 3],
+    /// The pressure, ghosts included.
+    pub p: Vec<f64>,
+}
+
 /// A step that cannot go on (SPEC: checks that stop the run).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum StepError {
@@ -196,6 +213,39 @@ impl Solver {
         };
         s.bc.fill_velocity(&s.grid, &mut s.vel, Stage::Predicted);
         Ok(s)
+    }
+
+    /// The state a checkpoint holds: u^n, p^n (ghosts included), t, the step count and the
+    /// current dt. Everything else is scratch of a step or set up from the case.
+    pub fn snapshot(&self) -> Snapshot {
+        Snapshot {
+            n: self.grid.n,
+            time: self.time,
+            step: self.step,
+            dt: self.dt,
+            vel: std::array::from_fn(|d| self.vel.0[d].data.clone()),
+            p: self.p.data.clone(),
+        }
+    }
+
+    /// Restores a [`Solver::snapshot`] of a solver of the same grid.
+    pub fn restore(&mut self, s: Snapshot) -> Result<(), String> {
+        let len = self.grid.len();
+        if s.n != self.grid.n || s.p.len() != len || s.vel.iter().any(|v| v.len() != len) {
+            return Err(format!(
+                "the saved fluid has a {:?} grid, this case a {:?} grid",
+                s.n, self.grid.n
+            ));
+        }
+        let [u, v, w] = s.vel;
+        self.vel.0[0].data = u;
+        self.vel.0[1].data = v;
+        self.vel.0[2].data = w;
+        self.p.data = s.p;
+        self.time = s.time;
+        self.step = s.step;
+        self.dt = s.dt;
+        Ok(())
     }
 
     /// The grid.
@@ -311,8 +361,34 @@ impl Solver {
     /// `forcing.end_of_step` at the end. On return the velocity is divergence-free to round-off
     /// and its ghosts and the pressure's are filled.
     pub fn step(&mut self, forcing: &mut dyn Forcing) -> Result<StepReport, StepError> {
+        self.step_with(None, forcing)
+    }
+
+    /// [`Solver::step`] with the dt `dt` a coupled run's launcher planned (from this solver's
+    /// [`Solver::stable_dt`] and the other limits), instead of the solver's own rule.
+    pub fn step_dt(&mut self, dt: f64, forcing: &mut dyn Forcing) -> Result<StepReport, StepError> {
+        self.step_with(Some(dt), forcing)
+    }
+
+    fn step_with(
+        &mut self,
+        commanded: Option<f64>,
+        forcing: &mut dyn Forcing,
+    ) -> Result<StepReport, StepError> {
         let first = self.step == 0;
-        if first || self.step.is_multiple_of(self.params.dt_every) || self.params.dt_fixed.is_some()
+        if let Some(dt) = commanded {
+            let (_, rate) = self.stable_dt();
+            if !rate.is_finite() {
+                return Err(StepError::NonFinite {
+                    step: self.step,
+                    time: self.time,
+                });
+            }
+            self.dt = dt;
+            self.cfl_now = rate * dt;
+        } else if first
+            || self.step.is_multiple_of(self.params.dt_every)
+            || self.params.dt_fixed.is_some()
         {
             let (dt_cfl, rate) = self.stable_dt();
             if !rate.is_finite() {

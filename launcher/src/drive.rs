@@ -9,13 +9,17 @@
 //! died.
 
 use crate::check::Checked;
+use coupler_proto::checkpoint;
 use coupler_proto::coupling::StepInfo;
 use coupler_proto::files::write_atomic;
 use coupler_proto::messages::{
     PROTOCOL_VERSION, Status, command, control_flags, report, role, role_name,
 };
+use coupler_proto::participant::checkpoint_root;
+use coupler_proto::plan::Plan;
 use coupler_proto::transport::{self, RunId, Supervisor};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use serde::{Deserialize, Serialize};
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -100,6 +104,10 @@ fn describe_exit(s: ExitStatus) -> String {
 }
 
 enum Stop {
+    /// A step cannot be taken as planned (the message names the step and the figures).
+    Plan(String),
+    /// The launcher's own files (checkpoint, CSV) could not be written.
+    Io(String),
     Died(usize, ExitStatus),
     Failed(usize, String),
     Refused(String),
@@ -117,7 +125,7 @@ struct Driver<'a> {
 }
 
 /// Per-step figures for the summary and the CSV.
-#[derive(Clone, Copy, Default)]
+#[derive(Clone, Copy, Default, Serialize, Deserialize)]
 struct StepRecord {
     step: u64,
     time: f64,
@@ -253,16 +261,20 @@ fn spawn(
     args: &[String],
     case_dir: &Path,
     run: RunId,
+    restore: Option<&Path>,
     log: &Path,
 ) -> std::io::Result<Child> {
     let out = std::fs::File::create(log)?;
     let err = out.try_clone()?;
-    Command::new(program)
-        .arg("coupled")
+    let mut cmd = Command::new(program);
+    cmd.arg("coupled")
         .arg(case_dir)
         .arg("--run-id")
-        .arg(run.to_string())
-        .args(args)
+        .arg(run.to_string());
+    if let Some(dir) = restore {
+        cmd.arg("--restore").arg(dir);
+    }
+    cmd.args(args)
         .stdin(Stdio::null())
         .stdout(out)
         .stderr(err)
@@ -301,11 +313,85 @@ fn added_mass_hint(c: &Checked, step: u64) -> String {
     }
 }
 
-/// Runs a checked case to its end.
-pub fn start(c: Checked, progress: bool) -> Result<(), RunFailure> {
+/// The launcher's own part of a checkpoint: where the run stands and the CSV rows so far.
+#[derive(Clone, Serialize, Deserialize)]
+struct LauncherState {
+    /// The step the run resumes at.
+    step: u64,
+    /// t there.
+    time: f64,
+    /// The dt limits the solid and the fluid reported after the previous step.
+    limits: [f64; 2],
+    /// The number of the next OUTPUT.
+    out_index: u64,
+    /// The rows of coupling-steps.csv so far.
+    records: Vec<StepRecord>,
+}
+
+/// Where a run starts: from scratch, or from a checkpoint folder with the launcher's state.
+struct Origin {
+    dir: PathBuf,
+    state: LauncherState,
+}
+
+fn refuse(message: String) -> RunFailure {
+    RunFailure { message, code: 2 }
+}
+
+/// Finds the newest complete checkpoint of the case and reads the launcher's state there.
+fn find_origin(c: &Checked, out_dir: &Path, hash: u64) -> Result<Origin, RunFailure> {
+    let root = checkpoint_root(out_dir);
+    let (found, skipped) = checkpoint::latest(&root, hash);
+    for (dir, why) in &skipped {
+        eprintln!(
+            "launcher: passing over the checkpoint {}: {why}",
+            dir.display()
+        );
+    }
+    let Some((dir, m)) = found else {
+        let mut message = format!(
+            "nothing to resume: no complete checkpoint of this case under {}",
+            root.display()
+        );
+        if c.case.run.checkpoint_every == 0 {
+            message.push_str(" (the case sets no run.checkpoint_every)");
+        }
+        return Err(refuse(message));
+    };
+    let file = checkpoint::file_of(&dir, checkpoint::LAUNCHER_ROLE);
+    let (step, state): (u64, LauncherState) =
+        checkpoint::read(&file, checkpoint::LAUNCHER_ROLE, hash)
+            .map_err(|e| refuse(e.to_string()))?;
+    if step != m.step || state.step != m.step {
+        return Err(refuse(format!(
+            "{}: the launcher's state is of step {step}, the manifest's of step {}",
+            file.display(),
+            m.step
+        )));
+    }
+    if m.step >= c.case.run.steps {
+        return Err(refuse(format!(
+            "the checkpoint {} is at step {}, and the case ends at run.steps = {}: raise run.steps to continue the run",
+            dir.display(),
+            m.step,
+            c.case.run.steps
+        )));
+    }
+    Ok(Origin { dir, state })
+}
+
+/// Runs a checked case to its end; with `resume`, from its newest complete checkpoint.
+pub fn start(c: Checked, progress: bool, resume: bool) -> Result<(), RunFailure> {
     let run = RunId::new_unique();
     let cpl = c.case.coupling.clone().expect("checked: a coupled case");
+    let plan = Plan::of(&c.case).expect("checked: a coupled case");
+    let hash = checkpoint::case_hash(&c.case);
     let out_dir = c.case_dir.join(&c.case.run.output_dir);
+    let origin = if resume {
+        Some(find_origin(&c, &out_dir, hash)?)
+    } else {
+        None
+    };
     std::fs::create_dir_all(&out_dir).map_err(|e| RunFailure {
         message: format!("cannot create the output folder {}: {e}", out_dir.display()),
         code: 1,
@@ -317,19 +403,31 @@ pub fn start(c: Checked, progress: bool) -> Result<(), RunFailure> {
             code: 1,
         }
     })?;
-    println!(
-        "launcher: run {run}: {} ({} steps), output in {}",
-        c.case_path.display(),
-        c.case.run.steps,
-        out_dir.display()
-    );
+    match &origin {
+        Some(o) => println!(
+            "launcher: run {run}: {} resumed at step {} of {} (t = {:.6e}) from {}, output in {}",
+            c.case_path.display(),
+            o.state.step,
+            c.case.run.steps,
+            o.state.time,
+            o.dir.display(),
+            out_dir.display()
+        ),
+        None => println!(
+            "launcher: run {run}: {} ({} steps), output in {}",
+            c.case_path.display(),
+            c.case.run.steps,
+            out_dir.display()
+        ),
+    }
     let mut solvers = Vec::new();
     for (r, program, args) in [
         (role::SOLID, &c.solid_program, &cpl.solid_args),
         (role::FLUID, &c.fluid_program, &cpl.fluid_args),
     ] {
         let log = out_dir.join(format!("{}.log", role_name(r)));
-        match spawn(program, args, &c.case_dir, run, &log) {
+        let restore = origin.as_ref().map(|o| o.dir.as_path());
+        match spawn(program, args, &c.case_dir, run, restore, &log) {
             Ok(child) => {
                 println!(
                     "launcher: started the {} {} (pid {}), log {}",
@@ -366,16 +464,29 @@ pub fn start(c: Checked, progress: bool) -> Result<(), RunFailure> {
             }
         }
     }
+    let (step0, time0) = origin
+        .as_ref()
+        .map_or((0, 0.0), |o| (o.state.step, o.state.time));
     let mut d = Driver {
         c: &c,
         sup,
         solvers,
-        step: 0,
-        time: 0.0,
+        step: step0,
+        time: time0,
     };
     let t_run = Instant::now();
-    let mut records = Vec::new();
-    let result = drive(&mut d, &cpl, progress, &mut records);
+    let mut records = origin
+        .as_ref()
+        .map(|o| o.state.records.clone())
+        .unwrap_or_default();
+    let first_new = records.len();
+    let ctx = RunContext {
+        plan: &plan,
+        hash,
+        out_dir: &out_dir,
+        progress,
+    };
+    let result = drive(&mut d, &cpl, &ctx, origin.map(|o| o.state), &mut records);
     let wall = t_run.elapsed().as_secs_f64();
     let outcome = match result {
         Ok(()) => shutdown(&mut d).map_err(|m| RunFailure {
@@ -384,8 +495,8 @@ pub fn start(c: Checked, progress: bool) -> Result<(), RunFailure> {
         }),
         Err(stop) => Err(report_stop(&mut d, stop)),
     };
-    let csv = csv_of(&records);
-    let _ = write_atomic(&out_dir.join("coupling-steps.csv"), csv.as_bytes());
+    let csv_path = out_dir.join("coupling-steps.csv");
+    let csv_written = write_atomic(&csv_path, csv_of(&records).as_bytes());
     let step = d.step;
     drop(d);
     transport::remove_run_files(run);
@@ -393,12 +504,26 @@ pub fn start(c: Checked, progress: bool) -> Result<(), RunFailure> {
     if !left.is_empty() {
         eprintln!("launcher: warning: files of run {run} remain: {left:?}");
     }
+    let outcome = outcome.and_then(|()| {
+        csv_written.map_err(|e| RunFailure {
+            message: format!("cannot write {}: {e}", csv_path.display()),
+            code: 1,
+        })
+    });
     if outcome.is_ok() {
-        print_summary(&c, &mut records, wall, &out_dir);
+        print_summary(&c, &mut records[first_new..], wall, &out_dir);
     } else {
         eprintln!("launcher: stopped at step {step} after {wall:.1} s");
     }
     outcome
+}
+
+/// What the step loop needs besides the driver.
+struct RunContext<'a> {
+    plan: &'a Plan,
+    hash: u64,
+    out_dir: &'a Path,
+    progress: bool,
 }
 
 fn csv_of(records: &[StepRecord]) -> String {
@@ -480,20 +605,61 @@ fn print_summary(c: &Checked, records: &mut [StepRecord], wall: f64, out_dir: &P
     let _ = c;
 }
 
+/// Writes a checkpoint of step `d.step`: both solvers' files, then the launcher's, then the
+/// manifest that makes the folder complete; older checkpoints beyond `run.checkpoint_keep`
+/// are removed and coupling-steps.csv is brought up to date.
+fn checkpoint(
+    d: &mut Driver,
+    ctx: &RunContext,
+    deadline: Duration,
+    state: LauncherState,
+) -> Result<(), Stop> {
+    let root = checkpoint_root(ctx.out_dir);
+    let dir = checkpoint::step_dir(&root, d.step);
+    let io = |e: &dyn std::fmt::Display| Stop::Io(format!("checkpoint {}: {e}", dir.display()));
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir).map_err(|e| io(&e))?;
+    }
+    std::fs::create_dir_all(&dir).map_err(|e| io(&e))?;
+    let s = StepInfo {
+        step: d.step,
+        time: d.time,
+        dt: 0.0,
+    };
+    d.send_both(command::CHECKPOINT, 0, &s, 0)?;
+    d.await_all(command::CHECKPOINT, deadline, "CHECKPOINT")?;
+    let file = checkpoint::file_of(&dir, checkpoint::LAUNCHER_ROLE);
+    checkpoint::write(&file, checkpoint::LAUNCHER_ROLE, ctx.hash, d.step, &state)
+        .map_err(|e| io(&e))?;
+    checkpoint::write_manifest(
+        &dir,
+        d.step,
+        d.time,
+        ctx.hash,
+        &[role::SOLID, role::FLUID, checkpoint::LAUNCHER_ROLE],
+    )
+    .map_err(|e| io(&e))?;
+    checkpoint::prune(&root, ctx.hash, d.c.case.run.checkpoint_keep as usize);
+    let csv = ctx.out_dir.join("coupling-steps.csv");
+    write_atomic(&csv, csv_of(&state.records).as_bytes())
+        .map_err(|e| Stop::Io(format!("cannot write {}: {e}", csv.display())))?;
+    Ok(())
+}
+
 fn drive(
     d: &mut Driver,
     cpl: &coupler_proto::case::coupling::CouplingSection,
-    progress: bool,
+    ctx: &RunContext,
+    from: Option<LauncherState>,
     records: &mut Vec<StepRecord>,
 ) -> Result<(), Stop> {
+    let plan = ctx.plan;
     let startup = Duration::from_secs_f64(cpl.startup_deadline_s);
     let deadline = Duration::from_secs_f64(cpl.step_deadline_s);
     let ready = d.await_all(0, startup, "the start-up handshake (READY)")?;
-    let mut fluid_dt = ready[1].dt_limit;
-    let steps = d.c.case.run.steps;
-    let output_every = d.c.case.run.output_every;
+    let steps = plan.steps();
     let log_every = d.c.case.run.log_every.max(1);
-    let pb = if progress {
+    let pb = if ctx.progress {
         ProgressBar::with_draw_target(Some(steps), ProgressDrawTarget::stderr())
     } else {
         ProgressBar::hidden()
@@ -502,39 +668,22 @@ fn drive(
         ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} [{elapsed_precise}, ETA {eta}]")
             .expect("a valid template"),
     );
-    let mut out_index = 0;
-    let mut last_output_step = None;
-    if output_every > 0 {
+    // The limits [solid, fluid] the next step is planned from.
+    let (first, mut limits, mut out_index) = match &from {
+        Some(st) => (st.step, st.limits, st.out_index),
+        None => (0, [ready[0].dt_limit, ready[1].dt_limit], 0),
+    };
+    pb.set_position(first);
+    if from.is_none() && plan.output_at_start() {
         d.output(out_index, deadline)?;
         out_index += 1;
-        last_output_step = Some(0);
     }
-    for n in 0..steps {
+    for n in first..steps {
         d.step = n;
-        let dt = match cpl.dt {
-            Some(dt) => dt,
-            None => {
-                let dt = cpl.dt_max.map_or(fluid_dt, |m| fluid_dt.min(m));
-                if !(dt.is_finite() && dt > 0.0) {
-                    return Err(Stop::Failed(
-                        1,
-                        format!(
-                            "reported no usable dt limit ({fluid_dt}) and the case sets no \
-                             coupling.dt"
-                        ),
-                    ));
-                }
-                dt
-            }
-        };
-        let (fixed, fracture) = cpl.phase(n);
-        let flags = if fixed { control_flags::SOLID_FIXED } else { 0 }
-            | if fracture { control_flags::FRACTURE } else { 0 };
-        let s = StepInfo {
-            step: n,
-            time: d.time,
-            dt,
-        };
+        let ps = plan
+            .step(n, d.time, limits[1], limits[0])
+            .map_err(|e| Stop::Plan(e.to_string()))?;
+        let (s, flags, dt) = (ps.info, ps.flags, ps.info.dt);
         let t0 = Instant::now();
         d.send_both(command::STEP, flags, &s, 0)?;
         let done = d.await_all(command::STEP, deadline, &format!("STEP {n}"))?;
@@ -552,7 +701,7 @@ fn drive(
                 ));
             }
         }
-        fluid_dt = fluid.dt_limit;
+        limits = [solid.dt_limit, fluid.dt_limit];
         d.time += dt;
         let rec = StepRecord {
             step: n,
@@ -568,9 +717,9 @@ fn drive(
             forcing: fluid.load,
         };
         records.push(rec);
-        let phase = if fixed {
+        let phase = if flags & control_flags::SOLID_FIXED != 0 {
             "fixed"
-        } else if fracture {
+        } else if flags & control_flags::FRACTURE != 0 {
             "fracture"
         } else {
             "free"
@@ -585,14 +734,23 @@ fn drive(
             println!("step {}/{steps} {msg}", n + 1);
         }
         d.step = n + 1;
-        if output_every > 0 && (n + 1) % output_every == 0 {
+        if plan.output_after(n) {
             d.output(out_index, deadline)?;
             out_index += 1;
-            last_output_step = Some(n + 1);
         }
-    }
-    if last_output_step != Some(steps) {
-        d.output(out_index, deadline)?;
+        if plan.checkpoint_after(n) {
+            let state = LauncherState {
+                step: d.step,
+                time: d.time,
+                limits,
+                out_index,
+                records: records.clone(),
+            };
+            checkpoint(d, ctx, deadline, state)?;
+            if pb.is_hidden() {
+                println!("launcher: checkpoint of step {} written", d.step);
+            }
+        }
     }
     pb.finish();
     Ok(())
@@ -682,6 +840,8 @@ fn report_stop(d: &mut Driver, stop: Stop) -> RunFailure {
             Some(*i),
         ),
         Stop::Refused(m) => (m.clone(), 2, None),
+        Stop::Plan(m) => (format!("stopping the run: {m}"), 1, None),
+        Stop::Io(m) => (m.clone(), 1, None),
         Stop::Interrupted(sig) => (format!("interrupted by {sig} at step {step}"), 130, None),
         Stop::Transport(m) => (format!("coupling failed at step {step}: {m}"), 1, None),
     };

@@ -4,6 +4,7 @@
 //! ```text
 //! launcher check CASE_DIR          validate the whole case, list every problem, start nothing
 //! launcher start CASE_DIR          validate, then run (progress bar, summary)
+//! launcher resume CASE_DIR         continue from the newest complete checkpoint
 //! launcher validate NAME           coupled cases with known answers (load-transfer)
 //! ```
 //!
@@ -35,6 +36,16 @@ enum Cmd {
     },
     /// Validate, then run the coupled case.
     Start {
+        /// The case directory (holding case.toml).
+        case_dir: PathBuf,
+        /// No progress bar; a log line every `run.log_every` steps instead.
+        #[arg(long)]
+        no_progress: bool,
+    },
+    /// Continue the coupled case from its newest complete checkpoint
+    /// (`<output_dir>/checkpoints/step_N/`, written every `run.checkpoint_every` steps): the
+    /// outputs and CSVs go on where they were. `run.steps` may be raised to extend a run.
+    Resume {
         /// The case directory (holding case.toml).
         case_dir: PathBuf,
         /// No progress bar; a log line every `run.log_every` steps instead.
@@ -82,21 +93,27 @@ fn main() -> ExitCode {
         Cmd::Start {
             case_dir,
             no_progress,
-        } => {
-            let checked = match check::check(&case_dir) {
-                Ok(c) => c,
-                Err(e) => {
-                    eprintln!("launcher: case refused: {e}");
-                    return ExitCode::from(2);
-                }
-            };
-            match drive::start(checked, !no_progress) {
-                Ok(()) => ExitCode::SUCCESS,
-                Err(drive::RunFailure { message, code }) => {
-                    eprintln!("launcher: {message}");
-                    ExitCode::from(code)
-                }
-            }
+        } => run(&case_dir, no_progress, false),
+        Cmd::Resume {
+            case_dir,
+            no_progress,
+        } => run(&case_dir, no_progress, true),
+    }
+}
+
+fn run(case_dir: &std::path::Path, no_progress: bool, resume: bool) -> ExitCode {
+    let checked = match check::check(case_dir) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("launcher: case refused: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    match drive::start(checked, !no_progress, resume) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(drive::RunFailure { message, code }) => {
+            eprintln!("launcher: {message}");
+            ExitCode::from(code)
         }
     }
 }

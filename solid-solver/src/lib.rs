@@ -45,6 +45,7 @@ pub mod lattice;
 pub mod material;
 pub mod output;
 pub mod rk3;
+pub mod snapshot;
 pub mod solid;
 pub mod standalone;
 pub mod stress;

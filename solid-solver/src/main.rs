@@ -27,6 +27,9 @@ enum Cmd {
         /// The run id the launcher made (16 hex digits).
         #[arg(long)]
         run_id: String,
+        /// A checkpoint folder to restore the state from before READY (`launcher resume`).
+        #[arg(long)]
+        restore: Option<PathBuf>,
     },
     /// Runs a case. Only `--standalone` (solid-only, prescribed loads) exists in this binary yet.
     Run {
@@ -84,7 +87,11 @@ fn main() -> anyhow::Result<()> {
         .with_target(false)
         .init();
     match Cli::parse().cmd {
-        Cmd::Coupled { case, run_id } => solid_solver::coupled::run_coupled(&case, &run_id)?,
+        Cmd::Coupled {
+            case,
+            run_id,
+            restore,
+        } => solid_solver::coupled::run_coupled(&case, &run_id, restore.as_deref())?,
         Cmd::Run {
             case,
             standalone: sa,

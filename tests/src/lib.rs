@@ -6,21 +6,22 @@
 //! and these test knobs: `--markers N` (solid), `--dt X` (fluid's dt limit, solid's dt_s),
 //! `--work-ms M` (sleep per step), `--die-at-step N` (SIGKILL itself at the start of step N,
 //! after writing `died-at-<role>` with the time), `--fail-at-step N` (report FAILED),
-//! `--protocol V` (write another protocol version into every header).
+//! `--protocol V` (write another protocol version into every header), `--restore DIR` (a
+//! checkpoint folder to start from, as `launcher resume` passes).
 //!
 //! Each fake records every command it obeyed in `OUTPUT_DIR/fake-<role>-steps.txt` (one line
-//! `STEP n t dt flags` or `OUTPUT k t`), rewritten atomically after every command, and writes
+//! `STEP n t dt flags`, `OUTPUT k t` or `CHECKPOINT n t`), rewritten atomically after every command, and writes
 //! `OUTPUT_DIR/fake-<role>-NNNN.txt` on OUTPUT.
 #![warn(missing_docs)]
 
 use coupler_proto::case::Case;
+use coupler_proto::checkpoint;
 use coupler_proto::coupling::Coupling;
-use coupler_proto::messages::{
-    Marker, PROTOCOL_VERSION, Status, Traction, command, control_flags, role,
-};
+use coupler_proto::messages::{Marker, PROTOCOL_VERSION, Status, Traction, control_flags, role};
+use coupler_proto::participant::{Command, Participant, serve};
 use coupler_proto::transport::{Endpoint, EndpointOptions, RunId};
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// The knobs of a fake solver.
 #[derive(Debug, Clone)]
@@ -41,6 +42,8 @@ pub struct FakeArgs {
     pub fail_at: Option<u64>,
     /// Protocol version written into headers.
     pub protocol: u32,
+    /// A checkpoint folder to restore from (`--restore DIR`).
+    pub restore: Option<PathBuf>,
 }
 
 /// Parses `coupled CASE_DIR --run-id ID [knobs]`.
@@ -59,6 +62,7 @@ pub fn parse_args(args: &[String]) -> Result<FakeArgs, String> {
         die_at: None,
         fail_at: None,
         protocol: PROTOCOL_VERSION,
+        restore: None,
     };
     let mut have_run = false;
     while let Some(k) = it.next() {
@@ -75,6 +79,7 @@ pub fn parse_args(args: &[String]) -> Result<FakeArgs, String> {
             "--die-at-step" => a.die_at = Some(v.parse().map_err(|e| bad(&e))?),
             "--fail-at-step" => a.fail_at = Some(v.parse().map_err(|e| bad(&e))?),
             "--protocol" => a.protocol = v.parse().map_err(|e| bad(&e))?,
+            "--restore" => a.restore = Some(PathBuf::from(v)),
             _ => return Err(format!("unknown argument {k}")),
         }
     }
@@ -104,18 +109,13 @@ pub fn fake_force(m: &Marker) -> [f64; 3] {
     ]
 }
 
-/// Runs a fake solver of `role_` until STOP. Errors are reported to the launcher (FAILED)
-/// and returned.
+/// Runs a fake solver of `role_` until STOP, through the same command loop as the real
+/// solvers ([`serve`]). Errors are reported to the launcher (FAILED) and returned.
 pub fn run_fake(role_: u32, a: &FakeArgs) -> Result<(), String> {
     let case = Case::load(&a.case_dir).map_err(|e| e.to_string())?;
     let cpl = case.coupling.clone().unwrap_or_default();
     let out = a.case_dir.join(&case.run.output_dir);
     std::fs::create_dir_all(&out).map_err(|e| e.to_string())?;
-    let name = if role_ == role::FLUID {
-        "fluid"
-    } else {
-        "solid"
-    };
     let mut ep = Endpoint::connect(EndpointOptions {
         run: a.run,
         role: role_,
@@ -124,160 +124,216 @@ pub fn run_fake(role_: u32, a: &FakeArgs) -> Result<(), String> {
         protocol: a.protocol,
     })
     .map_err(|e| e.to_string())?;
-    let result = match fake_loop(role_, a, &mut ep, &out, name) {
-        // A STOP while waiting for the peer (the peer died, or Ctrl-C) is a clean stop.
-        Err(msg) if msg.starts_with("stopped by the launcher") => Ok(()),
-        other => other,
-    };
-    if let Err(msg) = &result {
-        let _ = ep.send_failed(msg);
-    }
-    result
+    let mut fake = Fake::new(role_, a, &out, checkpoint::case_hash(&case));
+    serve(&mut ep, &mut fake, &out, a.restore.as_deref()).map_err(|e| format!("{e:#}"))
 }
 
-fn fake_loop(
-    role_: u32,
-    a: &FakeArgs,
-    ep: &mut Endpoint,
-    out: &Path,
-    name: &str,
-) -> Result<(), String> {
-    let n = a.markers;
-    let mut markers: Vec<Marker> = (0..n)
-        .map(|i| Marker {
-            position: [i as f64 / n as f64, 0.1, 0.05],
-            normal: [0.0, 0.0, -1.0],
-            tangent: [1.0, 0.0, 0.0],
-            binormal: [0.0, 1.0, 0.0],
-            area: 1e-4,
-            volume: 1e-6,
-            id: i as u64,
-            flags: coupler_proto::messages::MARKER_FORCED,
+/// A fake's checkpoint: t, each marker's position, velocity and acceleration, the log.
+type FakeState = (f64, Vec<[[f64; 3]; 3]>, String);
+
+/// A fake solver: the solid moves its markers under the tractions, the fluid answers
+/// [`fake_force`].
+struct Fake {
+    role: u32,
+    a: FakeArgs,
+    name: &'static str,
+    out: PathBuf,
+    markers: Vec<Marker>,
+    tractions: Vec<Traction>,
+    log: String,
+    time: f64,
+    case_hash: u64,
+}
+
+impl Fake {
+    fn new(role_: u32, a: &FakeArgs, out: &Path, case_hash: u64) -> Fake {
+        let n = a.markers;
+        Fake {
+            role: role_,
+            a: a.clone(),
+            name: if role_ == role::FLUID {
+                "fluid"
+            } else {
+                "solid"
+            },
+            out: out.to_path_buf(),
+            markers: (0..n)
+                .map(|i| Marker {
+                    position: [i as f64 / n as f64, 0.1, 0.05],
+                    normal: [0.0, 0.0, -1.0],
+                    tangent: [1.0, 0.0, 0.0],
+                    binormal: [0.0, 1.0, 0.0],
+                    area: 1e-4,
+                    volume: 1e-6,
+                    id: i as u64,
+                    flags: coupler_proto::messages::MARKER_FORCED,
+                    ..Default::default()
+                })
+                .collect(),
+            tractions: Vec::with_capacity(n),
+            log: String::new(),
+            time: 0.0,
+            case_hash,
+        }
+    }
+
+    fn record(&mut self, line: String) -> anyhow::Result<()> {
+        self.log.push_str(&line);
+        let steps_file = self.out.join(format!("fake-{}-steps.txt", self.name));
+        write_atomic(&steps_file, &self.log)?;
+        Ok(())
+    }
+}
+
+impl Participant for Fake {
+    fn role(&self) -> u32 {
+        self.role
+    }
+
+    fn time(&self) -> f64 {
+        self.time
+    }
+
+    fn ready(&mut self) -> anyhow::Result<Status> {
+        Ok(Status {
+            dt_limit: self.a.dt,
+            markers: if self.role == role::SOLID {
+                self.markers.len() as u64
+            } else {
+                0
+            },
             ..Default::default()
         })
-        .collect();
-    let mut tractions: Vec<Traction> = Vec::with_capacity(n);
-    let mut log = String::new();
-    let steps_file = out.join(format!("fake-{name}-steps.txt"));
-    ep.send_ready(Status {
-        dt_limit: a.dt,
-        markers: if role_ == role::SOLID { n as u64 } else { 0 },
-        ..Default::default()
-    })
-    .map_err(|e| e.to_string())?;
-    loop {
-        let c = ep.next_command().map_err(|e| e.to_string())?;
-        let t_cmd = Instant::now();
-        let _ = ep.take_wait_s();
-        let s = ep.current;
-        match c.command {
-            command::STEP => {
-                if a.die_at == Some(s.step) {
-                    let _ =
-                        write_atomic(&out.join(format!("died-at-{name}")), &now_ns().to_string());
-                    // SAFETY: kill(2) on our own pid.
-                    unsafe { libc::kill(libc::getpid(), libc::SIGKILL) };
-                }
-                if a.fail_at == Some(s.step) {
-                    return Err(format!("fake {name} fails at step {} as asked", s.step));
-                }
-                let t0 = Instant::now();
-                let mut status = Status::default();
-                if role_ == role::SOLID {
-                    ep.send_markers(&s, &markers).map_err(|e| e.to_string())?;
-                    ep.recv_tractions(&s, &mut tractions)
-                        .map_err(|e| e.to_string())?;
-                    let c0 = Instant::now();
-                    if tractions.len() != markers.len()
-                        || tractions.iter().zip(&markers).any(|(t, m)| t.id != m.id)
-                    {
-                        return Err("tractions do not match the markers".into());
-                    }
-                    let r = (s.dt / a.dt).ceil().max(1.0) as u64;
-                    if c.flags & control_flags::SOLID_FIXED == 0 {
-                        let h = s.dt / r as f64;
-                        for _ in 0..r {
-                            for (m, t) in markers.iter_mut().zip(&tractions) {
-                                for d in 0..3 {
-                                    m.acceleration[d] = t.force[d];
-                                    m.velocity[d] += h * t.force[d];
-                                    m.position[d] += h * m.velocity[d];
-                                }
-                            }
+    }
+
+    fn step(&mut self, c: &Command, edge: &mut dyn Coupling) -> anyhow::Result<Status> {
+        let (s, name) = (c.info, self.name);
+        if self.a.die_at == Some(s.step) {
+            let _ = write_atomic(
+                &self.out.join(format!("died-at-{name}")),
+                &now_ns().to_string(),
+            );
+            // SAFETY: kill(2) on our own pid.
+            unsafe { libc::kill(libc::getpid(), libc::SIGKILL) };
+        }
+        if self.a.fail_at == Some(s.step) {
+            anyhow::bail!("fake {name} fails at step {} as asked", s.step);
+        }
+        let mut status = Status {
+            dt_limit: self.a.dt,
+            ..Default::default()
+        };
+        if self.role == role::SOLID {
+            edge.send_markers(&s, &self.markers)?;
+            edge.recv_tractions(&s, &mut self.tractions)?;
+            if self.tractions.len() != self.markers.len()
+                || self
+                    .tractions
+                    .iter()
+                    .zip(&self.markers)
+                    .any(|(t, m)| t.id != m.id)
+            {
+                anyhow::bail!("tractions do not match the markers");
+            }
+            let r = coupler_proto::plan::substeps(s.dt, self.a.dt);
+            if c.flags & control_flags::SOLID_FIXED == 0 {
+                let h = s.dt / r as f64;
+                for _ in 0..r {
+                    for (m, t) in self.markers.iter_mut().zip(&self.tractions) {
+                        for d in 0..3 {
+                            m.acceleration[d] = t.force[d];
+                            m.velocity[d] += h * t.force[d];
+                            m.position[d] += h * m.velocity[d];
                         }
                     }
-                    std::thread::sleep(a.work);
-                    status.compute_s = c0.elapsed().as_secs_f64();
-                    status.substeps = r;
-                    status.markers = n as u64;
-                    status.broken_bonds = if c.flags & control_flags::FRACTURE != 0 {
-                        s.step
-                    } else {
-                        0
-                    };
-                    status.dt_limit = a.dt;
-                    status.health[0] = markers
-                        .iter()
-                        .map(|m| m.velocity[0].abs())
-                        .fold(0.0, f64::max);
-                } else {
-                    ep.recv_markers(&s, &mut markers)
-                        .map_err(|e| e.to_string())?;
-                    let c0 = Instant::now();
-                    tractions.clear();
-                    tractions.extend(markers.iter().map(|m| Traction {
-                        force: fake_force(m),
-                        id: m.id,
-                        ..Default::default()
-                    }));
-                    std::thread::sleep(a.work);
-                    log.push_str(&format!(
-                        "STEP {} {:e} {:e} {}\n",
-                        s.step, s.time, s.dt, c.flags
-                    ));
-                    write_atomic(&steps_file, &log).map_err(|e| e.to_string())?;
-                    // The fluid's work lies between the markers and the tractions.
-                    status.compute_s = c0.elapsed().as_secs_f64();
-                    ep.send_tractions(&s, &tractions)
-                        .map_err(|e| e.to_string())?;
-                    status.wait_s = ep.take_wait_s();
-                    status.markers = markers.len() as u64;
-                    status.dt_limit = a.dt;
                 }
-                let _ = t0;
-                if role_ == role::SOLID {
-                    log.push_str(&format!(
-                        "STEP {} {:e} {:e} {}\n",
-                        s.step, s.time, s.dt, c.flags
-                    ));
-                    write_atomic(&steps_file, &log).map_err(|e| e.to_string())?;
-                    // Everything but the waits is the solid's own work (file writes included),
-                    // so that the launcher's "exchange" is the transport alone.
-                    status.wait_s = ep.take_wait_s();
-                    status.compute_s = t_cmd.elapsed().as_secs_f64() - status.wait_s;
-                }
-                ep.send_done(command::STEP, status)
-                    .map_err(|e| e.to_string())?;
             }
-            command::OUTPUT => {
-                let sum: f64 = markers.iter().map(|m| m.position[0]).sum();
-                write_atomic(
-                    &out.join(format!("fake-{name}-{:04}.txt", c.output_index)),
-                    &format!("step {} time {:e} sum_x {sum:e}\n", s.step, s.time),
-                )
-                .map_err(|e| e.to_string())?;
-                log.push_str(&format!("OUTPUT {} {:e}\n", c.output_index, s.time));
-                write_atomic(&steps_file, &log).map_err(|e| e.to_string())?;
-                ep.send_done(command::OUTPUT, Status::default())
-                    .map_err(|e| e.to_string())?;
-            }
-            command::CHECKPOINT => {
-                ep.send_done(command::CHECKPOINT, Status::default())
-                    .map_err(|e| e.to_string())?;
-            }
-            command::STOP => return Ok(()),
-            other => return Err(format!("unknown command {other}")),
+            std::thread::sleep(self.a.work);
+            status.substeps = r;
+            status.markers = self.markers.len() as u64;
+            status.broken_bonds = if c.flags & control_flags::FRACTURE != 0 {
+                s.step
+            } else {
+                0
+            };
+            status.health[0] = self
+                .markers
+                .iter()
+                .map(|m| m.velocity[0].abs())
+                .fold(0.0, f64::max);
+        } else {
+            edge.recv_markers(&s, &mut self.markers)?;
+            self.tractions.clear();
+            self.tractions.extend(self.markers.iter().map(|m| Traction {
+                force: fake_force(m),
+                id: m.id,
+                ..Default::default()
+            }));
+            std::thread::sleep(self.a.work);
+            // The fluid's log is written between the markers and the tractions, as its work.
+            self.record(format!(
+                "STEP {} {:e} {:e} {}\n",
+                s.step, s.time, s.dt, c.flags
+            ))?;
+            edge.send_tractions(&s, &self.tractions)?;
+            status.markers = self.markers.len() as u64;
         }
+        if self.role == role::SOLID {
+            self.record(format!(
+                "STEP {} {:e} {:e} {}\n",
+                s.step, s.time, s.dt, c.flags
+            ))?;
+        }
+        self.time = s.time + s.dt;
+        Ok(status)
+    }
+
+    fn output(&mut self, c: &Command) -> anyhow::Result<Status> {
+        let sum: f64 = self.markers.iter().map(|m| m.position[0]).sum();
+        write_atomic(
+            &self
+                .out
+                .join(format!("fake-{}-{:04}.txt", self.name, c.index)),
+            &format!(
+                "step {} time {:e} sum_x {sum:e}\n",
+                c.info.step, c.info.time
+            ),
+        )?;
+        self.record(format!("OUTPUT {} {:e}\n", c.index, c.info.time))?;
+        Ok(Status::default())
+    }
+
+    fn checkpoint(&mut self, c: &Command, file: &Path) -> anyhow::Result<Status> {
+        // Logged first, so that a run resumed from here logs what the run that went on did.
+        self.record(format!("CHECKPOINT {} {:e}\n", c.info.step, c.info.time))?;
+        let state: FakeState = (
+            self.time,
+            self.markers
+                .iter()
+                .map(|m| [m.position, m.velocity, m.acceleration])
+                .collect(),
+            self.log.clone(),
+        );
+        checkpoint::write(file, self.role, self.case_hash, c.info.step, &state)?;
+        Ok(Status::default())
+    }
+
+    fn restore(&mut self, file: &Path) -> anyhow::Result<u64> {
+        let (step, (time, pva, log)): (u64, FakeState) =
+            checkpoint::read(file, self.role, self.case_hash)?;
+        if pva.len() != self.markers.len() {
+            anyhow::bail!("{} markers saved, {} now", pva.len(), self.markers.len());
+        }
+        for (m, [p, v, a]) in self.markers.iter_mut().zip(pva) {
+            (m.position, m.velocity, m.acceleration) = (p, v, a);
+        }
+        self.time = time;
+        self.log = log;
+        Ok(step)
+    }
+
+    fn finish(&mut self) -> anyhow::Result<()> {
+        Ok(())
     }
 }
 
@@ -292,10 +348,10 @@ pub fn bin_dir() -> PathBuf {
 }
 
 /// The `main` of a program that runs one solver's coupled end with the CLI of the real
-/// binaries' `coupled` subcommand: `NAME coupled CASE_DIR --run-id ID`.
+/// binaries' `coupled` subcommand: `NAME coupled CASE_DIR --run-id ID [--restore DIR]`.
 pub fn coupled_main(
     name: &str,
-    run_coupled: fn(&Path, &str) -> anyhow::Result<()>,
+    run_coupled: fn(&Path, &str, Option<&Path>) -> anyhow::Result<()>,
 ) -> std::process::ExitCode {
     use std::process::ExitCode;
     tracing_subscriber::fmt()
@@ -306,17 +362,16 @@ pub fn coupled_main(
         .with_writer(std::io::stderr)
         .init();
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let (Some("coupled"), Some(dir), Some("--run-id"), Some(id), None) = (
-        args.first().map(String::as_str),
-        args.get(1),
-        args.get(2).map(String::as_str),
-        args.get(3),
-        args.get(4),
-    ) else {
-        eprintln!("usage: {name} coupled CASE_DIR --run-id ID");
-        return ExitCode::from(2);
+    let a: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (dir, id, restore) = match a.as_slice() {
+        ["coupled", dir, "--run-id", id] => (dir, id, None),
+        ["coupled", dir, "--run-id", id, "--restore", r] => (dir, id, Some(Path::new(r))),
+        _ => {
+            eprintln!("usage: {name} coupled CASE_DIR --run-id ID [--restore DIR]");
+            return ExitCode::from(2);
+        }
     };
-    match run_coupled(Path::new(dir), id) {
+    match run_coupled(Path::new(dir), id, restore) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("{name}: {e:#}");

@@ -3,8 +3,6 @@
 //! over `coupling::InProcess`), which must give the same bytes.
 
 use coupler_proto::case::Case;
-use coupler_proto::coupling::{Coupling, InProcess, StepInfo};
-use coupler_proto::messages::{Marker, Traction};
 use coupler_proto::transport::{RunId, run_files};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -67,68 +65,16 @@ fn pvd_times(path: &Path) -> Vec<String> {
         .collect()
 }
 
-/// The coupled loop of `fluid-solver/src/coupled.rs` and `solid-solver/src/coupled.rs`, in one
-/// process, writing the same VTK files into `dir/output`.
-fn run_in_process(dir: &Path) {
+/// The coupled run in one process: the same participants as the two programs, driven by the
+/// same plan (`coupler_proto::participant::run_in_process`), writing the same files into
+/// `dir/output`; restored from the checkpoint folder `from` when given.
+fn run_in_process(dir: &Path, from: Option<&Path>) {
     let case = Case::load(dir).unwrap();
-    let cpl = case.coupling.clone().unwrap();
-    let sec = case.solid.as_ref().unwrap();
     let out = dir.join(&case.run.output_dir);
-    let mut fluid = fluid_solver::case::solver_from_case(&case).unwrap();
-    let mut ibm = fluid_solver::coupled::coupled_ibm(&case, fluid.grid());
-    let mut fseries = fluid_solver::output::VtkSeries::new(&out, "fluid").unwrap();
-    let mut solid = solid_solver::coupled::coupled_solid(&case, dir).unwrap();
-    let mut sseries = solid_solver::output::vtk::Series::new(&out, "solid");
-    let (mut solid_end, mut fluid_end) = InProcess::pair();
-    let (mut m_s, mut m_f): (Vec<Marker>, Vec<Marker>) = (Vec::new(), Vec::new());
-    let mut tr: Vec<Traction> = Vec::new();
-    let next_dt = |s: &fluid_solver::Solver| s.params().dt_fixed.unwrap_or_else(|| s.stable_dt().0);
-    let mut write = |n: u64, fluid: &fluid_solver::Solver, solid: &mut solid_solver::Solid| {
-        fseries
-            .write(
-                fluid.grid(),
-                fluid.velocity(),
-                fluid.pressure(),
-                fluid.time(),
-                fluid.steps(),
-            )
-            .unwrap();
-        let t = solid.time();
-        sseries.write(solid, n, t).unwrap();
-    };
-    write(0, &fluid, &mut solid);
-    let mut fixed = None;
-    let mut time = 0.0;
-    for n in 0..case.run.steps {
-        let s = StepInfo {
-            step: n,
-            time,
-            dt: next_dt(&fluid),
-        };
-        let (want_fixed, frac) = cpl.phase(n);
-        if fixed != Some(want_fixed) {
-            solid.set_fixed(want_fixed);
-            fixed = Some(want_fixed);
-        }
-        let frac = frac && sec.material.fracture;
-        if frac != solid.fracture() {
-            solid.set_fracture(frac);
-        }
-        solid.interface_markers(&mut m_s);
-        solid_end.send_markers(&s, &m_s).unwrap();
-        fluid_end.recv_markers(&s, &mut m_f).unwrap();
-        ibm.set_markers(fluid.grid(), &m_f);
-        let r = fluid.step(&mut ibm).unwrap();
-        assert_eq!(r.dt, s.dt);
-        fluid_end.send_tractions(&s, &ibm.tractions).unwrap();
-        solid_end.recv_tractions(&s, &mut tr).unwrap();
-        solid.set_external_forces(&tr);
-        solid.advance(s.dt).unwrap();
-        time += s.dt;
-        if (n + 1) % case.run.output_every == 0 {
-            write(n + 1, &fluid, &mut solid);
-        }
-    }
+    let mut fluid = fluid_solver::coupled::CoupledFluid::new(&case, &out).unwrap();
+    let mut solid = solid_solver::coupled::CoupledSolid::new(&case, dir, &out).unwrap();
+    let plan = coupler_proto::plan::Plan::of(&case).unwrap();
+    coupler_proto::participant::run_in_process(&plan, &mut solid, &mut fluid, &out, from).unwrap();
 }
 
 #[test]
@@ -244,13 +190,19 @@ fn the_load_on_a_fixed_block_matches_the_fluids_forcing() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Non-default probe rules and retraction: the in-process driver must reach the same IBM.
+const PROBE_RULES: (&str, &str) = (
+    "probe_length = 2.0",
+    "probe_length = 2.0\nretraction = 0.5\nprobe_gradient = \"quadratic\"\nprobe_pressure = \"viscous\"",
+);
+
 #[test]
 fn in_process_and_two_process_runs_give_the_same_bytes() {
-    let two = case_dir("coupled-tiny", "two", &[]);
+    let two = case_dir("coupled-tiny", "two", &[PROBE_RULES]);
     let (o, out, err) = launch("start", &two);
     assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
-    let one = case_dir("coupled-tiny", "one", &[]);
-    run_in_process(&one);
+    let one = case_dir("coupled-tiny", "one", &[PROBE_RULES]);
+    run_in_process(&one, None);
     for f in [
         "fluid_00000004.vti",
         "fluid_00000012.vti",
@@ -270,6 +222,220 @@ fn in_process_and_two_process_runs_give_the_same_bytes() {
     assert!(a != b);
     let _ = std::fs::remove_dir_all(&two);
     let _ = std::fs::remove_dir_all(&one);
+}
+
+/// The tiny case with bonds breaking from step 8 on (s0 lowered, fracture from step 4) and
+/// contact on, `steps` long, with a checkpoint every 6 steps.
+fn breaking_case(tag: &str, steps: u64) -> PathBuf {
+    case_dir(
+        "coupled-tiny",
+        tag,
+        &[
+            ("s0 = 0.01", "s0 = 0.0002"),
+            ("fracture_from = 8", "fracture_from = 4"),
+            ("steps = 12", &format!("steps = {steps}")),
+            ("output_every = 4", "output_every = 4\ncheckpoint_every = 6"),
+            (
+                "[coupling]",
+                "[solid.contact]\nenabled = true\n\n[coupling]",
+            ),
+        ],
+    )
+}
+
+/// What a resumed run must reproduce: every VTK file and collection and broken_bonds.csv,
+/// byte for byte, and coupling-steps.csv without its timing columns (wall_s, fluid_s,
+/// solid_s, exchange_s).
+fn run_outputs(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    let mut m = std::collections::BTreeMap::new();
+    for e in std::fs::read_dir(dir.join("output")).unwrap() {
+        let e = e.unwrap();
+        let name = e.file_name().to_string_lossy().into_owned();
+        let keep = [".vti", ".vtp", ".pvd"].iter().any(|x| name.ends_with(x))
+            || name == "broken_bonds.csv";
+        if keep {
+            m.insert(name, std::fs::read(e.path()).unwrap());
+        } else if name == "coupling-steps.csv" {
+            let text = std::fs::read_to_string(e.path()).unwrap();
+            let rows: String = text
+                .lines()
+                .map(|l| {
+                    let f: Vec<&str> = l.split(',').collect();
+                    format!("{},{}\n", f[..3].join(","), f[7..].join(","))
+                })
+                .collect();
+            m.insert(name, rows.into_bytes());
+        }
+    }
+    m
+}
+
+fn set_steps(dir: &Path, from: u64, to: u64) {
+    let f = dir.join("case.toml");
+    let text = std::fs::read_to_string(&f).unwrap();
+    let a = format!("steps = {from}\n");
+    assert!(text.contains(&a));
+    std::fs::write(&f, text.replace(&a, &format!("steps = {to}\n"))).unwrap();
+}
+
+fn assert_same_outputs(a: &Path, b: &Path) {
+    let (x, y) = (run_outputs(a), run_outputs(b));
+    assert_eq!(
+        x.keys().collect::<Vec<_>>(),
+        y.keys().collect::<Vec<_>>(),
+        "the same files"
+    );
+    assert!(
+        x.len() >= 17,
+        "VTK files, collections and CSVs: {:?}",
+        x.keys()
+    );
+    for (name, bytes) in &x {
+        assert!(
+            *bytes == y[name],
+            "{name}: the resumed run differs from the run that never stopped"
+        );
+    }
+}
+
+/// Resume is bitwise: 24 steps in one go equal 12 steps, stop, raise run.steps to 24,
+/// `launcher resume`, 12 more: the same bytes in every VTK file and collection and in
+/// broken_bonds.csv, the same rows in coupling-steps.csv (timings aside), with fracture and
+/// contact on and bonds breaking in both halves.
+#[test]
+fn a_resumed_run_gives_the_same_bytes_as_one_that_never_stopped() {
+    let whole = breaking_case("whole", 24);
+    let (o, out, err) = launch("start", &whole);
+    assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
+    let halves = breaking_case("halves", 12);
+    let (o, out, err) = launch("start", &halves);
+    assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
+    set_steps(&halves, 12, 24);
+    // A copy of the checkpoint of step 12 for the in-process resume below (the resumed run
+    // keeps only the newest two).
+    let ck = halves.join("saved-step-12");
+    std::fs::create_dir_all(&ck).unwrap();
+    let c12 = halves.join("output/checkpoints/step_00000012");
+    for e in std::fs::read_dir(&c12).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), ck.join(e.file_name())).unwrap();
+    }
+    let (o, out, err) = launch("resume", &halves);
+    assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
+    assert!(out.contains("resumed at step 12 of 24"), "{out}");
+    let broken: Vec<u64> = std::fs::read_to_string(whole.join("output/broken_bonds.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(3).unwrap().parse().unwrap())
+        .collect();
+    assert!(
+        broken[11] > 0 && broken[23] > broken[11],
+        "bonds break in both halves: {broken:?}"
+    );
+    assert_same_outputs(&whole, &halves);
+    // The in-process driver resumes from the same checkpoint to the same bytes too.
+    let inproc = breaking_case("inproc", 24);
+    run_in_process(&inproc, None);
+    assert_same_vtk(&whole, &inproc);
+    let again = breaking_case("again", 24);
+    std::fs::create_dir_all(again.join("output")).unwrap();
+    run_in_process(&again, Some(&ck));
+    for f in [
+        "fluid_00000024.vti",
+        "solid_00000024.vtp",
+        "broken_bonds.csv",
+    ] {
+        assert!(
+            std::fs::read(whole.join("output").join(f)).unwrap()
+                == std::fs::read(again.join("output").join(f)).unwrap(),
+            "{f}: in-process resume differs"
+        );
+    }
+    for d in [whole, halves, inproc, again] {
+        let _ = std::fs::remove_dir_all(&d);
+    }
+}
+
+fn assert_same_vtk(a: &Path, b: &Path) {
+    for (name, bytes) in run_outputs(a) {
+        if name.ends_with(".vti") || name.ends_with(".vtp") {
+            let other = std::fs::read(b.join("output").join(&name)).unwrap();
+            assert!(bytes == other, "{name} differs");
+        }
+    }
+}
+
+/// A checkpoint that is corrupt, of another case or of another format is refused with a
+/// message naming the file and the reason; with an older complete one there, that one is
+/// used and the bad one named.
+#[test]
+fn bad_checkpoints_are_refused_by_name_and_an_older_one_is_used() {
+    let dir = breaking_case("badck", 12);
+    let (o, out, err) = launch("start", &dir);
+    assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
+    set_steps(&dir, 12, 14);
+    let root = dir.join("output/checkpoints");
+    let (c6, c12) = (root.join("step_00000006"), root.join("step_00000012"));
+    assert!(c6.join("MANIFEST.toml").exists() && c12.join("MANIFEST.toml").exists());
+    // 1. Corrupt: one byte of the newest solid file flipped.
+    let f = c12.join("solid.ckpt");
+    let mut bytes = std::fs::read(&f).unwrap();
+    let k = bytes.len() / 2;
+    bytes[k] ^= 0x40;
+    std::fs::write(&f, &bytes).unwrap();
+    let (o, out, err) = launch("resume", &dir);
+    assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
+    assert!(
+        err.contains("passing over the checkpoint")
+            && err.contains("solid.ckpt")
+            && err.contains("does not match the manifest"),
+        "{err}"
+    );
+    assert!(out.contains("resumed at step 6 of 14"), "{out}");
+    // 2. Another format version: refused, naming the manifest.
+    let dir2 = breaking_case("format", 12);
+    assert!(launch("start", &dir2).0.status.success());
+    for c in checkpoint_dirs(&dir2) {
+        let m = c.join("MANIFEST.toml");
+        let text = std::fs::read_to_string(&m).unwrap();
+        std::fs::write(&m, text.replace("format = 1\n", "format = 0\n")).unwrap();
+    }
+    let (o, _, err) = launch("resume", &dir2);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("MANIFEST.toml: checkpoint format version 0")
+            && err.contains("nothing to resume"),
+        "{err}"
+    );
+    // 3. Another case (the solid's E changed): refused.
+    for c in checkpoint_dirs(&dir2) {
+        let m = c.join("MANIFEST.toml");
+        let text = std::fs::read_to_string(&m).unwrap();
+        std::fs::write(&m, text.replace("format = 0\n", "format = 1\n")).unwrap();
+    }
+    let f = dir2.join("case.toml");
+    let text = std::fs::read_to_string(&f).unwrap();
+    std::fs::write(&f, text.replace("E = 2000.0", "E = 2100.0")).unwrap();
+    let (o, _, err) = launch("resume", &dir2);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("another case"), "{err}");
+    // 4. A finished run cannot be resumed without raising run.steps.
+    let dir3 = breaking_case("finished", 12);
+    assert!(launch("start", &dir3).0.status.success());
+    let (o, _, err) = launch("resume", &dir3);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("raise run.steps"), "{err}");
+    for d in [dir, dir2, dir3] {
+        let _ = std::fs::remove_dir_all(&d);
+    }
+}
+
+fn checkpoint_dirs(dir: &Path) -> Vec<PathBuf> {
+    std::fs::read_dir(dir.join("output/checkpoints"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect()
 }
 
 #[test]
@@ -405,6 +571,18 @@ fn channel_fibres_default_case() {
             assert!(o_dir.join(format!("{h}_{w}.csv")).exists(), "{h}_{w}");
         }
     }
+    // The shipped checkpoint cadence (300): the newest two complete checkpoints are kept.
+    let case = Case::load(&dir).unwrap();
+    let hash = coupler_proto::checkpoint::case_hash(&case);
+    let root = o_dir.join("checkpoints");
+    let kept: Vec<u64> = coupler_proto::checkpoint::list(&root)
+        .into_iter()
+        .map(|(n, d)| {
+            coupler_proto::checkpoint::verify(&d, hash).unwrap();
+            n
+        })
+        .collect();
+    assert_eq!(kept, [900, 600]);
     // The load that reaches the fibres points downstream; the probes give 0.60-0.62 of the
     // fluid's forcing integral on this block (docs/ibm.md: fibres 3 cells thick), guarded here.
     let (load, forcing) = last_loads(&o_dir);

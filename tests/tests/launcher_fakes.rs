@@ -405,36 +405,11 @@ fn solvers_stop_on_their_own_when_the_launcher_is_killed() {
         child.stdout.take().unwrap().read_to_string(&mut s).unwrap();
         s
     };
-    let pids: Vec<i32> = o
-        .lines()
-        .filter(|l| l.starts_with("launcher: started the "))
-        .map(|l| {
-            let p = l.split("(pid ").nth(1).unwrap();
-            p[..p.find(')').unwrap()].parse().unwrap()
-        })
-        .collect();
+    let pids = solver_pids(&o);
     assert_eq!(pids.len(), 2, "{o}");
-    let killed = Instant::now();
     // Each solver notices its parent is gone within POLL (250 ms) and exits.
     for pid in pids {
-        loop {
-            // Running, not a zombie (an orphan's zombie waits for init to reap it).
-            let alive = std::fs::read_to_string(format!("/proc/{pid}/stat"))
-                .map(|st| {
-                    let state = st.rsplit(") ").next().unwrap_or("").chars().next();
-                    state != Some('Z')
-                })
-                .unwrap_or(false);
-            if !alive {
-                break;
-            }
-            assert!(
-                killed.elapsed() < Duration::from_secs(2),
-                "solver pid {pid} still runs {:?} after the launcher died",
-                killed.elapsed()
-            );
-            std::thread::sleep(Duration::from_millis(10));
-        }
+        wait_gone(pid, Duration::from_secs(2));
     }
     for who in ["solid", "fluid"] {
         let log = std::fs::read_to_string(case.out(&format!("{who}.log"))).unwrap();
@@ -447,4 +422,192 @@ fn solvers_stop_on_their_own_when_the_launcher_is_killed() {
         );
     }
     coupler_proto::transport::remove_run_files(run_id(&o));
+}
+
+/// The pids of the solvers the launcher reported starting.
+fn solver_pids(stdout: &str) -> Vec<i32> {
+    stdout
+        .lines()
+        .filter(|l| l.starts_with("launcher: started the "))
+        .map(|l| {
+            let p = l.split("(pid ").nth(1).unwrap();
+            p[..p.find(')').unwrap()].parse().unwrap()
+        })
+        .collect()
+}
+
+/// Waits until process `pid` is gone (or a zombie: an orphan's zombie waits for init to reap
+/// it), at most `limit`.
+fn wait_gone(pid: i32, limit: Duration) {
+    let t0 = Instant::now();
+    loop {
+        let alive = std::fs::read_to_string(format!("/proc/{pid}/stat"))
+            .map(|st| !st.rsplit(") ").next().unwrap_or("").starts_with('Z'))
+            .unwrap_or(false);
+        if !alive {
+            return;
+        }
+        assert!(t0.elapsed() < limit, "pid {pid} still runs");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// What a resumed fake run must reproduce: each fake's record of commands and its outputs,
+/// and coupling-steps.csv without the timing columns.
+fn fake_outputs(case: &Case) -> std::collections::BTreeMap<String, String> {
+    let mut m = std::collections::BTreeMap::new();
+    for e in std::fs::read_dir(case.dir.join("output")).unwrap() {
+        let e = e.unwrap();
+        let name = e.file_name().to_string_lossy().into_owned();
+        let text = std::fs::read_to_string(e.path()).unwrap_or_default();
+        if name.starts_with("fake-") {
+            m.insert(name, text);
+        } else if name == "coupling-steps.csv" {
+            let rows = text
+                .lines()
+                .map(|l| {
+                    let f: Vec<&str> = l.split(',').collect();
+                    format!("{},{}\n", f[..3].join(","), f[7..].join(","))
+                })
+                .collect();
+            m.insert(name, rows);
+        }
+    }
+    m
+}
+
+fn edit(case: &Case, from: &str, to: &str) {
+    let f = case.dir.join("case.toml");
+    let text = std::fs::read_to_string(&f).unwrap();
+    assert!(text.contains(from), "{from:?} not in the case");
+    std::fs::write(&f, text.replace(from, to)).unwrap();
+}
+
+/// A fake case of 30 steps with a checkpoint every 10 and the victim's knobs.
+fn checkpointed(name: &str, solid: &[&str], fluid: &[&str]) -> Case {
+    let case = Case::new(name, 30, solid, fluid, "");
+    edit(
+        &case,
+        "output_every = 5\n",
+        "output_every = 5\ncheckpoint_every = 10\n",
+    );
+    case
+}
+
+/// kill -9 of a solver, or of the launcher, between checkpoints (at step 15, after the
+/// checkpoint of step 10), then `launcher resume`: the same outputs, records and CSV rows as
+/// the run that never stopped.
+fn resume_after_kill(victim: &str) {
+    let whole = checkpointed("ck-whole", &["--work-ms", "2"], &[]);
+    let o = whole.run();
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
+    let reference = fake_outputs(&whole);
+    assert!(
+        reference.contains_key("fake-solid-0006.txt"),
+        "{reference:?}"
+    );
+    let die = "\"--die-at-step\", \"15\"";
+    let case = match victim {
+        "solid" => checkpointed("ck-solid", &["--work-ms", "2", "--die-at-step", "15"], &[]),
+        "fluid" => checkpointed("ck-fluid", &["--work-ms", "2"], &["--die-at-step", "15"]),
+        _ => checkpointed("ck-launcher", &["--work-ms", "20"], &[]),
+    };
+    if victim == "launcher" {
+        let mut child = case.start();
+        let t0 = Instant::now();
+        let manifest = case.out("checkpoints/step_00000010/MANIFEST.toml");
+        let record = case.out("fake-solid-steps.txt");
+        // Past the checkpoint of step 10, before the next one.
+        while !manifest.exists() || !record.exists() || steps_seen(&record).len() < 14 {
+            assert!(t0.elapsed() < Duration::from_secs(20), "no checkpoint");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        // SAFETY: kill(2) on our own child.
+        unsafe { libc::kill(child.id() as i32, libc::SIGKILL) };
+        let _ = child.wait();
+        let mut s = String::new();
+        use std::io::Read;
+        child.stdout.take().unwrap().read_to_string(&mut s).unwrap();
+        for pid in solver_pids(&s) {
+            wait_gone(pid, Duration::from_secs(3));
+        }
+        let seen = steps_seen(&case.out("fake-solid-steps.txt"));
+        assert!(
+            seen.len() > 10 && seen.len() < 30,
+            "killed mid-run: {}",
+            seen.len()
+        );
+    } else {
+        let o = case.run();
+        let (out, err) = text(&o);
+        assert_eq!(o.status.code(), Some(1), "stdout:\n{out}\nstderr:\n{err}");
+        assert!(err.contains("during step 15"), "{err}");
+        // The same case without the knob that killed it.
+        let f = case.dir.join("case.toml");
+        let before = std::fs::read_to_string(&f).unwrap();
+        let after = before.replace(&format!(", {die}"), "").replace(die, "");
+        assert_ne!(before, after);
+        std::fs::write(&f, after).unwrap();
+    }
+    let o = Command::new(e2e_tests::launcher())
+        .arg("resume")
+        .arg(&case.dir)
+        .arg("--no-progress")
+        .output()
+        .unwrap();
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
+    // From the checkpoint of step 10 (or of step 20, should a slow machine have let the
+    // launcher reach it before the kill).
+    assert!(
+        out.contains("resumed at step 10 of 30")
+            || (victim == "launcher" && out.contains("resumed at step 20 of 30")),
+        "{out}"
+    );
+    let got = fake_outputs(&case);
+    assert_eq!(
+        got.keys().collect::<Vec<_>>(),
+        reference.keys().collect::<Vec<_>>()
+    );
+    for (k, v) in &reference {
+        assert_eq!(
+            &got[k], v,
+            "{k} differs after kill -9 of the {victim} and resume"
+        );
+    }
+}
+
+#[test]
+fn resume_after_kill_9_of_the_solid_gives_the_same_outputs() {
+    resume_after_kill("solid");
+}
+
+#[test]
+fn resume_after_kill_9_of_the_fluid_gives_the_same_outputs() {
+    resume_after_kill("fluid");
+}
+
+#[test]
+fn resume_after_kill_9_of_the_launcher_gives_the_same_outputs() {
+    resume_after_kill("launcher");
+}
+
+/// A run whose solid would need more sub-steps than `coupling.max_substeps` stops at that
+/// step with a message naming the step, the sub-step count and the limit.
+#[test]
+fn a_step_beyond_max_substeps_stops_the_run_with_the_figures() {
+    // The fluid's dt 1e-3 over the fake solid's dt_s 1e-5: R = 100 from step 3 (the first
+    // free one) on, above a limit of 50.
+    let case = Case::new("substeps", 10, &["--dt", "1e-5"], &[], "max_substeps = 50");
+    let o = case.run();
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(1), "stdout:\n{out}\nstderr:\n{err}");
+    assert!(
+        err.contains("step 3: dt = 1e-3 needs R = 100 solid sub-steps")
+            && err.contains("coupling.max_substeps = 50"),
+        "{err}"
+    );
+    assert_eq!(steps_seen(&case.out("fake-solid-steps.txt")).len(), 3);
+    assert!(run_files(run_id(&out)).is_empty());
 }

@@ -17,6 +17,11 @@ pub struct RunSection {
     pub check_every: u64,
     /// Log progress every this many steps.
     pub log_every: u64,
+    /// Write a checkpoint every this many coupled steps (0: none). `launcher resume CASE_DIR`
+    /// continues from the latest complete one.
+    pub checkpoint_every: u64,
+    /// How many complete checkpoints to keep (the older ones are removed); at least 1.
+    pub checkpoint_keep: u64,
 }
 
 impl Default for RunSection {
@@ -27,6 +32,8 @@ impl Default for RunSection {
             output_dir: "output".into(),
             check_every: 10,
             log_every: 10,
+            checkpoint_every: 0,
+            checkpoint_keep: 2,
         }
     }
 }
@@ -49,6 +56,12 @@ impl Validate for RunSection {
             self.log_every > 0,
             key(prefix, "log_every"),
             self.log_every,
+            "at least 1",
+        );
+        p.check(
+            self.checkpoint_keep > 0,
+            key(prefix, "checkpoint_keep"),
+            self.checkpoint_keep,
             "at least 1",
         );
         p.check(
