@@ -966,6 +966,20 @@ impl Supervisor {
         }
     }
 
+    /// A queued status, without waiting and without checking for signals: for the launcher
+    /// finishing a step after Ctrl-C (when [`Supervisor::wait_status`] would report the
+    /// signal at once).
+    pub fn poll_status(&self) -> Result<Option<Status>, CouplingError> {
+        match self
+            .status
+            .receive()
+            .map_err(|e| terr("status receive", e))?
+        {
+            Some(s) => self.checked(*s.payload()).map(Some),
+            None => Ok(None),
+        }
+    }
+
     fn checked(&self, s: Status) -> Result<Status, CouplingError> {
         if s.header.protocol == PROTOCOL_VERSION {
             check_header(&s.header, self.run, kind::STATUS, "a status")?;

@@ -122,6 +122,9 @@ struct Driver<'a> {
     solvers: Vec<Solver>,
     step: u64,
     time: f64,
+    /// Ctrl-C / SIGTERM arrived while checkpoints are on: the step under way is finished and
+    /// a checkpoint written before the run stops.
+    stop_signal: Option<&'static str>,
 }
 
 /// Per-step figures for the summary and the CSV.
@@ -164,8 +167,11 @@ impl Driver<'_> {
                     return Err(Stop::Died(i, s));
                 }
             }
+            // With checkpoints on, a signal during a step lets the solvers finish it (and the
+            // outputs and checkpoint after it); the start-up handshake stops at once.
+            let finish = answers != 0 && self.c.case.run.checkpoint_every > 0;
             if let Some(sig) = self.sup.interrupted() {
-                return Err(Stop::Interrupted(sig));
+                self.on_signal(sig, finish)?;
             }
             if got.iter().all(Option::is_some) {
                 return Ok([got[0].unwrap(), got[1].unwrap()]);
@@ -180,11 +186,21 @@ impl Driver<'_> {
                     ),
                 ));
             }
-            let s = match self.sup.wait_status(TICK) {
+            let polled = if self.stop_signal.is_some() {
+                let p = self.sup.poll_status();
+                if matches!(p, Ok(None)) {
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                p
+            } else {
+                self.sup.wait_status(TICK)
+            };
+            let s = match polled {
                 Ok(Some(s)) => s,
                 Ok(None) => continue,
                 Err(coupler_proto::coupling::CouplingError::Interrupted(sig)) => {
-                    return Err(Stop::Interrupted(sig));
+                    self.on_signal(sig, finish)?;
+                    continue;
                 }
                 Err(e) => return Err(Stop::Transport(e.to_string())),
             };
@@ -226,6 +242,22 @@ impl Driver<'_> {
                 }
             }
         }
+    }
+
+    /// A signal seen while waiting: stop at once, or (`finish`) note it, and let the step,
+    /// its outputs and a checkpoint be finished first.
+    fn on_signal(&mut self, sig: &'static str, finish: bool) -> Result<(), Stop> {
+        if !finish {
+            return Err(Stop::Interrupted(sig));
+        }
+        if self.stop_signal.is_none() {
+            eprintln!(
+                "launcher: {sig}: finishing step {} and writing a checkpoint before stopping",
+                self.step
+            );
+            self.stop_signal = Some(sig);
+        }
+        Ok(())
     }
 
     fn send_both(&mut self, cmd: u32, flags: u32, s: &StepInfo, index: u64) -> Result<(), Stop> {
@@ -456,6 +488,7 @@ pub fn start(c: Checked, progress: bool, resume: bool) -> Result<(), RunFailure>
                     solvers,
                     step: 0,
                     time: 0.0,
+                    stop_signal: None,
                 };
                 let _ = shutdown(&mut d);
                 drop(d);
@@ -473,6 +506,7 @@ pub fn start(c: Checked, progress: bool, resume: bool) -> Result<(), RunFailure>
         solvers,
         step: step0,
         time: time0,
+        stop_signal: None,
     };
     let t_run = Instant::now();
     let mut records = origin
@@ -738,7 +772,7 @@ fn drive(
             d.output(out_index, deadline)?;
             out_index += 1;
         }
-        if plan.checkpoint_after(n) {
+        if plan.checkpoint_after(n) || d.stop_signal.is_some() {
             let state = LauncherState {
                 step: d.step,
                 time: d.time,
@@ -747,9 +781,12 @@ fn drive(
                 records: records.clone(),
             };
             checkpoint(d, ctx, deadline, state)?;
-            if pb.is_hidden() {
+            if pb.is_hidden() || d.stop_signal.is_some() {
                 println!("launcher: checkpoint of step {} written", d.step);
             }
+        }
+        if let Some(sig) = d.stop_signal {
+            return Err(Stop::Interrupted(sig));
         }
     }
     pb.finish();
@@ -842,7 +879,21 @@ fn report_stop(d: &mut Driver, stop: Stop) -> RunFailure {
         Stop::Refused(m) => (m.clone(), 2, None),
         Stop::Plan(m) => (format!("stopping the run: {m}"), 1, None),
         Stop::Io(m) => (m.clone(), 1, None),
-        Stop::Interrupted(sig) => (format!("interrupted by {sig} at step {step}"), 130, None),
+        Stop::Interrupted(sig) => {
+            let saved = if d.stop_signal.is_some() {
+                format!(
+                    "; the checkpoint of step {step} is written: `launcher resume {}` continues",
+                    d.c.case_dir.display()
+                )
+            } else {
+                String::new()
+            };
+            (
+                format!("interrupted by {sig} at step {step}{saved}"),
+                130,
+                None,
+            )
+        }
         Stop::Transport(m) => (format!("coupling failed at step {step}: {m}"), 1, None),
     };
     if matches!(stop, Stop::Died(..) | Stop::Failed(..)) {

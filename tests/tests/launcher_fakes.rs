@@ -611,3 +611,84 @@ fn a_step_beyond_max_substeps_stops_the_run_with_the_figures() {
     assert_eq!(steps_seen(&case.out("fake-solid-steps.txt")).len(), 3);
     assert!(run_files(run_id(&out)).is_empty());
 }
+
+/// Ctrl-C with checkpoints on: the step under way is finished, a checkpoint of the next step
+/// written, both solvers stop cleanly (exit 130, named), and `launcher resume` ends with the
+/// same outputs, records and CSV rows as the run that was never interrupted.
+#[test]
+fn ctrl_c_writes_a_checkpoint_that_resumes_to_the_same_outputs() {
+    let make = |name: &str| {
+        let case = Case::new(name, 60, &["--work-ms", "5"], &[], "");
+        edit(
+            &case,
+            "output_every = 5\n",
+            "output_every = 5\ncheckpoint_every = 1000\n",
+        );
+        case
+    };
+    let whole = make("sig-whole");
+    assert!(whole.run().status.success());
+    let reference = fake_outputs(&whole);
+    let case = make("sig-stop");
+    let child = case.start();
+    let t0 = Instant::now();
+    while !case.out("fake-solid-0002.txt").exists() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the run did not get going"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let o = child.wait_with_output().unwrap();
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(130), "{out}{err}");
+    assert!(
+        err.contains("interrupted by SIGINT") && err.contains("is written: `launcher resume"),
+        "{err}"
+    );
+    assert!(
+        err.contains("exited with status 0"),
+        "both stopped cleanly: {err}"
+    );
+    assert!(run_files(run_id(&out)).is_empty());
+    let at: u64 = err
+        .split("interrupted by SIGINT")
+        .nth(1)
+        .and_then(|r| r.split("at step ").nth(1))
+        .and_then(|r| r.split(';').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap();
+    assert!((10..60).contains(&at), "stopped mid-run: {at}");
+    let o = Command::new(e2e_tests::launcher())
+        .arg("resume")
+        .arg(&case.dir)
+        .arg("--no-progress")
+        .output()
+        .unwrap();
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
+    assert!(
+        out.contains(&format!("resumed at step {at} of 60")),
+        "{out}"
+    );
+    // The same, but for the record of the extra checkpoint the stop wrote.
+    let strip = |m: std::collections::BTreeMap<String, String>| -> Vec<(String, String)> {
+        m.into_iter()
+            .map(|(k, v)| {
+                let v = v
+                    .lines()
+                    .filter(|l| !l.starts_with("CHECKPOINT"))
+                    .map(|l| format!("{l}\n"))
+                    .collect();
+                (k, v)
+            })
+            .collect()
+    };
+    let (got, want) = (strip(fake_outputs(&case)), strip(reference));
+    assert_eq!(got.len(), want.len());
+    for ((k, a), (_, b)) in got.iter().zip(&want) {
+        assert!(a == b, "{k} differs after Ctrl-C and resume");
+    }
+}
