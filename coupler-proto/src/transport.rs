@@ -945,25 +945,14 @@ impl Supervisor {
     /// another run is an error.
     pub fn wait_status(&self, timeout: Duration) -> Result<Option<Status>, CouplingError> {
         signal_check(&self.node)?;
-        if let Some(s) = self
-            .status
-            .receive()
-            .map_err(|e| terr("status receive", e))?
-        {
-            return self.checked(*s.payload()).map(Some);
+        if let Some(s) = self.poll_status()? {
+            return Ok(Some(s));
         }
         self.listener
             .timed_wait(|_| {}, timeout)
             .map_err(wait_err)?;
         signal_check(&self.node)?;
-        match self
-            .status
-            .receive()
-            .map_err(|e| terr("status receive", e))?
-        {
-            Some(s) => self.checked(*s.payload()).map(Some),
-            None => Ok(None),
-        }
+        self.poll_status()
     }
 
     /// A queued status, without waiting and without checking for signals: for the launcher
