@@ -90,7 +90,7 @@ pub fn fnv1a(bytes: &[u8]) -> u64 {
 }
 
 /// The hash of what a checkpoint depends on: the `[fluid]` and `[solid]` sections and the
-/// physics of `[coupling]` (phases, dt rules, sub-step limit, gravity). The run's length,
+/// physics of `[coupling]` (phases, dt rules, CFL per phase, sub-step limit, gravity). The run's length,
 /// output and checkpoint cadence, deadlines and programs' arguments may change between a run
 /// and its resume (to extend a run, say); anything else may not.
 pub fn case_hash(case: &Case) -> u64 {
@@ -101,6 +101,7 @@ pub fn case_hash(case: &Case) -> u64 {
         dt: Option<f64>,
         dt_max: Option<f64>,
         max_substeps: u64,
+        cfl: Option<[f64; 2]>,
         gravity: [f64; 3],
     }
     #[derive(Serialize)]
@@ -120,6 +121,7 @@ pub fn case_hash(case: &Case) -> u64 {
             dt: c.dt,
             dt_max: c.dt_max,
             max_substeps: c.max_substeps,
+            cfl: c.cfl,
             gravity: c.gravity,
         }),
     };

@@ -10,7 +10,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// The coupling protocol version. Every message carries it in [`Header::protocol`]; a program
 /// that meets another version refuses to go on.
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// Marker flag: the marker receives a fluid force (a fresh crack face whose gap is still below
 /// 3 Δf does not; SPEC §3).
@@ -203,9 +203,9 @@ pub const MESSAGE_LEN: usize = 256;
 
 /// A report from a solver to the launcher.
 ///
-/// Layout (432 bytes): `header: Header` (kind STATUS), `report: u32, role: u32, answers: u32,
+/// Layout (448 bytes): `header: Header` (kind STATUS), `report: u32, role: u32, answers: u32,
 /// _pad: u32`, then `dt_limit, compute_s, wait_s` as `f64`, `substeps, markers, broken_bonds` as
-/// `u64`, `health: [f64; 4]`, `load: [f64; 3]`, `message: [u8; 256]` (UTF-8, zero padded).
+/// `u64`, `health: [f64; 4]`, `load: [f64; 3]`, `dt_convective, dt_viscous` as `f64`, `message: [u8; 256]` (UTF-8, zero padded).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("fsi.Status")]
@@ -240,6 +240,12 @@ pub struct Status {
     /// it received, the sum of the tractions' forces (Σ F_h dV); the fluid its own forcing
     /// integral on the markers, -Σ_r gamma_r Σ_h F_h dV_h / dt (0 when not known).
     pub load: [f64; 3],
+    /// Fluid: its convective stability bound at CFL 1, 1 / max_i(max|u_i| / dx_i) (infinity
+    /// at rest or when not known), from which the launcher takes a CFL per phase.
+    pub dt_convective: f64,
+    /// Fluid: its other bounds, min(viscous limit, `fluid.time.dt_max`) (infinity when not
+    /// known).
+    pub dt_viscous: f64,
     /// Why a FAILED report failed (UTF-8, zero padded).
     pub message: [u8; MESSAGE_LEN],
 }
@@ -260,6 +266,8 @@ impl Default for Status {
             broken_bonds: 0,
             health: [0.0; 4],
             load: [0.0; 3],
+            dt_convective: f64::INFINITY,
+            dt_viscous: f64::INFINITY,
             message: [0; MESSAGE_LEN],
         }
     }
@@ -311,7 +319,7 @@ mod tests {
         assert_eq!(std::mem::size_of::<Traction>(), 64);
         assert_eq!(std::mem::size_of::<Header>(), 56);
         assert_eq!(std::mem::size_of::<Control>(), 72);
-        assert_eq!(std::mem::size_of::<Status>(), 432);
+        assert_eq!(std::mem::size_of::<Status>(), 448);
         assert_eq!(std::mem::offset_of!(Header, protocol), 0);
         assert_eq!(std::mem::offset_of!(Header, run_id), 8);
         assert_eq!(std::mem::offset_of!(Header, count), 48);
@@ -319,7 +327,9 @@ mod tests {
         assert_eq!(std::mem::offset_of!(Status, dt_limit), 72);
         assert_eq!(std::mem::offset_of!(Status, health), 120);
         assert_eq!(std::mem::offset_of!(Status, load), 152);
-        assert_eq!(std::mem::offset_of!(Status, message), 176);
+        assert_eq!(std::mem::offset_of!(Status, dt_convective), 176);
+        assert_eq!(std::mem::offset_of!(Status, dt_viscous), 184);
+        assert_eq!(std::mem::offset_of!(Status, message), 192);
         assert_eq!(std::mem::offset_of!(Traction, id), 56);
     }
 

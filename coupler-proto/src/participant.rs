@@ -207,7 +207,8 @@ pub fn run_in_process(
     }
     let wait = Duration::from_secs(600);
     for n in first..plan.steps() {
-        let ps = plan.step(n, time, last[1].dt_limit, last[0].dt_limit)?;
+        let fluid_limits = crate::plan::FluidLimits::of(&last[1]);
+        let ps = plan.step(n, time, &fluid_limits, last[0].dt_limit)?;
         let c = Command {
             info: ps.info,
             flags: ps.flags,

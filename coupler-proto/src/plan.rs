@@ -3,7 +3,9 @@
 //! the two agree to the bit.
 //!
 //! The dt of step n is the case's `coupling.dt` when set; otherwise the fluid's stability
-//! limit reported after step n - 1 (or at READY), capped by `coupling.dt_max`. The solid's
+//! limit reported after step n - 1 (or at READY), capped by `coupling.dt_max`. With
+//! `coupling.cfl = [c_fixed, c_free]` that limit is min(c dt_convective, dt_viscous) from the
+//! parts the fluid reports, with the c of step n's phase (SPEC §4: 1.0 then 0.9). The solid's
 //! limit dt_s then sets the sub-steps R = ceil(dt / dt_s), and a step whose R would exceed
 //! `coupling.max_substeps` is refused before it is taken.
 
@@ -44,6 +46,38 @@ pub enum PlanError {
         /// `coupling.max_substeps`.
         limit: u64,
     },
+}
+
+/// The limits the fluid reports (READY, and DONE of every command): see
+/// [`crate::messages::Status`].
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FluidLimits {
+    /// Its limit at its own CFL (or its fixed dt).
+    pub dt_limit: f64,
+    /// Its convective bound at CFL 1.
+    pub dt_convective: f64,
+    /// Its other bounds (viscous, dt_max).
+    pub dt_viscous: f64,
+}
+
+impl FluidLimits {
+    /// The limits of a fluid's status.
+    pub fn of(s: &crate::messages::Status) -> FluidLimits {
+        FluidLimits {
+            dt_limit: s.dt_limit,
+            dt_convective: s.dt_convective,
+            dt_viscous: s.dt_viscous,
+        }
+    }
+
+    /// Only a dt limit (no parts known).
+    pub fn only(dt_limit: f64) -> FluidLimits {
+        FluidLimits {
+            dt_limit,
+            dt_convective: f64::INFINITY,
+            dt_viscous: f64::INFINITY,
+        }
+    }
 }
 
 /// One planned step: what the launcher sends with STEP.
@@ -105,9 +139,18 @@ impl Plan {
         &self,
         n: u64,
         time: f64,
-        fluid_limit: f64,
+        fluid: &FluidLimits,
         solid_limit: f64,
     ) -> Result<PlannedStep, PlanError> {
+        let fixed = self.flags(n) & control_flags::SOLID_FIXED != 0;
+        // With a CFL per phase, the fluid's limit at that CFL, from its parts.
+        let fluid_limit = match self.coupling.cfl {
+            Some(c) if fluid.dt_convective.is_finite() || fluid.dt_viscous.is_finite() => {
+                let cfl = if fixed { c[0] } else { c[1] };
+                (cfl * fluid.dt_convective).min(fluid.dt_viscous)
+            }
+            _ => fluid.dt_limit,
+        };
         let dt = match self.coupling.dt {
             Some(dt) => dt,
             None => {
@@ -125,7 +168,6 @@ impl Plan {
             }
         };
         let flags = self.flags(n);
-        let fixed = flags & control_flags::SOLID_FIXED != 0;
         let r = if fixed { 0 } else { substeps(dt, solid_limit) };
         if r > self.coupling.max_substeps {
             return Err(PlanError::TooManySubsteps {
@@ -184,11 +226,28 @@ mod tests {
         let f: Vec<u32> = (0..6).map(|n| p.flags(n)).collect();
         let (fx, fr) = (control_flags::SOLID_FIXED, control_flags::FRACTURE);
         assert_eq!(f, [fx, fx, 0, 0, fr, fr]);
-        assert_eq!(p.step(0, 0.0, 0.7, 0.1).unwrap().info.dt, 0.5);
-        assert_eq!(p.step(2, 1.0, 0.3, 0.1).unwrap().info.dt, 0.3);
-        assert_eq!(p.step(2, 1.0, 0.3, 0.1).unwrap().substeps, 3);
+        assert_eq!(
+            p.step(0, 0.0, &FluidLimits::only(0.7), 0.1)
+                .unwrap()
+                .info
+                .dt,
+            0.5
+        );
+        assert_eq!(
+            p.step(2, 1.0, &FluidLimits::only(0.3), 0.1)
+                .unwrap()
+                .info
+                .dt,
+            0.3
+        );
+        assert_eq!(
+            p.step(2, 1.0, &FluidLimits::only(0.3), 0.1)
+                .unwrap()
+                .substeps,
+            3
+        );
         assert!(matches!(
-            p.step(3, 1.0, f64::NAN, 0.1),
+            p.step(3, 1.0, &FluidLimits::only(f64::NAN), 0.1),
             Err(PlanError::NoDt { step: 3, .. })
         ));
         let outs: Vec<u64> = (0..6).filter(|&n| p.output_after(n)).collect();
@@ -205,8 +264,13 @@ mod tests {
     fn a_step_needing_more_substeps_than_allowed_is_refused_with_the_figures() {
         let p = plan("");
         // Fixed steps take no sub-steps, whatever dt is.
-        assert_eq!(p.step(0, 0.0, 5.0, 0.1).unwrap().substeps, 0);
-        let e = p.step(2, 0.0, 1.05, 0.1).unwrap_err();
+        assert_eq!(
+            p.step(0, 0.0, &FluidLimits::only(5.0), 0.1)
+                .unwrap()
+                .substeps,
+            0
+        );
+        let e = p.step(2, 0.0, &FluidLimits::only(1.05), 0.1).unwrap_err();
         assert_eq!(
             e,
             PlanError::TooManySubsteps {
@@ -219,6 +283,39 @@ mod tests {
         );
         let m = e.to_string();
         assert!(m.contains("step 2") && m.contains("R = 11") && m.contains("max_substeps = 10"));
-        assert_eq!(p.step(2, 0.0, 1.0, 0.1).unwrap().substeps, 10);
+        assert_eq!(
+            p.step(2, 0.0, &FluidLimits::only(1.0), 0.1)
+                .unwrap()
+                .substeps,
+            10
+        );
+    }
+
+    #[test]
+    fn a_cfl_per_phase_scales_the_convective_bound_only() {
+        let p = plan("cfl = [1.0, 0.5]");
+        let f = FluidLimits {
+            dt_limit: 0.09,
+            dt_convective: 0.1,
+            dt_viscous: 0.3,
+        };
+        // Fixed (steps 0, 1): CFL 1; free: 0.5; the viscous bound caps either.
+        assert_eq!(p.step(1, 0.0, &f, 1.0).unwrap().info.dt, 0.1);
+        assert_eq!(p.step(2, 0.0, &f, 1.0).unwrap().info.dt, 0.05);
+        let v = FluidLimits {
+            dt_viscous: 0.02,
+            ..f
+        };
+        assert_eq!(p.step(1, 0.0, &v, 1.0).unwrap().info.dt, 0.02);
+        // A fluid that reports no parts: its own limit.
+        assert_eq!(
+            p.step(2, 0.0, &FluidLimits::only(0.07), 1.0)
+                .unwrap()
+                .info
+                .dt,
+            0.07
+        );
+        // Without coupling.cfl the fluid's own limit, whatever the parts.
+        assert_eq!(plan("").step(2, 0.0, &f, 1.0).unwrap().info.dt, 0.09);
     }
 }

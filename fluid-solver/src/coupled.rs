@@ -120,10 +120,32 @@ impl CoupledFluid {
         &self.solver
     }
 
-    /// The dt limit of the next step.
-    fn next_dt(&self) -> f64 {
+    /// A status carrying the limits of the next step: `dt_limit` (the CFL rule of
+    /// `fluid.time`, or its fixed dt), and its parts `dt_convective` (at CFL 1) and
+    /// `dt_viscous`, from which the launcher may take a CFL per phase.
+    fn limits(&self) -> Status {
         let s = &self.solver;
-        s.params().dt_fixed.unwrap_or_else(|| s.stable_dt().0)
+        let (rate, other) = s.stability();
+        let conv = if rate > 0.0 {
+            1.0 / rate
+        } else if rate.is_nan() {
+            f64::NAN
+        } else {
+            f64::INFINITY
+        };
+        // As Solver::stable_dt forms it (cfl / rate, not cfl * (1 / rate): the same bits).
+        let at_cfl = if rate > 0.0 {
+            s.params().cfl / rate
+        } else {
+            f64::INFINITY
+        };
+        let dt_limit = s.params().dt_fixed.unwrap_or(at_cfl.min(other));
+        Status {
+            dt_limit,
+            dt_convective: conv,
+            dt_viscous: other,
+            ..Default::default()
+        }
     }
 }
 
@@ -137,10 +159,7 @@ impl Participant for CoupledFluid {
     }
 
     fn ready(&mut self) -> Result<Status> {
-        Ok(Status {
-            dt_limit: self.next_dt(),
-            ..Default::default()
-        })
+        Ok(self.limits())
     }
 
     fn step(&mut self, c: &Command, edge: &mut dyn Coupling) -> Result<Status> {
@@ -148,13 +167,15 @@ impl Participant for CoupledFluid {
         edge.recv_markers(&s, &mut self.markers)?;
         self.ibm.set_markers(self.solver.grid(), &self.markers);
         let r = self.solver.step_dt(s.dt, &mut self.ibm)?;
+        // The limits before the tractions go: the solid's sub-steps then never overlap fluid
+        // work, so that the launcher's fluid / solid / exchange split adds up.
+        let limits = self.limits();
         edge.send_tractions(&s, &self.ibm.tractions)?;
         Ok(Status {
-            dt_limit: self.next_dt(),
             markers: self.markers.len() as u64,
             health: [r.cfl, r.div.unwrap_or(0.0), r.drive_force[0], 0.0],
             load: self.ibm.loads[0].force_forcing,
-            ..Default::default()
+            ..limits
         })
     }
 
@@ -163,10 +184,7 @@ impl Participant for CoupledFluid {
         self.series
             .write(s.grid(), s.velocity(), s.pressure(), s.time(), s.steps())
             .context("writing the fluid's VTK output")?;
-        Ok(Status {
-            dt_limit: self.next_dt(),
-            ..Default::default()
-        })
+        Ok(self.limits())
     }
 
     fn checkpoint(&mut self, c: &Command, file: &Path) -> Result<Status> {
@@ -176,10 +194,7 @@ impl Participant for CoupledFluid {
             series: self.series.pvd.entries().to_vec(),
         };
         checkpoint::write(file, role::FLUID, self.case_hash, c.info.step, &state)?;
-        Ok(Status {
-            dt_limit: self.next_dt(),
-            ..Default::default()
-        })
+        Ok(self.limits())
     }
 
     fn restore(&mut self, file: &Path) -> Result<u64> {

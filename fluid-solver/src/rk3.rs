@@ -337,6 +337,19 @@ impl Solver {
     /// The stable time step of the current velocity:
     /// `min(cfl / max_i(max|u_i| / dx_i), VISC_SAFETY / (4 nu sum 1/dx_i^2), dt_max)`.
     pub fn stable_dt(&self) -> (f64, f64) {
+        let (rate, other) = self.stability();
+        let conv = if rate > 0.0 {
+            self.params.cfl / rate
+        } else {
+            f64::INFINITY
+        };
+        (conv.min(other), rate)
+    }
+
+    /// The two parts of the stability limit: the convective rate max_i(max|u_i| / dx_i) (NaN
+    /// when the velocity is not finite), and the other bounds, min(viscous limit, dt_max).
+    /// The stable dt at CFL c is min(c / rate, other).
+    pub fn stability(&self) -> (f64, f64) {
         let rates = self
             .pool
             .install(|| diagnostics::max_rate(&self.grid, &self.vel));
@@ -349,12 +362,7 @@ impl Solver {
         });
         let s2: f64 = self.grid.inv_d.iter().map(|v| v * v).sum();
         let visc = VISC_SAFETY / (4.0 * self.params.nu * s2);
-        let conv = if rate > 0.0 {
-            self.params.cfl / rate
-        } else {
-            f64::INFINITY
-        };
-        (conv.min(visc).min(self.params.dt_max), rate)
+        (rate, visc.min(self.params.dt_max))
     }
 
     /// Advances t_n -> t_{n+1}: three RK3 substeps, the forcing hook after each predictor,

@@ -16,7 +16,7 @@ use coupler_proto::messages::{
     PROTOCOL_VERSION, Status, command, control_flags, report, role, role_name,
 };
 use coupler_proto::participant::checkpoint_root;
-use coupler_proto::plan::Plan;
+use coupler_proto::plan::{FluidLimits, Plan};
 use coupler_proto::transport::{self, RunId, Supervisor};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde::{Deserialize, Serialize};
@@ -352,8 +352,10 @@ struct LauncherState {
     step: u64,
     /// t there.
     time: f64,
-    /// The dt limits the solid and the fluid reported after the previous step.
-    limits: [f64; 2],
+    /// The dt limit the solid reported after the previous step.
+    solid_limit: f64,
+    /// The limits the fluid reported after the previous step.
+    fluid_limits: FluidLimits,
     /// The number of the next OUTPUT.
     out_index: u64,
     /// The rows of coupling-steps.csv so far.
@@ -606,8 +608,10 @@ fn print_summary(c: &Checked, records: &mut [StepRecord], wall: f64, out_dir: &P
         "launcher: run finished: {} steps to t = {t_end:.6e} in {wall:.2} s wall",
         n
     );
+    // Medians of the parts do not add up to the median of the whole; each is labelled.
     println!(
-        "  per step (median): wall {:.3} ms = fluid {:.3} ms + solid {:.3} ms + exchange {:.3} ms",
+        "  per step: median wall {:.3} ms; medians of the parts: fluid {:.3} ms, solid {:.3} ms, \
+         exchange {:.3} ms",
         1e3 * median(&mut wall_v),
         1e3 * median(&mut fl),
         1e3 * median(&mut so),
@@ -702,10 +706,10 @@ fn drive(
         ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} [{elapsed_precise}, ETA {eta}]")
             .expect("a valid template"),
     );
-    // The limits [solid, fluid] the next step is planned from.
-    let (first, mut limits, mut out_index) = match &from {
-        Some(st) => (st.step, st.limits, st.out_index),
-        None => (0, [ready[0].dt_limit, ready[1].dt_limit], 0),
+    // The limits the next step is planned from.
+    let (first, mut solid_limit, mut fluid_limits, mut out_index) = match &from {
+        Some(st) => (st.step, st.solid_limit, st.fluid_limits, st.out_index),
+        None => (0, ready[0].dt_limit, FluidLimits::of(&ready[1]), 0),
     };
     pb.set_position(first);
     if from.is_none() && plan.output_at_start() {
@@ -715,7 +719,7 @@ fn drive(
     for n in first..steps {
         d.step = n;
         let ps = plan
-            .step(n, d.time, limits[1], limits[0])
+            .step(n, d.time, &fluid_limits, solid_limit)
             .map_err(|e| Stop::Plan(e.to_string()))?;
         let (s, flags, dt) = (ps.info, ps.flags, ps.info.dt);
         let t0 = Instant::now();
@@ -735,7 +739,8 @@ fn drive(
                 ));
             }
         }
-        limits = [solid.dt_limit, fluid.dt_limit];
+        solid_limit = solid.dt_limit;
+        fluid_limits = FluidLimits::of(&fluid);
         d.time += dt;
         let rec = StepRecord {
             step: n,
@@ -776,7 +781,8 @@ fn drive(
             let state = LauncherState {
                 step: d.step,
                 time: d.time,
-                limits,
+                solid_limit,
+                fluid_limits,
                 out_index,
                 records: records.clone(),
             };

@@ -149,6 +149,66 @@ fn last_loads(out: &Path) -> ([f64; 3], [f64; 3]) {
     )
 }
 
+/// The dt column of coupling-steps.csv.
+fn step_dts(out: &Path) -> Vec<f64> {
+    std::fs::read_to_string(out.join("coupling-steps.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(2).unwrap().parse().unwrap())
+        .collect()
+}
+
+/// A CFL per phase (`coupling.cfl`, SPEC §4's 1.0 then 0.9): the tiny case (fixed for steps
+/// 0-3) with `[0.5, 0.25]` takes the dt of `fluid.time.cfl = 0.5` while the solid is fixed and
+/// half of it from step 4 on (the flow changes by well under 1 % in a step), and a fixed
+/// `fluid.time.dt` with a CFL per phase is refused.
+#[test]
+fn a_cfl_per_phase_halves_the_dt_when_the_solid_is_freed() {
+    let base = case_dir("coupled-tiny", "cfl-base", &[]);
+    assert!(launch("start", &base).0.status.success());
+    let per = case_dir(
+        "coupled-tiny",
+        "cfl-phase",
+        &[("fixed_steps = 4", "fixed_steps = 4\ncfl = [0.5, 0.25]")],
+    );
+    let (o, out, err) = launch("start", &per);
+    assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
+    let (a, b) = (
+        step_dts(&base.join("output")),
+        step_dts(&per.join("output")),
+    );
+    for n in 0..4 {
+        assert!(
+            (b[n] / a[n] - 1.0).abs() < 1e-9,
+            "fixed step {n}: {} vs {}",
+            b[n],
+            a[n]
+        );
+    }
+    let ratio = b[4] / b[3];
+    assert!((ratio - 0.5).abs() < 0.005, "dt(4) / dt(3) = {ratio}");
+    assert!(b[5..].iter().all(|&dt| dt < 0.6 * a[3]), "{b:?}");
+    let bad = case_dir(
+        "coupled-tiny",
+        "cfl-bad",
+        &[
+            ("fixed_steps = 4", "fixed_steps = 4\ncfl = [1.0, 1.5]"),
+            ("cfl = 0.5", "dt = 0.01"),
+        ],
+    );
+    let (o, _, err) = launch("check", &bad);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("coupling.cfl = [1.0, 1.5]: expected two CFL numbers in (0, 1]")
+            && err.contains("absent while fluid.time.dt = 0.01 fixes the step"),
+        "{err}"
+    );
+    for d in [base, per, bad] {
+        let _ = std::fs::remove_dir_all(&d);
+    }
+}
+
 /// The load the solid receives in a real two-process run: the tiny case with the block held
 /// fixed for 40 steps (the channel flow develops around it). At the last step the summed force
 /// the solid applied (`coupling-steps.csv`, load_*) points downstream and lifts the block like

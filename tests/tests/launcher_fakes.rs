@@ -295,13 +295,13 @@ fn a_missing_solid_program_is_refused_before_anything_starts() {
 
 #[test]
 fn a_peer_of_another_protocol_version_is_refused_by_name() {
-    let case = Case::new("proto", 5, &["--protocol", "3"], &[], "");
+    let case = Case::new("proto", 5, &["--protocol", "4"], &[], "");
     let o = case.run();
     let (out, err) = text(&o);
     assert_eq!(o.status.code(), Some(2), "{out}{err}");
     assert!(
         err.contains("the solid (")
-            && err.contains("speaks coupler protocol version 3, this launcher speaks version 2"),
+            && err.contains("speaks coupler protocol version 4, this launcher speaks version 3"),
         "{err}"
     );
     assert!(run_files(run_id(&out)).is_empty());
@@ -378,7 +378,7 @@ fn exchange_cost_per_step() {
         assert!(o.status.success(), "{out}{err}");
         let line = out
             .lines()
-            .find(|l| l.contains("per step (median)"))
+            .find(|l| l.contains("medians of the parts"))
             .unwrap();
         println!("markers {n:>6}: {}", line.trim());
     }

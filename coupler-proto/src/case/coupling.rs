@@ -9,6 +9,8 @@
 //! fixed_steps = 200                 # N_fix: the solid is held fixed and rigid for steps 0..N_fix
 //! fracture_from = 400               # N_frac: bonds may break from this step on
 //! max_substeps = 1000               # R = ceil(dt / dt_s) may not exceed this
+//! cfl = [1.0, 0.9]                  # optional: the fluid's CFL while the solid is fixed, and
+//!                                   # after (SPEC §4); absent: fluid.time.cfl throughout
 //! startup_deadline_s = 120          # a solver that is not READY by then is stopped
 //! step_deadline_s = 600             # a solver silent for longer than this is stopped
 //! gravity = [0.0, 0.0, 0.0]         # g: the solid feels rho_s g, the fluid's probes add the
@@ -46,6 +48,10 @@ pub struct CouplingSection {
     pub dt_max: Option<f64>,
     /// The largest number of solid sub-steps R = ceil(dt / dt_s) per coupled step.
     pub max_substeps: u64,
+    /// The fluid's CFL number per phase, `[while the solid is fixed, after]` (SPEC §4: 1.0 then
+    /// 0.9). Absent: `fluid.time.cfl` for the whole run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cfl: Option<[f64; 2]>,
     /// Seconds a solver may take from start to READY.
     pub startup_deadline_s: f64,
     /// Seconds any program may wait for its peer's next message before it gives up.
@@ -68,6 +74,7 @@ impl Default for CouplingSection {
             dt: None,
             dt_max: None,
             max_substeps: 1000,
+            cfl: None,
             startup_deadline_s: 120.0,
             step_deadline_s: 600.0,
             gravity: [0.0; 3],
@@ -119,6 +126,14 @@ impl Validate for CouplingSection {
             self.max_substeps,
             "at least 1",
         );
+        if let Some(c) = self.cfl {
+            p.check(
+                c.iter().all(|x| x.is_finite() && *x > 0.0 && *x <= 1.0),
+                key(prefix, "cfl"),
+                c,
+                "two CFL numbers in (0, 1]: while the solid is fixed, and after",
+            );
+        }
         p.positive(key(prefix, "startup_deadline_s"), self.startup_deadline_s);
         p.positive(key(prefix, "step_deadline_s"), self.step_deadline_s);
         p.check(
@@ -312,6 +327,15 @@ pub fn check_sections(case: &Case, p: &mut Problems) {
             f.time.dt,
             format!(
                 "Some({dt}), the same as coupling.dt = {dt} (the fluid takes the coupled step)"
+            ),
+        );
+    }
+    if let (Some(cfl), Some(dt)) = (c.cfl, f.time.dt) {
+        p.push(
+            "coupling.cfl",
+            format!("{cfl:?}"),
+            format!(
+                "absent while fluid.time.dt = {dt} fixes the step (a CFL needs a CFL-driven fluid)"
             ),
         );
     }
