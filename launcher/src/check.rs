@@ -70,6 +70,22 @@ pub fn resolve_program(name: &str, case_dir: &Path) -> Result<PathBuf, String> {
 
 /// Loads and checks the case in `case_dir`; `Err` lists every problem found.
 pub fn check(case_dir: &Path) -> Result<Checked, String> {
+    if case_dir.is_file() {
+        let parent = case_dir
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        return Err(format!(
+            "{} is a file: a case is a directory holding case.toml (the solvers read \
+             CASE_DIR/case.toml), so name the directory, e.g. `{}` for {}",
+            case_dir.display(),
+            parent.display(),
+            parent.join(coupler_proto::case::CASE_FILE).display()
+        ));
+    }
+    if !case_dir.is_dir() {
+        return Err(format!("{}: no such case directory", case_dir.display()));
+    }
     let (case, case_path) = Case::load_unvalidated(case_dir).map_err(|e| e.to_string())?;
     let case_dir = case_path
         .parent()

@@ -125,6 +125,13 @@ fn tiny_real_case_runs_to_completion_with_outputs_at_the_same_times() {
         subs[..4].iter().all(|&r| r == 0) && subs[4..].iter().all(|&r| r >= 1),
         "{subs:?}"
     );
+    // The solver logs are plain text (no colour escapes when not a terminal).
+    for log in ["fluid.log", "solid.log"] {
+        let text = std::fs::read_to_string(o_dir.join(log)).unwrap();
+        assert!(!text.contains('\u{1b}'), "{log}: {text:?}");
+    }
+    let solid_log = std::fs::read_to_string(o_dir.join("solid.log")).unwrap();
+    assert!(solid_log.contains("fracture switched"), "{solid_log}");
     assert!(run_files(run_id(&out)).is_empty());
     let _ = std::fs::remove_dir_all(&dir);
 }

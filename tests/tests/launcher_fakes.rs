@@ -692,3 +692,44 @@ fn ctrl_c_writes_a_checkpoint_that_resumes_to_the_same_outputs() {
         assert!(a == b, "{k} differs after Ctrl-C and resume");
     }
 }
+
+/// A case is a directory: a file path is refused before anything starts, naming the directory
+/// to give instead; an output folder outside the case directory is refused too.
+#[test]
+fn a_case_file_path_and_an_output_dir_outside_the_case_are_refused() {
+    let case = Case::new("casefile", 5, &[], &[], "");
+    let other = case.dir.join("x.toml");
+    std::fs::copy(case.dir.join("case.toml"), &other).unwrap();
+    for sub in ["check", "start"] {
+        let o = Command::new(e2e_tests::launcher())
+            .arg(sub)
+            .arg(&other)
+            .output()
+            .unwrap();
+        let (out, err) = text(&o);
+        assert_eq!(o.status.code(), Some(2), "{sub}: {out}{err}");
+        assert!(
+            err.contains("x.toml is a file: a case is a directory holding case.toml")
+                && err.contains(&format!("`{}`", case.dir.display())),
+            "{err}"
+        );
+    }
+    for bad in ["../elsewhere", "/tmp/abs-out", "out/../../up"] {
+        edit(&case, "[run]\n", &format!("[run]\noutput_dir = {bad:?}\n"));
+        let o = Command::new(e2e_tests::launcher())
+            .arg("check")
+            .arg(&case.dir)
+            .output()
+            .unwrap();
+        let (_, err) = text(&o);
+        assert_eq!(o.status.code(), Some(2), "{bad}: {err}");
+        assert!(
+            err.contains(&format!(
+                "run.output_dir = {bad:?}: expected a non-empty path inside the case directory"
+            )),
+            "{err}"
+        );
+        edit(&case, &format!("[run]\noutput_dir = {bad:?}\n"), "[run]\n");
+    }
+    assert!(!case.dir.join("output").exists(), "nothing started");
+}

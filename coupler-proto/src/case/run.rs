@@ -11,7 +11,7 @@ pub struct RunSection {
     pub steps: u64,
     /// Write fields every this many steps (0: only at the end).
     pub output_every: u64,
-    /// Output folder, relative to the case directory.
+    /// Output folder, relative to the case directory and inside it.
     pub output_dir: String,
     /// Check for NaN / divergence / dt collapse every this many steps.
     pub check_every: u64,
@@ -64,11 +64,20 @@ impl Validate for RunSection {
             self.checkpoint_keep,
             "at least 1",
         );
+        let inside = !self.output_dir.is_empty()
+            && std::path::Path::new(&self.output_dir)
+                .components()
+                .all(|c| {
+                    matches!(
+                        c,
+                        std::path::Component::Normal(_) | std::path::Component::CurDir
+                    )
+                });
         p.check(
-            !self.output_dir.is_empty(),
+            inside,
             key(prefix, "output_dir"),
             &self.output_dir,
-            "a non-empty relative path",
+            "a non-empty path inside the case directory (relative, without `..`)",
         );
     }
 }
