@@ -414,22 +414,137 @@ fn find_origin(c: &Checked, out_dir: &Path, hash: u64) -> Result<Origin, RunFail
     Ok(Origin { dir, state })
 }
 
+/// How `launcher start` / `resume` runs.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct StartOptions {
+    /// A progress bar (else a log line every `run.log_every` steps).
+    pub progress: bool,
+    /// Continue from the newest complete checkpoint.
+    pub resume: bool,
+    /// Delete an earlier run's outputs first (`start --replace`).
+    pub replace: bool,
+}
+
+/// The lock file of a running launcher in its output folder (its pid inside).
+pub const LOCK_FILE: &str = ".launcher.lock";
+
+/// An output folder held by this launcher: removed when dropped.
+struct OutputLock(PathBuf);
+
+impl Drop for OutputLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+fn pid_alive(pid: i32) -> bool {
+    // SAFETY: kill(2) with signal 0 only checks that the process exists.
+    pid > 0 && unsafe { libc::kill(pid, 0) } == 0
+}
+
+/// Takes the output folder for this run: refused while another launcher holds it (naming its
+/// pid); a lock left by a launcher that died is taken over.
+fn lock_output(out_dir: &Path) -> Result<OutputLock, RunFailure> {
+    let path = out_dir.join(LOCK_FILE);
+    for _ in 0..2 {
+        match std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&path)
+        {
+            Ok(mut f) => {
+                use std::io::Write as _;
+                let _ = writeln!(f, "{}", std::process::id());
+                return Ok(OutputLock(path));
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                let text = std::fs::read_to_string(&path).unwrap_or_default();
+                let pid: i32 = text.trim().parse().unwrap_or(0);
+                if pid_alive(pid) {
+                    return Err(refuse(format!(
+                        "the output folder {} is in use by the launcher with pid {pid} (lock \
+                         {}): one run per output folder",
+                        out_dir.display(),
+                        path.display()
+                    )));
+                }
+                // The launcher that held it is gone (killed): take the folder over.
+                let _ = std::fs::remove_file(&path);
+            }
+            Err(e) => {
+                return Err(RunFailure {
+                    message: format!("cannot lock the output folder {}: {e}", path.display()),
+                    code: 1,
+                });
+            }
+        }
+    }
+    Err(refuse(format!("cannot take the lock {}", path.display())))
+}
+
+/// The files of an earlier run in `out_dir` (everything but the lock), sorted.
+fn earlier_outputs(out_dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(out_dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n != LOCK_FILE)
+        .collect();
+    v.sort();
+    v
+}
+
 /// Runs a checked case to its end; with `resume`, from its newest complete checkpoint.
-pub fn start(c: Checked, progress: bool, resume: bool) -> Result<(), RunFailure> {
+pub fn start(c: Checked, opts: StartOptions) -> Result<(), RunFailure> {
+    let StartOptions {
+        progress,
+        resume,
+        replace,
+    } = opts;
     let run = RunId::new_unique();
     let cpl = c.case.coupling.clone().expect("checked: a coupled case");
     let plan = Plan::of(&c.case).expect("checked: a coupled case");
     let hash = checkpoint::case_hash(&c.case);
     let out_dir = c.case_dir.join(&c.case.run.output_dir);
+    std::fs::create_dir_all(&out_dir).map_err(|e| RunFailure {
+        message: format!("cannot create the output folder {}: {e}", out_dir.display()),
+        code: 1,
+    })?;
+    let _lock = lock_output(&out_dir)?;
+    if !resume {
+        let old = earlier_outputs(&out_dir);
+        if !old.is_empty() && !replace {
+            return Err(refuse(format!(
+                "the output folder {} holds an earlier run's outputs ({} files: {}{}): \
+                 `launcher resume {}` continues that run, `launcher start --replace {}` deletes \
+                 them first",
+                out_dir.display(),
+                old.len(),
+                old[..old.len().min(3)].join(", "),
+                if old.len() > 3 { ", ..." } else { "" },
+                c.case_dir.display(),
+                c.case_dir.display()
+            )));
+        }
+        for name in &old {
+            let p = out_dir.join(name);
+            let gone = if p.is_dir() {
+                std::fs::remove_dir_all(&p)
+            } else {
+                std::fs::remove_file(&p)
+            };
+            gone.map_err(|e| RunFailure {
+                message: format!("cannot remove the earlier output {}: {e}", p.display()),
+                code: 1,
+            })?;
+        }
+    }
     let origin = if resume {
         Some(find_origin(&c, &out_dir, hash)?)
     } else {
         None
     };
-    std::fs::create_dir_all(&out_dir).map_err(|e| RunFailure {
-        message: format!("cannot create the output folder {}: {e}", out_dir.display()),
-        code: 1,
-    })?;
     let sup = Supervisor::create(run).map_err(|e| {
         transport::remove_run_files(run);
         RunFailure {

@@ -41,6 +41,10 @@ enum Cmd {
         /// No progress bar; a log line every `run.log_every` steps instead.
         #[arg(long)]
         no_progress: bool,
+        /// Delete an earlier run's outputs in the output folder first (without it, a folder
+        /// holding them is refused: resume that run, or replace it).
+        #[arg(long)]
+        replace: bool,
     },
     /// Continue the coupled case from its newest complete checkpoint
     /// (`<output_dir>/checkpoints/step_N/`, written every `run.checkpoint_every` steps): the
@@ -93,15 +97,30 @@ fn main() -> ExitCode {
         Cmd::Start {
             case_dir,
             no_progress,
-        } => run(&case_dir, no_progress, false),
+            replace,
+        } => run(
+            &case_dir,
+            drive::StartOptions {
+                progress: !no_progress,
+                resume: false,
+                replace,
+            },
+        ),
         Cmd::Resume {
             case_dir,
             no_progress,
-        } => run(&case_dir, no_progress, true),
+        } => run(
+            &case_dir,
+            drive::StartOptions {
+                progress: !no_progress,
+                resume: true,
+                replace: false,
+            },
+        ),
     }
 }
 
-fn run(case_dir: &std::path::Path, no_progress: bool, resume: bool) -> ExitCode {
+fn run(case_dir: &std::path::Path, opts: drive::StartOptions) -> ExitCode {
     let checked = match check::check(case_dir) {
         Ok(c) => c,
         Err(e) => {
@@ -109,7 +128,7 @@ fn run(case_dir: &std::path::Path, no_progress: bool, resume: bool) -> ExitCode 
             return ExitCode::from(2);
         }
     };
-    match drive::start(checked, !no_progress, resume) {
+    match drive::start(checked, opts) {
         Ok(()) => ExitCode::SUCCESS,
         Err(drive::RunFailure { message, code }) => {
             eprintln!("launcher: {message}");

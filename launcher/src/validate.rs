@@ -203,9 +203,12 @@ fn load_transfer(out: &Path) -> Result<bool, String> {
                 .map_err(|e| format!("{}: {e}", dir.display()))?;
             let checked = crate::check::check(&dir)?;
             let out_dir = checked.case_dir.join(&checked.case.run.output_dir);
-            let _ = std::fs::remove_file(out_dir.join("coupling-steps.csv"));
             let t0 = Instant::now();
-            crate::drive::start(checked, false, false).map_err(|e| e.message)?;
+            let opts = crate::drive::StartOptions {
+                replace: true,
+                ..Default::default()
+            };
+            crate::drive::start(checked, opts).map_err(|e| e.message)?;
             let wall = t0.elapsed().as_secs_f64();
             let (load, forcing) = last_loads(&out_dir)?;
             let (cd_l, cd_f) = (load / q, forcing / q);

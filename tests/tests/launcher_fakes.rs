@@ -733,3 +733,74 @@ fn a_case_file_path_and_an_output_dir_outside_the_case_are_refused() {
     }
     assert!(!case.dir.join("output").exists(), "nothing started");
 }
+
+/// An output folder holds one run: a second `start` is refused while an earlier run's outputs
+/// are there (`--replace` deletes them first), and a second launcher is refused while the
+/// first runs, naming its pid.
+#[test]
+fn an_output_folder_holds_one_run() {
+    let case = Case::new("onerun", 6, &[], &[], "");
+    assert!(case.run().status.success());
+    std::fs::write(case.out("old-note.txt"), "from the first run").unwrap();
+    let start = |extra: &[&str]| {
+        Command::new(e2e_tests::launcher())
+            .arg("start")
+            .args(extra)
+            .arg(&case.dir)
+            .arg("--no-progress")
+            .output()
+            .unwrap()
+    };
+    let o = start(&[]);
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(2), "{out}{err}");
+    assert!(
+        err.contains("holds an earlier run's outputs")
+            && err.contains("launcher resume")
+            && err.contains("--replace"),
+        "{err}"
+    );
+    assert!(case.out("old-note.txt").exists(), "nothing deleted");
+    let o = start(&["--replace"]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}{err}");
+    assert!(
+        !case.out("old-note.txt").exists(),
+        "the earlier outputs are gone"
+    );
+    assert!(case.out("fake-solid-0001.txt").exists());
+    // Two launchers on one folder.
+    let long = Case::new("onerun-live", 100000, &["--work-ms", "2"], &[], "");
+    let first = long.start();
+    let t0 = Instant::now();
+    while !long.out("fake-solid-0001.txt").exists() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the run did not get going"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let o = Command::new(e2e_tests::launcher())
+        .arg("start")
+        .arg("--replace")
+        .arg(&long.dir)
+        .output()
+        .unwrap();
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(2), "{out}{err}");
+    assert!(
+        err.contains(&format!(
+            "is in use by the launcher with pid {}",
+            first.id()
+        )),
+        "{err}"
+    );
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(first.id() as i32, libc::SIGINT) };
+    let o = first.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(130));
+    assert!(
+        !long.out(".launcher.lock").exists(),
+        "the lock goes with the run"
+    );
+}
