@@ -593,8 +593,11 @@ impl Endpoint {
                 };
                 return Ok(c);
             }
-            self.deadline_left(t0, "a command of the launcher")?;
-            if let Wake::Dead = self.wait_bell(self.deadline_left(t0, "a command")?)? {
+            // The launcher supervises the peer with the same deadline and starts its clock
+            // later: waiting longer here lets it name the one that hung, not this one. A dead
+            // launcher is noticed anyway (the parent-pid check of every wait).
+            let left = self.command_deadline_left(t0)?;
+            if let Wake::Dead = self.wait_bell(left)? {
                 // The launcher itself may be the one that died; a pending STOP wins.
                 if let Some(c) = self.try_control()? {
                     self.current = StepInfo {
@@ -609,6 +612,20 @@ impl Endpoint {
                 });
             }
         }
+    }
+
+    /// What is left of the wait for a launcher's command: twice the step deadline plus the
+    /// launcher's own grace for a stop (10 s).
+    fn command_deadline_left(&self, t0: Instant) -> Result<Duration, CouplingError> {
+        let limit = 2 * self.opts.deadline + Duration::from_secs(10);
+        let e = t0.elapsed();
+        if e >= limit {
+            return Err(CouplingError::Deadline {
+                what: "command of the launcher".into(),
+                waited_s: e.as_secs_f64(),
+            });
+        }
+        Ok(limit - e)
     }
 
     fn deadline_left(&self, t0: Instant, what: &str) -> Result<Duration, CouplingError> {

@@ -60,6 +60,15 @@ impl Solver {
         )
     }
 
+    /// SIGKILL to the solver's whole process group (it was started as the leader of its own
+    /// group), so that a wrapper script's children go too.
+    fn kill_group(&mut self) {
+        let pgid = self.child.id() as i32;
+        // SAFETY: killpg(2) on the group this launcher created for the child.
+        unsafe { libc::killpg(pgid, libc::SIGKILL) };
+        let _ = self.child.kill();
+    }
+
     /// Reaps the child if it exited (non-blocking waitpid).
     fn poll(&mut self) -> Option<ExitStatus> {
         if self.exit.is_none()
@@ -646,6 +655,12 @@ pub fn start(c: Checked, opts: StartOptions) -> Result<(), RunFailure> {
         }),
         Err(stop) => Err(report_stop(&mut d, stop)),
     };
+    // Nothing outlives the run: what is left of each solver's process group (a wrapper
+    // script's children, say) is killed.
+    for sv in d.solvers.iter_mut() {
+        // SAFETY: killpg(2) on the group this launcher created for the child.
+        unsafe { libc::killpg(sv.child.id() as i32, libc::SIGKILL) };
+    }
     let csv_path = out_dir.join("coupling-steps.csv");
     let csv_written = write_atomic(&csv_path, csv_of(&records).as_bytes());
     let step = d.step;
@@ -941,7 +956,7 @@ fn shutdown(d: &mut Driver) -> Result<(), String> {
         if t0.elapsed() > STOP_GRACE {
             for sv in d.solvers.iter_mut() {
                 if sv.exit.is_none() {
-                    let _ = sv.child.kill();
+                    sv.kill_group();
                     sv.exit = sv.child.wait().ok();
                 }
             }
@@ -1022,7 +1037,7 @@ fn report_stop(d: &mut Driver, stop: Stop) -> RunFailure {
     }
     if let Some(i) = culprit {
         if let Stop::Hung(..) = stop {
-            let _ = d.solvers[i].child.kill();
+            d.solvers[i].kill_group();
         }
         let tail = d.solvers[i].log_tail(5);
         if !tail.is_empty() {

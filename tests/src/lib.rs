@@ -11,7 +11,7 @@
 //!
 //! Each fake records every command it obeyed in `OUTPUT_DIR/fake-<role>-steps.txt` (one line
 //! `STEP n t dt flags`, `OUTPUT k t` or `CHECKPOINT n t`), rewritten atomically after every command, and writes
-//! `OUTPUT_DIR/fake-<role>-NNNN.txt` on OUTPUT.
+//! `OUTPUT_DIR/fake-<role>-NNNN.txt` on OUTPUT and `OUTPUT_DIR/fake-<role>.pid` at start.
 #![warn(missing_docs)]
 
 use coupler_proto::case::Case;
@@ -116,6 +116,16 @@ pub fn run_fake(role_: u32, a: &FakeArgs) -> Result<(), String> {
     let cpl = case.coupling.clone().unwrap_or_default();
     let out = a.case_dir.join(&case.run.output_dir);
     std::fs::create_dir_all(&out).map_err(|e| e.to_string())?;
+    let name = if role_ == role::FLUID {
+        "fluid"
+    } else {
+        "solid"
+    };
+    write_atomic(
+        &out.join(format!("fake-{name}.pid")),
+        &std::process::id().to_string(),
+    )
+    .map_err(|e| e.to_string())?;
     let mut ep = Endpoint::connect(EndpointOptions {
         run: a.run,
         role: role_,

@@ -460,7 +460,7 @@ fn fake_outputs(case: &Case) -> std::collections::BTreeMap<String, String> {
         let e = e.unwrap();
         let name = e.file_name().to_string_lossy().into_owned();
         let text = std::fs::read_to_string(e.path()).unwrap_or_default();
-        if name.starts_with("fake-") {
+        if name.starts_with("fake-") && !name.ends_with(".pid") {
             m.insert(name, text);
         } else if name == "coupling-steps.csv" {
             let rows = text
@@ -803,4 +803,44 @@ fn an_output_folder_holds_one_run() {
         !long.out(".launcher.lock").exists(),
         "the lock goes with the run"
     );
+}
+
+/// A solid program that is a wrapper script (its solver a grandchild of the launcher) and
+/// hangs: the launcher names it, stops it after the step deadline, and nothing of its process
+/// tree outlives the launcher.
+#[test]
+fn a_hung_solver_behind_a_wrapper_script_is_stopped_with_its_children() {
+    let case = Case::new("wrapper", 20, &["--work-ms", "60000"], &[], "");
+    let script = case.dir.join("solid-wrapper.sh");
+    std::fs::write(
+        &script,
+        format!(
+            "#!/bin/sh\n# runs the solver as a child, not with exec\n{:?} \"$@\"\necho done\n",
+            env!("CARGO_BIN_EXE_fake-solid")
+        ),
+    )
+    .unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755)).unwrap();
+    edit(
+        &case,
+        &format!("solid_program = {:?}", env!("CARGO_BIN_EXE_fake-solid")),
+        "solid_program = \"./solid-wrapper.sh\"",
+    );
+    edit(&case, "step_deadline_s = 10", "step_deadline_s = 1");
+    let t0 = Instant::now();
+    let o = case.run();
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{out}{err}");
+    assert!(
+        err.contains("the solid (") && err.contains("sent no answer to STEP 0"),
+        "the one that did not answer is named: {err}"
+    );
+    assert!(t0.elapsed() < Duration::from_secs(8), "{:?}", t0.elapsed());
+    let pid: i32 = std::fs::read_to_string(case.out("fake-solid.pid"))
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    wait_gone(pid, Duration::from_secs(1));
 }
