@@ -127,6 +127,8 @@ pub fn check(case_dir: &Path) -> Result<Checked, String> {
     if let Err(why) = transport::check_shm(transport::shm_estimate(1 << 16)) {
         p.push("/dev/shm", "too small", why);
     }
+    check_memory(&case, &mut p);
+    warn_threads(&case);
     if !p.is_empty() {
         return Err(CaseError::Invalid {
             path: case_path,
@@ -141,4 +143,69 @@ pub fn check(case_dir: &Path) -> Result<Checked, String> {
         solid_program,
         fluid_program,
     })
+}
+
+/// The memory this machine has available (`MemAvailable` of /proc/meminfo), in bytes.
+fn available_memory() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024.0)
+}
+
+fn gib(b: f64) -> String {
+    format!("{:.3} GiB", b / (1u64 << 30) as f64)
+}
+
+/// Refuses a case whose fluid grid or solid (estimated from the case, before anything is
+/// allocated) would not fit in the memory this machine has available.
+fn check_memory(case: &Case, p: &mut Problems) {
+    use coupler_proto::case::coupling::{fluid_bytes, solid_bytes};
+    let Some(avail) = available_memory() else {
+        return;
+    };
+    let fluid = case.fluid.as_ref().map(fluid_bytes).unwrap_or(0.0);
+    let solid = solid_bytes(case).unwrap_or(0.0);
+    if fluid + solid > avail {
+        let (key, value) = if fluid >= solid {
+            let n = case.fluid.as_ref().map(|f| f.grid.n).unwrap_or_default();
+            ("fluid.grid.n", format!("{n:?}"))
+        } else {
+            let m = case.solid.as_ref().map(|s| s.horizon).unwrap_or(0.0);
+            ("solid", format!("horizon {m}"))
+        };
+        p.push(
+            key,
+            value,
+            format!(
+                "a case that fits in memory: the fluid needs about {} and the solid at most {} \
+                 ({} in all), this machine has {} available",
+                gib(fluid),
+                gib(solid),
+                gib(fluid + solid),
+                gib(avail)
+            ),
+        );
+    }
+}
+
+/// Warns (it does not refuse) about thread counts above this machine's cores. (The two
+/// solvers take turns, each waiting while the other computes, so each may use every core.)
+fn warn_threads(case: &Case) {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut asked = Vec::new();
+    if let Some(f) = &case.fluid {
+        asked.push(("fluid.threads", f.threads));
+    }
+    if let Some(s) = &case.solid {
+        asked.push(("solid.threads", s.threads));
+    }
+    for (key, t) in asked {
+        if t > cores {
+            eprintln!(
+                "launcher: warning: {key} = {t} is more than the {cores} cores of this machine \
+                 (each extra thread only adds switching)"
+            );
+        }
+    }
 }

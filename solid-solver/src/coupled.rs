@@ -28,7 +28,8 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 /// The solid of a coupled run: the case's `[solid]`, with the body force rho_s g of
-/// `[coupling] gravity` added to any prescribed one.
+/// `[coupling] gravity` added to any prescribed one, and Δf (`interface.fluid_spacing`) the
+/// fluid grid's dx unless the case gives it.
 pub fn coupled_solid(case: &Case, base: &Path) -> Result<Solid> {
     let sec = case
         .solid
@@ -39,6 +40,12 @@ pub fn coupled_solid(case: &Case, base: &Path) -> Result<Solid> {
         for d in 0..3 {
             sec.loads.body_force[d] += sec.material.rho * c.gravity[d];
         }
+    }
+    // Δf of the spreading volume and the gap rule: the fluid's own dx (not typed twice).
+    if let Some(f) = &case.fluid
+        && sec.interface.fluid_spacing == 0.0
+    {
+        sec.interface.fluid_spacing = coupler_proto::case::coupling::fluid_spacing(f);
     }
     Ok(Solid::with_base(&sec, base)?)
 }

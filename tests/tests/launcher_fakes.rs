@@ -844,3 +844,56 @@ fn a_hung_solver_behind_a_wrapper_script_is_stopped_with_its_children() {
         .unwrap();
     wait_gone(pid, Duration::from_secs(1));
 }
+
+/// Sizes are checked before any process starts: a grid that cannot fit in memory, a horizon
+/// out of range, a fluid grid far coarser than the solid's lattice, a Δf typed twice and
+/// differently; too many threads are warned about.
+#[test]
+fn sizes_are_checked_before_anything_starts() {
+    let check = |case: &Case| {
+        let o = Command::new(e2e_tests::launcher())
+            .arg("check")
+            .arg(&case.dir)
+            .output()
+            .unwrap();
+        let (_, err) = text(&o);
+        (o.status.code(), err)
+    };
+    let cases: [(&str, &str, &str); 4] = [
+        (
+            "n = [8, 8, 8]",
+            "n = [10000, 10000, 10000]",
+            "fluid.grid.n = [10000, 10000, 10000]: expected a case that fits in memory: the fluid needs about",
+        ),
+        (
+            "spacing = 0.1\n",
+            "spacing = 0.1\nhorizon = 1e6\n",
+            "solid.horizon = 1000000.0: expected m in [1, 12]",
+        ),
+        (
+            "n = [8, 8, 8]",
+            "n = [1, 1, 1]",
+            "solid.spacing = 0.1: expected a lattice spacing between 0.25 and 2 fluid cells",
+        ),
+        (
+            "[solid.material]",
+            "[solid.interface]\nfluid_spacing = 0.1\n[solid.material]",
+            "solid.interface.fluid_spacing = 0.1: expected absent in a coupled case (it is the fluid's dx, 1.25e-1",
+        ),
+    ];
+    for (i, (from, to, want)) in cases.iter().enumerate() {
+        let case = Case::new(&format!("sizes{i}"), 5, &[], &[], "");
+        edit(&case, from, to);
+        let (code, err) = check(&case);
+        assert_eq!(code, Some(2), "{to}: {err}");
+        assert!(err.contains(want), "{to}: {err}");
+    }
+    let case = Case::new("threads", 5, &[], &[], "");
+    edit(&case, "re = 100.0", "re = 100.0\nthreads = 1000");
+    let (code, err) = check(&case);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(
+        err.contains("warning: fluid.threads = 1000 is more than the"),
+        "{err}"
+    );
+}

@@ -353,7 +353,79 @@ pub fn check_sections(case: &Case, p: &mut Problems) {
         c.dt_max,
         "absent: bound the coupled step with fluid.time.dt_max",
     );
+    let Some(s) = &case.solid else {
+        return;
+    };
+    let dx = fluid_spacing(f);
+    // The markers are one per surface particle: much coarser than the fluid grid, the forcing
+    // leaks between them; much finer, most of them share a cell.
+    let ratio = s.spacing / dx;
+    p.check(
+        ratio.is_finite() && (MIN_SPACING_RATIO..=MAX_SPACING_RATIO).contains(&ratio),
+        "solid.spacing",
+        s.spacing,
+        format!(
+            "a lattice spacing between {MIN_SPACING_RATIO} and {MAX_SPACING_RATIO} fluid cells \
+             (the fluid's dx is {dx:e}, so Δs / dx = {ratio:.3}): the immersed boundary forces \
+             the fluid at one marker per surface particle"
+        ),
+    );
+    let fs = s.interface.fluid_spacing;
+    p.check(
+        fs == 0.0 || (fs / dx - 1.0).abs() < 1e-9,
+        "solid.interface.fluid_spacing",
+        fs,
+        format!(
+            "absent in a coupled case (it is the fluid's dx, {dx:e}, taken from the fluid grid), \
+             or exactly that"
+        ),
+    );
 }
+
+/// Δs / dx below which a coupled case is refused.
+pub const MIN_SPACING_RATIO: f64 = 0.25;
+/// Δs / dx above which a coupled case is refused.
+pub const MAX_SPACING_RATIO: f64 = 2.0;
+
+/// The fluid's cell size dx (the smallest over the axes) of a `[fluid]` section.
+pub fn fluid_spacing(f: &super::fluid::FluidSection) -> f64 {
+    (0..3)
+        .map(|d| f.grid.l[d] / f.grid.n[d].max(1) as f64)
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// About how many bytes the fluid solver needs for its grid: [`FLUID_BYTES_PER_CELL`] per
+/// cell, ghost layers included.
+pub fn fluid_bytes(f: &super::fluid::FluidSection) -> f64 {
+    let cells: f64 = f.grid.n.iter().map(|&n| (n + 2) as f64).product();
+    cells * FLUID_BYTES_PER_CELL
+}
+
+/// Bytes per fluid cell: 11 f64 fields (u, p, u*, the RK3 right-hand side, phi) and the
+/// Poisson solver's transforms, about 3 more.
+pub const FLUID_BYTES_PER_CELL: f64 = 14.0 * 8.0;
+
+/// An upper bound of the bytes the solid solver needs: the particles of its shapes' bounding
+/// box (`None` when that box is not known, e.g. an image stack), each with
+/// [`SOLID_BYTES_PER_PARTICLE`] and [`SOLID_BYTES_PER_BOND`] per member of its family.
+pub fn solid_bytes(case: &Case) -> Option<f64> {
+    let s = case.solid.as_ref()?;
+    let b = facts_of(case).solid_bounds?;
+    let particles: f64 = (0..3)
+        .map(|d| ((b.hi[d] - b.lo[d]) / s.spacing).ceil().max(1.0))
+        .product();
+    Some(
+        particles
+            * (SOLID_BYTES_PER_PARTICLE
+                + SOLID_BYTES_PER_BOND * super::solid::family_size(s.horizon)),
+    )
+}
+
+/// Bytes per particle of the solid: about 30 f64 (reference position, u, v, a, forces, padded
+/// mirrors, RK3 scratch).
+pub const SOLID_BYTES_PER_PARTICLE: f64 = 30.0 * 8.0;
+/// Bytes per directed bond: its state (u8), stiffness and effective stiffness (f32 each).
+pub const SOLID_BYTES_PER_BOND: f64 = 9.0;
 
 #[cfg(test)]
 mod tests {

@@ -70,6 +70,15 @@ pub struct SolidSection {
     pub threads: usize,
 }
 
+/// The largest horizon m = δ / Δs accepted (the thesis uses 3; convergence studies rarely go
+/// past 8).
+pub const MAX_HORIZON: f64 = 12.0;
+
+/// About how many bonds a particle inside the body has at horizon m: (4/3) π m³.
+pub fn family_size(m: f64) -> f64 {
+    4.0 / 3.0 * std::f64::consts::PI * m * m * m
+}
+
 fn default_horizon() -> f64 {
     3.0
 }
@@ -478,10 +487,14 @@ impl Validate for SolidSection {
     fn validate(&self, prefix: &str, p: &mut Problems) {
         p.positive(key(prefix, "spacing"), self.spacing);
         p.check(
-            self.horizon.is_finite() && self.horizon >= 1.0,
+            self.horizon.is_finite() && (1.0..=MAX_HORIZON).contains(&self.horizon),
             key(prefix, "horizon"),
             self.horizon,
-            "m >= 1 (the horizon δ = m Δs may not be smaller than the spacing)",
+            format!(
+                "m in [1, {MAX_HORIZON}] (δ = m Δs may not be smaller than the spacing; a family \
+                 has about (4/3) π m³ members, {:.0} at m = {MAX_HORIZON})",
+                family_size(MAX_HORIZON)
+            ),
         );
         p.check(
             self.origin.iter().all(|x| x.is_finite()),
