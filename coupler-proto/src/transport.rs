@@ -178,6 +178,42 @@ pub fn remove_run_files(run: RunId) {
         }
     }
     let _ = std::fs::remove_dir_all(run.root());
+    let _ = std::fs::remove_file(owner_file(run));
+}
+
+/// The file naming the pid of the launcher that owns a run: `IOX_ROOT/<run id>.owner`.
+pub fn owner_file(run: RunId) -> PathBuf {
+    PathBuf::from(format!("{IOX_ROOT}/{run}.owner"))
+}
+
+fn pid_alive(pid: i32) -> bool {
+    // SAFETY: kill(2) with signal 0 only checks that the process exists.
+    pid > 0 && unsafe { libc::kill(pid, 0) } == 0
+}
+
+/// Removes the files of every run whose launcher is dead (killed with -9, so it could not clean
+/// up): found by the pid in its owner file. Returns those runs with their launchers' pids.
+/// Their solvers stop on their own (they watch their parent), so nothing live is touched.
+pub fn remove_stale_runs() -> Vec<(RunId, i32)> {
+    let mut removed = Vec::new();
+    for e in std::fs::read_dir(IOX_ROOT).into_iter().flatten().flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(id) = name.strip_suffix(".owner") else {
+            continue;
+        };
+        let Ok(run) = RunId::parse(id) else {
+            continue;
+        };
+        let pid: i32 = std::fs::read_to_string(e.path())
+            .ok()
+            .and_then(|t| t.trim().parse().ok())
+            .unwrap_or(0);
+        if !pid_alive(pid) {
+            remove_run_files(run);
+            removed.push((run, pid));
+        }
+    }
+    removed
 }
 
 /// Free bytes in /dev/shm (statvfs).
@@ -877,6 +913,11 @@ pub struct Supervisor {
 impl Supervisor {
     /// Creates every service of the run and the launcher's ports (before any solver starts).
     pub fn create(run: RunId) -> Result<Supervisor, CouplingError> {
+        // The owner file first, so that a launcher killed at any point after leaves files a
+        // later launcher can tell are stale.
+        std::fs::create_dir_all(IOX_ROOT).map_err(|e| terr("iceoryx2 root", e))?;
+        std::fs::write(owner_file(run), std::process::id().to_string())
+            .map_err(|e| terr("owner file", e))?;
         let config = iox_config(run)?;
         let node = NodeBuilder::new()
             .name(&NodeName::new("launcher").map_err(|e| terr("node name", e))?)

@@ -554,6 +554,12 @@ pub fn start(c: Checked, opts: StartOptions) -> Result<(), RunFailure> {
     } else {
         None
     };
+    for (stale, pid) in transport::remove_stale_runs() {
+        println!(
+            "launcher: removed the shared memory of run {stale}, left by a launcher (pid {pid}) \
+             that was killed"
+        );
+    }
     let sup = Supervisor::create(run).map_err(|e| {
         transport::remove_run_files(run);
         RunFailure {

@@ -421,7 +421,19 @@ fn solvers_stop_on_their_own_when_the_launcher_is_killed() {
             "{who}: {log}"
         );
     }
-    coupler_proto::transport::remove_run_files(run_id(&o));
+    // The killed launcher could not clean up; the next launcher start removes its files (this
+    // one, or one of a test running beside it: each start removes every stale run).
+    let old = run_id(&o);
+    let next = Case::new("orphans-next", 3, &[], &[], "");
+    let o = next.run();
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}{err}");
+    assert!(
+        run_files(old).is_empty() && !coupler_proto::transport::owner_file(old).exists(),
+        "left: {:?}",
+        run_files(old)
+    );
+    assert!(run_files(run_id(&out)).is_empty());
 }
 
 /// The pids of the solvers the launcher reported starting.
