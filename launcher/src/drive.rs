@@ -79,9 +79,12 @@ impl Solver {
         self.exit
     }
 
+    /// The last `lines` lines of the solver's log that say something: blank lines and the
+    /// frames of a Rust backtrace (`RUST_BACKTRACE=1`) are left out, so that the error line
+    /// itself shows.
     fn log_tail(&self, lines: usize) -> String {
         let text = std::fs::read_to_string(&self.log).unwrap_or_default();
-        let v: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+        let v = telling_lines(&text);
         let start = v.len().saturating_sub(lines);
         v[start..]
             .iter()
@@ -89,6 +92,38 @@ impl Solver {
             .collect::<Vec<_>>()
             .join("\n")
     }
+}
+
+/// The lines of a log without blanks and without backtraces: from a `Stack backtrace:` /
+/// `stack backtrace:` header on, its numbered frames (`  12: path::to::fn`) and their
+/// `at file:line` lines are left out (a numbered `Caused by:` chain stays), and so are the
+/// `note: run with RUST_BACKTRACE` hints.
+fn telling_lines(text: &str) -> Vec<&str> {
+    let is_frame = |l: &str| {
+        let t = l.trim_start();
+        let numbered = t
+            .split_once(": ")
+            .is_some_and(|(n, _)| !n.is_empty() && n.chars().all(|c| c.is_ascii_digit()));
+        numbered || t.starts_with("at ")
+    };
+    let mut in_backtrace = false;
+    let mut out = Vec::new();
+    for l in text.lines().filter(|l| !l.trim().is_empty()) {
+        let t = l.trim_start();
+        if t.eq_ignore_ascii_case("stack backtrace:") {
+            in_backtrace = true;
+            continue;
+        }
+        if in_backtrace && is_frame(l) {
+            continue;
+        }
+        in_backtrace = false;
+        if t.starts_with("note: run with `RUST_BACKTRACE") || t.starts_with("note: Some details") {
+            continue;
+        }
+        out.push(l);
+    }
+    out
 }
 
 fn describe_exit(s: ExitStatus) -> String {
@@ -131,6 +166,8 @@ struct Driver<'a> {
     solvers: Vec<Solver>,
     step: u64,
     time: f64,
+    /// Both solvers answered READY.
+    started: bool,
     /// Ctrl-C / SIGTERM arrived while checkpoints are on: the step under way is finished and
     /// a checkpoint written before the run stops.
     stop_signal: Option<&'static str>,
@@ -620,6 +657,7 @@ pub fn start(c: Checked, opts: StartOptions) -> Result<(), RunFailure> {
                     solvers,
                     step: 0,
                     time: 0.0,
+                    started: false,
                     stop_signal: None,
                 };
                 let _ = shutdown(&mut d);
@@ -638,6 +676,7 @@ pub fn start(c: Checked, opts: StartOptions) -> Result<(), RunFailure> {
         solvers,
         step: step0,
         time: time0,
+        started: false,
         stop_signal: None,
     };
     let t_run = Instant::now();
@@ -831,6 +870,7 @@ fn drive(
     let startup = Duration::from_secs_f64(cpl.startup_deadline_s);
     let deadline = Duration::from_secs_f64(cpl.step_deadline_s);
     let ready = d.await_all(0, startup, "the start-up handshake (READY)")?;
+    d.started = true;
     let steps = plan.steps();
     let log_every = d.c.case.run.log_every.max(1);
     let pb = if ctx.progress {
@@ -1041,6 +1081,15 @@ fn report_stop(d: &mut Driver, stop: Stop) -> RunFailure {
     if matches!(stop, Stop::Died(..) | Stop::Failed(..)) {
         message.push_str(&added_mass_hint(d.c, step));
     }
+    if !d.started {
+        // During start-up there is nothing to flush: the others are stopped at once.
+        for (k, sv) in d.solvers.iter_mut().enumerate() {
+            if Some(k) != culprit && sv.poll().is_none() {
+                sv.kill_group();
+                sv.exit = sv.child.wait().ok();
+            }
+        }
+    }
     if let Some(i) = culprit {
         if let Stop::Hung(..) = stop {
             d.solvers[i].kill_group();
@@ -1065,4 +1114,27 @@ fn report_stop(d: &mut Driver, stop: Stop) -> RunFailure {
         message.push_str(&format!("\n  stopped {}: it {how}", sv.describe()));
     }
     RunFailure { message, code }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::telling_lines;
+
+    #[test]
+    fn backtrace_frames_are_left_out_of_a_log_tail() {
+        let log = "INFO step 3\nError: the solid broke at step 4\n\nCaused by:\n    0: NaN in \
+                   particle 12\n    1: at t = 0.5\n\nStack backtrace:\n   0: anyhow::error::msg\n   \
+                   at /rustc/abc/src/error.rs:83:36\n  11: std::rt::lang_start\nnote: run with \
+                   `RUST_BACKTRACE=full` for a verbose backtrace.\n";
+        assert_eq!(
+            telling_lines(log),
+            [
+                "INFO step 3",
+                "Error: the solid broke at step 4",
+                "Caused by:",
+                "    0: NaN in particle 12",
+                "    1: at t = 0.5"
+            ]
+        );
+    }
 }

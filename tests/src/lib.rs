@@ -7,7 +7,8 @@
 //! `--work-ms M` (sleep per step), `--die-at-step N` (SIGKILL itself at the start of step N,
 //! after writing `died-at-<role>` with the time), `--fail-at-step N` (report FAILED),
 //! `--protocol V` (write another protocol version into every header), `--restore DIR` (a
-//! checkpoint folder to start from, as `launcher resume` passes).
+//! checkpoint folder to start from, as `launcher resume` passes), `--startup-ms M` (sleep
+//! before connecting: a slow set-up).
 //!
 //! Each fake records every command it obeyed in `OUTPUT_DIR/fake-<role>-steps.txt` (one line
 //! `STEP n t dt flags`, `OUTPUT k t` or `CHECKPOINT n t`), rewritten atomically after every command, and writes
@@ -44,6 +45,8 @@ pub struct FakeArgs {
     pub protocol: u32,
     /// A checkpoint folder to restore from (`--restore DIR`).
     pub restore: Option<PathBuf>,
+    /// Sleep before connecting (a slow set-up).
+    pub startup: Duration,
 }
 
 /// Parses `coupled CASE_DIR --run-id ID [knobs]`.
@@ -63,6 +66,7 @@ pub fn parse_args(args: &[String]) -> Result<FakeArgs, String> {
         fail_at: None,
         protocol: PROTOCOL_VERSION,
         restore: None,
+        startup: Duration::ZERO,
     };
     let mut have_run = false;
     while let Some(k) = it.next() {
@@ -80,6 +84,7 @@ pub fn parse_args(args: &[String]) -> Result<FakeArgs, String> {
             "--fail-at-step" => a.fail_at = Some(v.parse().map_err(|e| bad(&e))?),
             "--protocol" => a.protocol = v.parse().map_err(|e| bad(&e))?,
             "--restore" => a.restore = Some(PathBuf::from(v)),
+            "--startup-ms" => a.startup = Duration::from_millis(v.parse().map_err(|e| bad(&e))?),
             _ => return Err(format!("unknown argument {k}")),
         }
     }
@@ -126,6 +131,7 @@ pub fn run_fake(role_: u32, a: &FakeArgs) -> Result<(), String> {
         &std::process::id().to_string(),
     )
     .map_err(|e| e.to_string())?;
+    std::thread::sleep(a.startup);
     let mut ep = Endpoint::connect(EndpointOptions {
         run: a.run,
         role: role_,

@@ -909,3 +909,52 @@ fn sizes_are_checked_before_anything_starts() {
         "{err}"
     );
 }
+
+/// A solid program that fails during start-up, printing its error and a Rust backtrace
+/// (`RUST_BACKTRACE=1`): the launcher names it with its error line (no backtrace frames) and
+/// stops the fluid, still setting up, at once rather than after the stop grace.
+#[test]
+fn a_solver_dying_at_start_up_is_named_by_its_error_and_the_other_stopped_at_once() {
+    let case = Case::new("startup-death", 20, &[], &["--startup-ms", "30000"], "");
+    let script = case.dir.join("broken-solid.sh");
+    std::fs::write(
+        &script,
+        "#!/bin/sh\necho 'Error: cannot read the image stack fibres/'\necho\n\
+         echo 'Caused by:'\necho '    No such file or directory (os error 2)'\necho\n\
+         echo 'Stack backtrace:'\necho '   0: anyhow::error::msg'\n\
+         echo '             at /rustc/abc/library/core/src/error.rs:83:36'\n\
+         echo '   1: solid_solver::main'\nexit 1\n",
+    )
+    .unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755)).unwrap();
+    edit(
+        &case,
+        &format!("solid_program = {:?}", env!("CARGO_BIN_EXE_fake-solid")),
+        "solid_program = \"./broken-solid.sh\"",
+    );
+    let _ = e2e_tests::launcher(); // built before the clock starts
+    let t0 = Instant::now();
+    let o = case.run();
+    let took = t0.elapsed();
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{out}{err}");
+    assert!(
+        err.contains("broken-solid.sh")
+            && err.contains("exited with status 1")
+            && err.contains("Error: cannot read the image stack fibres/")
+            && err.contains("No such file or directory"),
+        "{err}"
+    );
+    assert!(
+        !err.contains("Stack backtrace") && !err.contains("anyhow::error::msg"),
+        "{err}"
+    );
+    assert!(took < Duration::from_secs(3), "the launcher took {took:?}");
+    let pid: i32 = std::fs::read_to_string(case.out("fake-fluid.pid"))
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    wait_gone(pid, Duration::from_millis(500));
+}
