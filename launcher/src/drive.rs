@@ -706,6 +706,9 @@ pub fn start(c: Checked, opts: StartOptions) -> Result<(), RunFailure> {
         // SAFETY: killpg(2) on the group this launcher created for the child.
         unsafe { libc::killpg(sv.child.id() as i32, libc::SIGKILL) };
     }
+    // A solver killed while writing leaves its temporary file: with every solver gone, they
+    // are removed (the complete files they were to replace stay as they were).
+    remove_temporaries(&out_dir);
     let csv_path = out_dir.join("coupling-steps.csv");
     let csv_written = write_atomic(&csv_path, csv_of(&records).as_bytes());
     let step = d.step;
@@ -737,6 +740,21 @@ struct RunContext<'a> {
     progress: bool,
 }
 
+/// Removes the `*.tmp` files of [`write_atomic`] under `dir` (and its checkpoint folders).
+fn remove_temporaries(dir: &Path) {
+    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            remove_temporaries(&p);
+        } else if p.extension().is_some_and(|x| x == "tmp") {
+            let _ = std::fs::remove_file(&p);
+        }
+    }
+}
+
+/// coupling-steps.csv: one row per coupled step, numbered like broken_bonds.csv and the VTK
+/// files, by the state it leads to: row k is the step t_{k-1} -> t_k (`time` = t_k, `dt` its
+/// step), k = 1..N.
 fn csv_of(records: &[StepRecord]) -> String {
     let mut s = String::from(
         "step,time,dt,wall_s,fluid_s,solid_s,exchange_s,substeps,markers,broken_bonds,\
@@ -745,8 +763,8 @@ fn csv_of(records: &[StepRecord]) -> String {
     for r in records {
         s.push_str(&format!(
             "{},{:e},{:e},{:e},{:e},{:e},{:e},{},{},{},{:e},{:e},{:e},{:e},{:e},{:e}\n",
-            r.step,
-            r.time,
+            r.step + 1,
+            r.time + r.dt,
             r.dt,
             r.wall_s,
             r.fluid_s,

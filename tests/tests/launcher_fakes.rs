@@ -951,10 +951,13 @@ fn a_solver_dying_at_start_up_is_named_by_its_error_and_the_other_stopped_at_onc
         "{err}"
     );
     assert!(took < Duration::from_secs(3), "the launcher took {took:?}");
-    let pid: i32 = std::fs::read_to_string(case.out("fake-fluid.pid"))
-        .unwrap()
-        .trim()
-        .parse()
-        .unwrap();
-    wait_gone(pid, Duration::from_millis(500));
+    assert!(
+        err.contains("stopped the fluid (") && err.contains("killed by signal 9"),
+        "{err}"
+    );
+    let pids = solver_pids(&out);
+    assert_eq!(pids.len(), 2, "{out}");
+    for pid in pids {
+        wait_gone(pid, Duration::from_millis(500));
+    }
 }
