@@ -79,6 +79,23 @@ fn main() -> ExitCode {
                     c.solid_program.display(),
                     c.fluid_program.display()
                 );
+                if let Some(s) = &c.case.solid {
+                    let m = &s.material;
+                    let rule = match (m.s0, m.g0) {
+                        (Some(s0), _) => format!("the critical stretch s0 = {s0} (given)"),
+                        (None, Some(g0)) => format!(
+                            "G0 = {g0} (the solid derives s0 from it, SPEC §2, and logs it)"
+                        ),
+                        (None, None) => "no fracture criterion".into(),
+                    };
+                    let when = if !m.fracture {
+                        "never (solid.material.fracture = false)".to_string()
+                    } else {
+                        let from = c.case.coupling.as_ref().map_or(0, |k| k.fracture_from);
+                        format!("from step {from}")
+                    };
+                    println!("  bonds break by {rule}, {when}");
+                }
                 ExitCode::SUCCESS
             }
             Err(e) => {

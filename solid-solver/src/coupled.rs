@@ -127,6 +127,16 @@ impl CoupledSolid {
         };
         s.solid.interface_markers(&mut s.markers);
         s.tractions.reserve(s.markers.len());
+        let k = s.solid.constants();
+        tracing::info!(
+            s0 = k.s0,
+            from = if k.s0_from_g0 { "G0" } else { "s0" },
+            fracture = s.sec.material.fracture,
+            fracture_from = case.coupling.as_ref().map_or(0, |c| c.fracture_from),
+            particles = s.solid.len(),
+            markers = s.markers.len(),
+            "critical stretch"
+        );
         Ok(s)
     }
 

@@ -643,3 +643,95 @@ fn explore_block_areas() {
         println!("{:?} n {:?} A {}", mk.position, mk.normal, mk.area);
     }
 }
+
+/// Pairwise damping is internal: no force under a rigid velocity field (translation plus
+/// rotation), and forces that sum to zero (momentum is conserved) under any other.
+#[test]
+fn damping_leaves_rigid_motion_alone_and_conserves_momentum() {
+    let mut s = Solid::new(&block([6, 5, 4], "pmb", "[solid.damping]\npair = 0.5")).unwrap();
+    let (w, v0) = ([0.3, -0.2, 0.5], [0.7, -1.1, 0.4]);
+    for c in 0..s.len() {
+        let x = s.reference_position(c);
+        let v = [
+            v0[0] + w[1] * x[2] - w[2] * x[1],
+            v0[1] + w[2] * x[0] - w[0] * x[2],
+            v0[2] + w[0] * x[1] - w[1] * x[0],
+        ];
+        s.set_state(c, [0.0; 3], v);
+    }
+    s.evaluate_forces();
+    let rigid = (0..s.len())
+        .map(|c| {
+            s.force_density(c)
+                .iter()
+                .map(|f| f.abs())
+                .fold(0.0, f64::max)
+        })
+        .fold(0.0, f64::max);
+    // The same solid under a deforming velocity field: the scale of the damping force.
+    for c in 0..s.len() {
+        let x = s.reference_position(c);
+        s.set_state(c, [0.0; 3], smooth(x, 1.0));
+    }
+    s.evaluate_forces();
+    let (mut sum, mut scale, mut largest) = ([0.0f64; 3], 0.0f64, 0.0f64);
+    for c in 0..s.len() {
+        let f = s.force_density(c);
+        for d in 0..3 {
+            sum[d] += f[d] * s.volume();
+            scale += f[d].abs() * s.volume();
+            largest = largest.max(f[d].abs());
+        }
+    }
+    assert!(
+        largest > 1e-3,
+        "damping acts on a deforming motion: {largest}"
+    );
+    assert!(
+        rigid < 1e-12 * largest,
+        "rigid motion damped: {rigid} vs {largest}"
+    );
+    assert!(
+        sum.iter().all(|v| v.abs() < 200.0 * f64::EPSILON * scale),
+        "momentum: {sum:?} (scale {scale})"
+    );
+}
+
+/// A vibrating block with pairwise damping loses energy, step window by step window; without
+/// damping it keeps it (the Verlet energy error at CFL 0.025 is below 1e-4).
+#[test]
+fn damping_makes_the_energy_of_a_vibrating_block_decay() {
+    let run = |damping: &str| {
+        let extra = format!("[solid.time]\ncfl = 0.025\n{damping}");
+        let mut s = Solid::new(&block([8, 4, 4], "pmb", &extra)).unwrap();
+        for c in 0..s.len() {
+            let x = s.reference_position(c);
+            s.set_state(c, smooth(x, 1e-4), [0.0; 3]);
+        }
+        s.evaluate_forces();
+        let dt = s.stable_dt();
+        let mut e = vec![s.kinetic_energy() + s.elastic_energy()];
+        for _ in 0..40 {
+            for _ in 0..100 {
+                s.advance(dt).unwrap();
+            }
+            e.push(s.kinetic_energy() + s.elastic_energy());
+        }
+        e
+    };
+    let free = run("");
+    let damped = run("[solid.damping]\npair = 0.05");
+    let e0 = free[0];
+    assert!(
+        free.iter().all(|e| (e / e0 - 1.0).abs() < 1e-4),
+        "undamped: {:?}",
+        free.iter().map(|e| e / e0).collect::<Vec<_>>()
+    );
+    let r: Vec<f64> = damped.iter().map(|e| e / e0).collect();
+    println!("damped energy / E0 every 100 steps: {r:?}");
+    assert!(
+        r.windows(2).all(|w| w[1] <= w[0] * (1.0 + 1e-4)),
+        "monotone decay (to the Verlet error): {r:?}"
+    );
+    assert!(*r.last().unwrap() < 0.5, "it decays: {r:?}");
+}

@@ -132,6 +132,11 @@ fn tiny_real_case_runs_to_completion_with_outputs_at_the_same_times() {
     }
     let solid_log = std::fs::read_to_string(o_dir.join("solid.log")).unwrap();
     assert!(solid_log.contains("fracture switched"), "{solid_log}");
+    // The critical stretch the run breaks bonds with, and where it came from (SPEC §4).
+    assert!(
+        solid_log.contains("critical stretch") && solid_log.contains("s0=0.01 from=\"s0\""),
+        "{solid_log}"
+    );
     assert!(run_files(run_id(&out)).is_empty());
     let _ = std::fs::remove_dir_all(&dir);
 }
