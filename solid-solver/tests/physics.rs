@@ -735,3 +735,66 @@ fn damping_makes_the_energy_of_a_vibrating_block_decay() {
     );
     assert!(*r.last().unwrap() < 0.5, "it decays: {r:?}");
 }
+
+/// Contact (Macek & Silling): between two unbonded blocks it is zero while their nearest
+/// particles are farther apart than r_c = Δs, and once closer it pushes them apart with equal
+/// and opposite total forces.
+#[test]
+fn contact_is_zero_beyond_its_radius_and_equal_and_opposite_within() {
+    // Particle centres 0.5..3.5 and 8.5..11.5 apart by 5 > δ + Δs/2 = 3.5: no bond joins them.
+    let sec = section(
+        "spacing = 1.0\n\
+         [[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [4.0, 4.0, 4.0]\n\
+         [[solid.geometry]]\nkind = \"box\"\nmin = [8.0, 0.0, 0.0]\nmax = [12.0, 4.0, 4.0]\n\
+         [solid.material]\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 1.0\nfracture = false\n\
+         [solid.contact]\nenabled = true\n",
+    );
+    let mut s = Solid::new(&sec).unwrap();
+    let totals = |s: &mut Solid, shift: f64| {
+        for c in 0..s.len() {
+            let x = s.reference_position(c);
+            let u = if x[0] > 6.0 {
+                [-shift, 0.0, 0.0]
+            } else {
+                [0.0; 3]
+            };
+            s.set_state(c, u, [0.0; 3]);
+        }
+        s.evaluate_forces();
+        let (mut a, mut b) = ([0.0f64; 3], [0.0f64; 3]);
+        for c in 0..s.len() {
+            let f = s.force_density(c);
+            let side = if s.reference_position(c)[0] > 6.0 {
+                &mut b
+            } else {
+                &mut a
+            };
+            for d in 0..3 {
+                side[d] += f[d] * s.volume();
+            }
+        }
+        (a, b)
+    };
+    // Nearest centres 1.6 apart (> r_c = 1): nothing.
+    let (a, b) = totals(&mut s, 3.4);
+    assert!(a.iter().chain(&b).all(|f| *f == 0.0), "{a:?} {b:?}");
+    // 0.8 apart: repulsion, A pushed to -x, B to +x, equal and opposite.
+    let (a, b) = totals(&mut s, 4.2);
+    assert!(a[0] < 0.0 && b[0] > 0.0, "{a:?} {b:?}");
+    for d in 0..3 {
+        assert!(
+            (a[d] + b[d]).abs() < 1e-12 * a[0].abs(),
+            "equal and opposite: {a:?} {b:?}"
+        );
+    }
+    // The law: a force density k_c ((r_c / |ζ|)^n - 1) dV per pair with k_c = 15 c0 (n = 1).
+    // Only the 4 x 4 facing pairs are within r_c (the next ones are sqrt(0.8² + 1) apart), so
+    // B feels 16 k_c (1/0.8 - 1) dV².
+    let pair = 15.0 * s.constants().c0 * (1.0 / 0.8 - 1.0) * s.volume() * s.volume();
+    assert!(
+        (b[0] / (16.0 * pair) - 1.0).abs() < 1e-9,
+        "{} vs 16 pairs {}",
+        b[0],
+        16.0 * pair
+    );
+}
