@@ -25,6 +25,22 @@ pub struct CellList {
     x: Vec<[f64; 3]>,
     /// Contact force densities.
     f: [Vec<f64>; 3],
+    /// The stencil offset of each lattice difference d in [-reach, reach]³ (u16::MAX where
+    /// none): the bond of a candidate pair is found in constant time, not by a scan of the
+    /// whole stencil.
+    offset_of: Vec<u16>,
+    /// The largest |d_k| of the stencil.
+    reach: i32,
+}
+
+/// The index of the lattice difference `d` in an offset table of reach `r`, if inside it.
+fn table_index(d: [i32; 3], r: i32) -> Option<usize> {
+    if d.iter().any(|&x| x.abs() > r) {
+        return None;
+    }
+    let w = (2 * r + 1) as usize;
+    let [x, y, z] = d.map(|x| (x + r) as usize);
+    Some((z * w + y) * w + x)
 }
 
 fn hash(cell: [i64; 3], mask: u64) -> u32 {
@@ -35,9 +51,21 @@ fn hash(cell: [i64; 3], mask: u64) -> u32 {
 }
 
 impl CellList {
-    /// Scratch for `n` particles (a table of the next power of two above 2n buckets).
-    pub fn new(n: usize) -> CellList {
+    /// Scratch for `n` particles (a table of the next power of two above 2n buckets) of a
+    /// solid with this stencil.
+    pub fn new(n: usize, stencil: &[crate::family::Offset]) -> CellList {
         let t = (2 * n).next_power_of_two().max(64);
+        let reach = stencil
+            .iter()
+            .flat_map(|o| o.d.iter().map(|x| x.abs()))
+            .max()
+            .unwrap_or(0);
+        let w = (2 * reach + 1) as usize;
+        let mut offset_of = vec![u16::MAX; w * w * w];
+        for (k, o) in stencil.iter().enumerate() {
+            let i = table_index(o.d, reach).expect("inside its own reach");
+            offset_of[i] = u16::try_from(k).expect("a stencil of fewer than 65535 offsets");
+        }
         CellList {
             bucket: vec![0; n],
             order: vec![0; n],
@@ -45,23 +73,30 @@ impl CellList {
             cursor: vec![0; t + 1],
             x: vec![[0.0; 3]; n],
             f: [vec![0.0; n], vec![0.0; n], vec![0.0; n]],
+            offset_of,
+            reach,
         }
     }
 }
 
+/// The stencil offset from site `a` to site `b` in an offset table of reach `reach`, if they
+/// are within the stencil.
+fn offset_in(table: &[u16], reach: i32, a: [i64; 3], b: [i64; 3]) -> Option<usize> {
+    let d = [
+        (b[0] - a[0]) as i32,
+        (b[1] - a[1]) as i32,
+        (b[2] - a[2]) as i32,
+    ];
+    let o = table[table_index(d, reach)?];
+    (o != u16::MAX).then_some(o as usize)
+}
+
 impl Solid {
-    /// Whether particles `h` and `l` are joined by an intact bond.
-    pub(crate) fn bonded(&self, h: usize, l: usize) -> bool {
-        let (a, b) = (self.lat.sites[h], self.lat.sites[l]);
-        let d = [
-            (b[0] - a[0]) as i32,
-            (b[1] - a[1]) as i32,
-            (b[2] - a[2]) as i32,
-        ];
-        match self.stencil.iter().position(|o| o.d == d) {
-            Some(o) => self.is_intact(h, o),
-            None => false,
-        }
+    /// Whether particles `h` and `l` are joined by an intact bond (the stencil offset found
+    /// in constant time through an offset table).
+    fn bonded(&self, table: &[u16], reach: i32, h: usize, l: usize) -> bool {
+        offset_in(table, reach, self.lat.sites[h], self.lat.sites[l])
+            .is_some_and(|o| self.is_intact(h, o))
     }
 
     /// Adds the contact force densities C_h.
@@ -97,9 +132,18 @@ impl Solid {
             cl.cursor[b] += 1;
         }
         let dv = self.dv;
-        let (x, order, start) = (&cl.x, &cl.order, &cl.start);
+        let CellList {
+            x,
+            order,
+            start,
+            f,
+            offset_of,
+            reach,
+            ..
+        } = &mut cl;
+        let (x, order, start, table, reach) = (&*x, &*order, &*start, &**offset_of, *reach);
         let this = &*self;
-        let [fx, fy, fz] = &mut cl.f;
+        let [fx, fy, fz] = f;
         self.pool.install(|| {
             fx.par_chunks_mut(CHUNK)
                 .zip(fy.par_chunks_mut(CHUNK))
@@ -141,7 +185,7 @@ impl Solid {
                                 if r2 >= rc * rc || r2 == 0.0 {
                                     continue;
                                 }
-                                if !with_bonded && this.bonded(h, l) {
+                                if !with_bonded && this.bonded(table, reach, h, l) {
                                     continue;
                                 }
                                 let r = r2.sqrt();
@@ -163,5 +207,37 @@ impl Solid {
             }
         }
         self.contact = Some(cl);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_offset_table_finds_what_a_scan_of_the_stencil_finds() {
+        use coupler_proto::case::solid::FamilyConvention;
+        for (m, family) in [
+            (3.0, FamilyConvention::PartialVolume),
+            (4.5, FamilyConvention::Lammps),
+        ] {
+            let stencil = crate::family::stencil(m, 1.0, family);
+            let cl = CellList::new(1, &stencil);
+            let r = cl.reach + 2;
+            let mut found = 0;
+            for x in -r..=r {
+                for y in -r..=r {
+                    for z in -r..=r {
+                        let d = [x, y, z];
+                        let scan = stencil.iter().position(|o| o.d == d);
+                        let looked_up =
+                            offset_in(&cl.offset_of, cl.reach, [0; 3], d.map(i64::from));
+                        assert_eq!(scan, looked_up, "m = {m}, d = {d:?}");
+                        found += scan.is_some() as usize;
+                    }
+                }
+            }
+            assert_eq!(found, stencil.len());
+        }
     }
 }

@@ -291,7 +291,7 @@ impl Solid {
         let contact = sec
             .contact
             .enabled
-            .then(|| crate::contact::CellList::new(np));
+            .then(|| crate::contact::CellList::new(np, &stencil));
         let iv = sec.loads.initial_velocity;
         let half = (m.model == Model::Pmb).then(|| pmb_half::HalfPlan::new(&lat, &bonds, &layout));
         let n_slabs = half.as_ref().map_or(0, |h| h.slabs.len());
