@@ -344,19 +344,32 @@ fn check_header(h: &Header, run: RunId, expect_kind: u32, what: &str) -> Result<
 fn wait_err(e: iceoryx2::port::listener::ListenerWaitError) -> CouplingError {
     match e {
         iceoryx2::port::listener::ListenerWaitError::InterruptSignal => {
-            CouplingError::Interrupted("SIGINT")
+            CouplingError::Interrupted(last_signal_name().unwrap_or("SIGINT or SIGTERM"))
         }
         other => terr("bell wait", other),
     }
 }
 
+/// The SIGINT or SIGTERM iceoryx2's handler recorded since the last look, by name (reading
+/// it clears it). `Node::wait` would consume it and report both as one "termination request".
+fn last_signal_name() -> Option<&'static str> {
+    use iceoryx2_bb_posix::signal::{NonFatalFetchableSignal, SignalHandler};
+    match SignalHandler::last_signal() {
+        Some(NonFatalFetchableSignal::Interrupt) => Some("SIGINT"),
+        Some(NonFatalFetchableSignal::Terminate) => Some("SIGTERM"),
+        _ => None,
+    }
+}
+
 fn signal_check(node: &Node<Ipc>) -> Result<(), CouplingError> {
+    if let Some(sig) = last_signal_name() {
+        return Err(CouplingError::Interrupted(sig));
+    }
     match node.wait(Duration::ZERO) {
         Ok(()) => Ok(()),
-        Err(NodeWaitFailure::Interrupt) => Err(CouplingError::Interrupted("SIGINT")),
-        Err(NodeWaitFailure::TerminationRequest) => {
-            Err(CouplingError::Interrupted("SIGINT or SIGTERM"))
-        }
+        Err(NodeWaitFailure::Interrupt) | Err(NodeWaitFailure::TerminationRequest) => Err(
+            CouplingError::Interrupted(last_signal_name().unwrap_or("SIGINT or SIGTERM")),
+        ),
     }
 }
 

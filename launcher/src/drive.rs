@@ -34,7 +34,7 @@ pub const STOP_GRACE: Duration = Duration::from_secs(10);
 pub struct RunFailure {
     /// What happened, naming the program.
     pub message: String,
-    /// Exit status: 1 failure, 2 refused, 130 interrupted.
+    /// Exit status: 1 failure, 2 refused, 130 interrupted by SIGINT, 143 by SIGTERM.
     pub code: u8,
 }
 
@@ -1088,9 +1088,11 @@ fn report_stop(d: &mut Driver, stop: Stop) -> RunFailure {
             } else {
                 String::new()
             };
+            // The shell's convention: 128 + the signal's number.
+            let code = if *sig == "SIGTERM" { 143 } else { 130 };
             (
                 format!("interrupted by {sig} at step {step}{saved}"),
-                130,
+                code,
                 None,
             )
         }

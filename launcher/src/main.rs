@@ -9,7 +9,7 @@
 //! ```
 //!
 //! Exit status: 0 the run finished; 1 a solver failed or died (the message names it);
-//! 2 the case was refused; 130 interrupted (Ctrl-C).
+//! 2 the case was refused; 130 interrupted by Ctrl-C (SIGINT), 143 by SIGTERM.
 #![warn(missing_docs)]
 
 mod check;

@@ -961,3 +961,31 @@ fn a_solver_dying_at_start_up_is_named_by_its_error_and_the_other_stopped_at_onc
         wait_gone(pid, Duration::from_millis(500));
     }
 }
+
+/// SIGTERM is named as such (exit 143; Ctrl-C's SIGINT gives 130), and both solvers stop
+/// cleanly with status 0.
+#[test]
+fn sigterm_is_named_and_both_solvers_stop_cleanly() {
+    let case = Case::new("sigterm", 100000, &["--work-ms", "2"], &[], "");
+    let child = case.start();
+    let t0 = Instant::now();
+    while !case.out("fake-solid-0001.txt").exists() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the run did not get going"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let o = child.wait_with_output().unwrap();
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(143), "{out}{err}");
+    assert!(err.contains("interrupted by SIGTERM at step "), "{err}");
+    assert!(
+        err.contains("stopped the solid (") && err.contains("stopped the fluid ("),
+        "{err}"
+    );
+    assert_eq!(err.matches("exited with status 0").count(), 2, "{err}");
+    assert!(run_files(run_id(&out)).is_empty());
+}
