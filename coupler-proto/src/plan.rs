@@ -31,7 +31,7 @@ pub enum PlanError {
     /// The solid would need more sub-steps than the case allows.
     #[error(
         "step {step}: dt = {dt:e} needs R = {substeps} solid sub-steps of dt_s = {dt_s:e}, more \
-         than coupling.max_substeps = {limit}; lower coupling.dt_max (or coupling.dt) to at \
+         than coupling.max_substeps = {limit}; lower fluid.time.dt_max (or coupling.dt) to at \
          most {:e}, or raise coupling.max_substeps", (*limit as f64) * dt_s
     )]
     TooManySubsteps {
