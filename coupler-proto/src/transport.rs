@@ -66,6 +66,9 @@ pub const EVENT_DEAD: usize = 2;
 pub const BUFFER: usize = 4;
 /// The longest a wait sleeps before it checks signals and its parent again.
 pub const POLL: Duration = Duration::from_millis(250);
+/// How long a solver whose peer died waits for the launcher's STOP before it reports the
+/// death itself.
+pub const DEATH_GRACE: Duration = Duration::from_millis(300);
 /// The root directory under which each run gets its own iceoryx2 root.
 pub const IOX_ROOT: &str = "/tmp/fsi-iox2";
 
@@ -647,8 +650,9 @@ impl Endpoint {
             // launcher is noticed anyway (the parent-pid check of every wait).
             let left = self.command_deadline_left(t0)?;
             if let Wake::Dead = self.wait_bell(left)? {
-                // The launcher itself may be the one that died; a pending STOP wins.
-                if let Some(c) = self.try_control()? {
+                // The peer may have died on its own (the launcher then sends STOP), or the
+                // launcher itself may be the one that died: a STOP within the grace wins.
+                if let Some(c) = self.control_within(DEATH_GRACE)? {
                     self.current = StepInfo {
                         step: c.header.step,
                         time: c.header.time,
@@ -686,6 +690,20 @@ impl Endpoint {
             });
         }
         Ok(self.opts.deadline - e)
+    }
+
+    /// A command of the launcher arriving within `grace` (polled), if any.
+    fn control_within(&mut self, grace: Duration) -> Result<Option<Control>, CouplingError> {
+        let t0 = Instant::now();
+        loop {
+            if let Some(c) = self.try_control()? {
+                return Ok(Some(c));
+            }
+            if t0.elapsed() >= grace {
+                return Ok(None);
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
     }
 
     /// Between data waits: a STOP of the launcher ends the wait.
@@ -875,7 +893,19 @@ impl Endpoint {
             self.stop_pending(flow.the)?;
             let left = self.deadline_left(t0, flow.awaited)?;
             if let Wake::Dead = self.wait_bell(left)? {
-                self.stop_pending(flow.the)?;
+                // At the end of a run the peer may exit on its STOP a moment before this
+                // solver's STOP arrives: a STOP within the grace is a clean stop.
+                if let Some(c) = self.control_within(DEATH_GRACE)? {
+                    if c.command == command::STOP {
+                        return Err(CouplingError::Stopped {
+                            what: flow.the.into(),
+                        });
+                    }
+                    return Err(CouplingError::Protocol(format!(
+                        "command {} arrived while waiting for {}",
+                        c.command, flow.the
+                    )));
+                }
                 return Err(CouplingError::PeerDied {
                     what: flow.the.into(),
                 });
@@ -884,9 +914,31 @@ impl Endpoint {
     }
 }
 
+impl Endpoint {
+    /// A failed send: when the peer left on the launcher's STOP (a stop in the middle of a
+    /// step), this solver's STOP follows within the grace and the stop is a clean one.
+    fn send_failed_or_stopped(
+        &mut self,
+        what: &str,
+        e: CouplingError,
+    ) -> Result<(), CouplingError> {
+        if let Some(c) = self.control_within(DEATH_GRACE)?
+            && c.command == command::STOP
+        {
+            return Err(CouplingError::Stopped {
+                what: format!("sending the {what}"),
+            });
+        }
+        Err(e)
+    }
+}
+
 impl Coupling for Endpoint {
     fn send_markers(&mut self, s: &StepInfo, markers: &[Marker]) -> Result<(), CouplingError> {
-        self.publish(&MARKERS, self.markers_pub.as_ref(), s, markers)
+        match self.publish(&MARKERS, self.markers_pub.as_ref(), s, markers) {
+            Err(e @ CouplingError::Transport(_)) => self.send_failed_or_stopped("markers", e),
+            other => other,
+        }
     }
 
     fn recv_markers(&mut self, s: &StepInfo, out: &mut Vec<Marker>) -> Result<(), CouplingError> {
@@ -894,7 +946,10 @@ impl Coupling for Endpoint {
     }
 
     fn send_tractions(&mut self, s: &StepInfo, t: &[Traction]) -> Result<(), CouplingError> {
-        self.publish(&TRACTIONS, self.tractions_pub.as_ref(), s, t)
+        match self.publish(&TRACTIONS, self.tractions_pub.as_ref(), s, t) {
+            Err(e @ CouplingError::Transport(_)) => self.send_failed_or_stopped("tractions", e),
+            other => other,
+        }
     }
 
     fn recv_tractions(
