@@ -447,13 +447,7 @@ pub fn prune(root: &Path, case_hash: u64, keep: usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn scratch(tag: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("fsi-ckpt-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        d
-    }
+    use crate::files::scratch;
 
     type State = (Vec<f64>, u64, String);
 

@@ -189,7 +189,8 @@ pub fn owner_file(run: RunId) -> PathBuf {
     PathBuf::from(format!("{IOX_ROOT}/{run}.owner"))
 }
 
-fn pid_alive(pid: i32) -> bool {
+/// Whether process `pid` exists (signal 0).
+pub fn pid_alive(pid: i32) -> bool {
     // SAFETY: kill(2) with signal 0 only checks that the process exists.
     pid > 0 && unsafe { libc::kill(pid, 0) } == 0
 }

@@ -133,13 +133,10 @@ impl CoupledFluid {
         } else {
             f64::INFINITY
         };
-        // As Solver::stable_dt forms it (cfl / rate, not cfl * (1 / rate): the same bits).
-        let at_cfl = if rate > 0.0 {
-            s.params().cfl / rate
-        } else {
-            f64::INFINITY
-        };
-        let dt_limit = s.params().dt_fixed.unwrap_or(at_cfl.min(other));
+        let dt_limit =
+            s.params()
+                .dt_fixed
+                .unwrap_or(Solver::dt_at_cfl(s.params().cfl, rate, other));
         Status {
             dt_limit,
             dt_convective: conv,

@@ -338,12 +338,18 @@ impl Solver {
     /// `min(cfl / max_i(max|u_i| / dx_i), VISC_SAFETY / (4 nu sum 1/dx_i^2), dt_max)`.
     pub fn stable_dt(&self) -> (f64, f64) {
         let (rate, other) = self.stability();
+        (Solver::dt_at_cfl(self.params.cfl, rate, other), rate)
+    }
+
+    /// The stable dt at CFL `cfl` of the two parts of [`Solver::stability`]:
+    /// min(cfl / rate, other) (other alone at rest or with a NaN rate).
+    pub fn dt_at_cfl(cfl: f64, rate: f64, other: f64) -> f64 {
         let conv = if rate > 0.0 {
-            self.params.cfl / rate
+            cfl / rate
         } else {
             f64::INFINITY
         };
-        (conv.min(other), rate)
+        conv.min(other)
     }
 
     /// The two parts of the stability limit: the convective rate max_i(max|u_i| / dx_i) (NaN

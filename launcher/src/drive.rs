@@ -483,11 +483,6 @@ impl Drop for OutputLock {
     }
 }
 
-fn pid_alive(pid: i32) -> bool {
-    // SAFETY: kill(2) with signal 0 only checks that the process exists.
-    pid > 0 && unsafe { libc::kill(pid, 0) } == 0
-}
-
 /// Takes the output folder for this run: refused while another launcher holds it (naming its
 /// pid); a lock left by a launcher that died is taken over.
 fn lock_output(out_dir: &Path) -> Result<OutputLock, RunFailure> {
@@ -506,7 +501,7 @@ fn lock_output(out_dir: &Path) -> Result<OutputLock, RunFailure> {
             Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
                 let text = std::fs::read_to_string(&path).unwrap_or_default();
                 let pid: i32 = text.trim().parse().unwrap_or(0);
-                if pid_alive(pid) {
+                if transport::pid_alive(pid) {
                     return Err(refuse(format!(
                         "the output folder {} is in use by the launcher with pid {pid} (lock \
                          {}): one run per output folder",

@@ -94,6 +94,33 @@ output_every = 5
     fn run(&self) -> Output {
         self.start().wait_with_output().unwrap()
     }
+
+    /// `launcher SUB [ARGS] CASE_DIR`, waited for.
+    fn launch(&self, sub: &str, args: &[&str]) -> Output {
+        launch_at(sub, args, &self.dir)
+    }
+
+    /// Waits until the output file `f` exists (the run got going), at most 20 s.
+    fn wait_for(&self, f: &str) {
+        let t0 = Instant::now();
+        while !self.out(f).exists() {
+            assert!(
+                t0.elapsed() < Duration::from_secs(20),
+                "the run did not get going: no {f}"
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+}
+
+/// `launcher SUB [ARGS] PATH`, waited for (stdout and stderr captured).
+fn launch_at(sub: &str, args: &[&str], path: &Path) -> Output {
+    Command::new(e2e_tests::launcher())
+        .arg(sub)
+        .args(args)
+        .arg(path)
+        .output()
+        .unwrap()
 }
 
 impl Drop for Case {
@@ -274,11 +301,7 @@ fn a_missing_solid_program_is_refused_before_anything_starts() {
     let toml = toml.replace("fixed_steps = 3", "fixed_steps = 9");
     std::fs::write(case.dir.join("case.toml"), toml).unwrap();
     for sub in ["check", "start"] {
-        let o = Command::new(e2e_tests::launcher())
-            .arg(sub)
-            .arg(&case.dir)
-            .output()
-            .unwrap();
+        let o = case.launch(sub, &[]);
         let (out, err) = text(&o);
         assert_eq!(o.status.code(), Some(2), "{sub}: {out}{err}");
         // Every problem at once: the program and the phases.
@@ -342,14 +365,7 @@ fn ctrl_c_stops_both_and_leaves_nothing() {
     let case = Case::new("sigint", 100000, &["--work-ms", "2"], &[], "");
     let child = case.start();
     let pid = child.id() as i32;
-    let t0 = Instant::now();
-    while !case.out("fake-solid-0001.txt").exists() {
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "the run did not get going"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    case.wait_for("fake-solid-0001.txt");
     // SAFETY: kill(2) on our own child.
     unsafe { libc::kill(pid, libc::SIGINT) };
     let o = child.wait_with_output().unwrap();
@@ -388,14 +404,7 @@ fn exchange_cost_per_step() {
 fn solvers_stop_on_their_own_when_the_launcher_is_killed() {
     let case = Case::new("orphans", 100000, &["--work-ms", "2"], &[], "");
     let mut child = case.start();
-    let t0 = Instant::now();
-    while !case.out("fake-solid-0001.txt").exists() {
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "the run did not get going"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    case.wait_for("fake-solid-0001.txt");
     // SAFETY: kill(2) on our own child.
     unsafe { libc::kill(child.id() as i32, libc::SIGKILL) };
     let o = {
@@ -562,12 +571,7 @@ fn resume_after_kill(victim: &str) {
         assert_ne!(before, after);
         std::fs::write(&f, after).unwrap();
     }
-    let o = Command::new(e2e_tests::launcher())
-        .arg("resume")
-        .arg(&case.dir)
-        .arg("--no-progress")
-        .output()
-        .unwrap();
+    let o = case.launch("resume", &["--no-progress"]);
     let (out, err) = text(&o);
     assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
     // From the checkpoint of step 10 (or of step 20, should a slow machine have let the
@@ -643,14 +647,7 @@ fn ctrl_c_writes_a_checkpoint_that_resumes_to_the_same_outputs() {
     let reference = fake_outputs(&whole);
     let case = make("sig-stop");
     let child = case.start();
-    let t0 = Instant::now();
-    while !case.out("fake-solid-0002.txt").exists() {
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "the run did not get going"
-        );
-        std::thread::sleep(Duration::from_millis(2));
-    }
+    case.wait_for("fake-solid-0002.txt");
     // SAFETY: kill(2) on our own child.
     unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
     let o = child.wait_with_output().unwrap();
@@ -673,12 +670,7 @@ fn ctrl_c_writes_a_checkpoint_that_resumes_to_the_same_outputs() {
         .and_then(|n| n.parse().ok())
         .unwrap();
     assert!((10..60).contains(&at), "stopped mid-run: {at}");
-    let o = Command::new(e2e_tests::launcher())
-        .arg("resume")
-        .arg(&case.dir)
-        .arg("--no-progress")
-        .output()
-        .unwrap();
+    let o = case.launch("resume", &["--no-progress"]);
     let (out, err) = text(&o);
     assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
     assert!(
@@ -713,11 +705,7 @@ fn a_case_file_path_and_an_output_dir_outside_the_case_are_refused() {
     let other = case.dir.join("x.toml");
     std::fs::copy(case.dir.join("case.toml"), &other).unwrap();
     for sub in ["check", "start"] {
-        let o = Command::new(e2e_tests::launcher())
-            .arg(sub)
-            .arg(&other)
-            .output()
-            .unwrap();
+        let o = launch_at(sub, &[], &other);
         let (out, err) = text(&o);
         assert_eq!(o.status.code(), Some(2), "{sub}: {out}{err}");
         assert!(
@@ -728,11 +716,7 @@ fn a_case_file_path_and_an_output_dir_outside_the_case_are_refused() {
     }
     for bad in ["../elsewhere", "/tmp/abs-out", "out/../../up"] {
         edit(&case, "[run]\n", &format!("[run]\noutput_dir = {bad:?}\n"));
-        let o = Command::new(e2e_tests::launcher())
-            .arg("check")
-            .arg(&case.dir)
-            .output()
-            .unwrap();
+        let o = case.launch("check", &[]);
         let (_, err) = text(&o);
         assert_eq!(o.status.code(), Some(2), "{bad}: {err}");
         assert!(
@@ -754,15 +738,7 @@ fn an_output_folder_holds_one_run() {
     let case = Case::new("onerun", 6, &[], &[], "");
     assert!(case.run().status.success());
     std::fs::write(case.out("old-note.txt"), "from the first run").unwrap();
-    let start = |extra: &[&str]| {
-        Command::new(e2e_tests::launcher())
-            .arg("start")
-            .args(extra)
-            .arg(&case.dir)
-            .arg("--no-progress")
-            .output()
-            .unwrap()
-    };
+    let start = |extra: &[&str]| case.launch("start", &[extra, &["--no-progress"]].concat());
     let o = start(&[]);
     let (out, err) = text(&o);
     assert_eq!(o.status.code(), Some(2), "{out}{err}");
@@ -784,20 +760,8 @@ fn an_output_folder_holds_one_run() {
     // Two launchers on one folder.
     let long = Case::new("onerun-live", 100000, &["--work-ms", "2"], &[], "");
     let first = long.start();
-    let t0 = Instant::now();
-    while !long.out("fake-solid-0001.txt").exists() {
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "the run did not get going"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let o = Command::new(e2e_tests::launcher())
-        .arg("start")
-        .arg("--replace")
-        .arg(&long.dir)
-        .output()
-        .unwrap();
+    long.wait_for("fake-solid-0001.txt");
+    let o = long.launch("start", &["--replace"]);
     let (out, err) = text(&o);
     assert_eq!(o.status.code(), Some(2), "{out}{err}");
     assert!(
@@ -863,11 +827,7 @@ fn a_hung_solver_behind_a_wrapper_script_is_stopped_with_its_children() {
 #[test]
 fn sizes_are_checked_before_anything_starts() {
     let check = |case: &Case| {
-        let o = Command::new(e2e_tests::launcher())
-            .arg("check")
-            .arg(&case.dir)
-            .output()
-            .unwrap();
+        let o = case.launch("check", &[]);
         let (_, err) = text(&o);
         (o.status.code(), err)
     };
@@ -968,14 +928,7 @@ fn a_solver_dying_at_start_up_is_named_by_its_error_and_the_other_stopped_at_onc
 fn sigterm_is_named_and_both_solvers_stop_cleanly() {
     let case = Case::new("sigterm", 100000, &["--work-ms", "2"], &[], "");
     let child = case.start();
-    let t0 = Instant::now();
-    while !case.out("fake-solid-0001.txt").exists() {
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "the run did not get going"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    case.wait_for("fake-solid-0001.txt");
     // SAFETY: kill(2) on our own child.
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
     let o = child.wait_with_output().unwrap();
