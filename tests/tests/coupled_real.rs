@@ -468,11 +468,7 @@ fn bad_checkpoints_are_refused_by_name_and_an_older_one_is_used() {
     // 2. Another format version: refused, naming the manifest.
     let dir2 = breaking_case("format", 12);
     assert!(launch("start", &dir2).0.status.success());
-    for c in checkpoint_dirs(&dir2) {
-        let m = c.join("MANIFEST.toml");
-        let text = std::fs::read_to_string(&m).unwrap();
-        std::fs::write(&m, text.replace("format = 1\n", "format = 0\n")).unwrap();
-    }
+    set_manifest_format(&dir2, 1, 0);
     let (o, _, err) = launch("resume", &dir2);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(
@@ -481,11 +477,7 @@ fn bad_checkpoints_are_refused_by_name_and_an_older_one_is_used() {
         "{err}"
     );
     // 3. Another case (the solid's E changed): refused.
-    for c in checkpoint_dirs(&dir2) {
-        let m = c.join("MANIFEST.toml");
-        let text = std::fs::read_to_string(&m).unwrap();
-        std::fs::write(&m, text.replace("format = 0\n", "format = 1\n")).unwrap();
-    }
+    set_manifest_format(&dir2, 0, 1);
     let f = dir2.join("case.toml");
     let text = std::fs::read_to_string(&f).unwrap();
     std::fs::write(&f, text.replace("E = 2000.0", "E = 2100.0")).unwrap();
@@ -500,6 +492,17 @@ fn bad_checkpoints_are_refused_by_name_and_an_older_one_is_used() {
     assert!(err.contains("raise run.steps"), "{err}");
     for d in [dir, dir2, dir3] {
         let _ = std::fs::remove_dir_all(&d);
+    }
+}
+
+/// Rewrites the format version in every checkpoint manifest of the case in `dir`.
+fn set_manifest_format(dir: &Path, from: u32, to: u32) {
+    for c in checkpoint_dirs(dir) {
+        let m = c.join("MANIFEST.toml");
+        let text = std::fs::read_to_string(&m).unwrap();
+        let (a, b) = (format!("format = {from}\n"), format!("format = {to}\n"));
+        assert!(text.contains(&a), "{}", m.display());
+        std::fs::write(&m, text.replace(&a, &b)).unwrap();
     }
 }
 
@@ -758,6 +761,35 @@ fn kill_9_of_the_real_fluid_mid_run_is_noticed_and_named() {
             let tail = String::from_utf8_lossy(&b[b.len().saturating_sub(40)..]).into_owned();
             assert!(tail.contains("</VTKFile>"), "{name} is complete");
         }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// In a coupled case Δf (`solid.interface.fluid_spacing`, left at its default) is the fluid's
+/// dx: with Δs = 0.025 on the tiny case's dx = 1/32, every marker's spreading volume is
+/// A_h dx, not A_h Δs.
+#[test]
+fn the_solid_takes_the_fluid_spacing_from_the_fluid_grid() {
+    let dir = case_dir(
+        "coupled-tiny",
+        "df",
+        &[("spacing = 0.03125", "spacing = 0.025")],
+    );
+    let case = Case::load(&dir).unwrap();
+    assert_eq!(case.solid.as_ref().unwrap().interface.fluid_spacing, 0.0);
+    let mut solid = solid_solver::coupled::coupled_solid(&case, &dir).unwrap();
+    let mut markers = Vec::new();
+    solid.interface_markers(&mut markers);
+    assert!(!markers.is_empty());
+    let dx = 1.0 / 32.0;
+    for m in &markers {
+        assert!(
+            (m.volume - m.area * dx).abs() <= 1e-12 * m.volume.abs(),
+            "marker {}: volume {} for area {} (dx {dx})",
+            m.id,
+            m.volume,
+            m.area
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
