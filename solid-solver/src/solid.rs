@@ -634,6 +634,11 @@ impl Solid {
         self.fluid_inertia = rho_f;
     }
 
+    /// The fluid's force on particle `c`, F_c dV (set by [`Solid::set_external_forces`]).
+    pub fn fluid_force(&self, c: usize) -> [f64; 3] {
+        std::array::from_fn(|d| self.ext[d][c] * self.dv)
+    }
+
     /// The fluid's load the solid applies, Σ_h F_h dV (set by [`Solid::set_external_forces`]).
     pub fn external_load(&self) -> [f64; 3] {
         std::array::from_fn(|d| self.ext[d].iter().sum::<f64>() * self.dv)

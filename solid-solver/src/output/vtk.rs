@@ -58,9 +58,11 @@ impl Array {
 }
 
 /// The bytes of one `.vtp` with the current positions and the fields displacement, velocity,
-/// damage, stress (symmetric, xx yy zz xy yz xz), von_mises, interface and id. Every array is
-/// raw binary (Float32 and Int32) in one appended block, each preceded by its UInt64 byte
-/// count: 84 bytes a particle, against about 240 in ASCII, and no text formatting.
+/// damage, stress (symmetric, xx yy zz xy yz xz), von_mises, load (the fluid's force on the
+/// particle over the last step, F_h dV: its share of the forcing plus, on a moving particle,
+/// the inertia of the fluid its volume holds; 0 in a standalone run), interface and id. Every
+/// array is raw binary (Float32 and Int32) in one appended block, each preceded by its UInt64
+/// byte count: 96 bytes a particle, against about 270 in ASCII, and no text formatting.
 pub fn vtp_bytes(solid: &mut Solid) -> Vec<u8> {
     solid.update_interface();
     let n = solid.len();
@@ -73,6 +75,7 @@ pub fn vtp_bytes(solid: &mut Solid) -> Vec<u8> {
         Array::f32s("damage", n, |c| [solid.damage(c)]),
         Array::f32s("stress", n, |c| stress[c]),
         Array::f32s("von_mises", n, |c| [von_mises(&stress[c])]),
+        Array::f32s("load", n, |c| solid.fluid_force(c)),
         Array::i32s("interface", n, |c| solid.is_interface(c) as i32),
         Array::i32s("id", n, |c| c as i32),
     ];
@@ -83,7 +86,7 @@ pub fn vtp_bytes(solid: &mut Solid) -> Vec<u8> {
     // One pass: each array's element points at the end of the appended block so far, and
     // the array (its UInt64 byte count, then its bytes) goes onto the block.
     let mut xml = String::with_capacity(2048);
-    let mut block = Vec::with_capacity(n * 84 + 16 * 8);
+    let mut block = Vec::with_capacity(n * 96 + 16 * 8);
     let mut append = |xml: &mut String, a: &Array| {
         xml.push_str(&a.element(block.len()));
         block.extend_from_slice(&(a.bytes.len() as u64).to_le_bytes());
@@ -199,6 +202,16 @@ mod tests {
             let x = solid.reference_position(c);
             solid.set_state(c, [1e-3 * x[0], -2e-3 * x[1], 0.0], [0.1, 0.2 * x[2], 0.3]);
         }
+        let tractions: Vec<coupler_proto::messages::Traction> = (0..n as u64)
+            .step_by(3)
+            .map(|id| coupler_proto::messages::Traction {
+                force: [0.5 + id as f64, -1.0, 0.25 * id as f64],
+                traction: [0.0; 3],
+                pressure: 0.0,
+                id,
+            })
+            .collect();
+        solid.set_external_forces(&tractions);
         let file = vtp_bytes(&mut solid);
         assert!(file.ends_with(b"</VTKFile>\n"));
         let (ty, k, b) = read_array(&file, "Points");
@@ -223,6 +236,11 @@ mod tests {
             assert_eq!(stress[6 * c..6 * c + 6], narrow(solid.stress(c)));
             assert_eq!(vm[c], von_mises(&solid.stress(c)) as f32);
         }
+        let load = f32s(read_array(&file, "load").2);
+        for c in 0..n {
+            assert_eq!(load[3 * c..3 * c + 3], narrow(solid.fluid_force(c)));
+        }
+        assert!(load.iter().any(|&f| f != 0.0), "the load array is all zero");
         let (ty, _, b) = read_array(&file, "interface");
         assert_eq!((ty.as_str(), b.len()), ("Int32", 4 * n));
         let interface = i32s(b);
@@ -233,9 +251,9 @@ mod tests {
         let offsets = i32s(read_array(&file, "offsets").2);
         assert_eq!(offsets.len(), n);
         assert_eq!(offsets.last(), Some(&(n as i32)));
-        // 84 bytes a particle plus the XML header.
+        // 96 bytes a particle plus the XML header.
         assert!(
-            file.len() < 84 * n + 2048,
+            file.len() < 96 * n + 2048,
             "{} bytes for {n} particles",
             file.len()
         );
