@@ -128,6 +128,94 @@ pub(crate) fn scratch(tag: &str) -> PathBuf {
     d
 }
 
+/// One array of a VTK XML file with raw appended data (the `.vtp` the solid writes): its
+/// number of components and its values, converted to f64.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VtkArray {
+    /// Components per point (3 for a vector).
+    pub components: usize,
+    /// The values, point after point.
+    pub values: Vec<f64>,
+}
+
+impl VtkArray {
+    /// The `K` components of point `i`.
+    pub fn get<const K: usize>(&self, i: usize) -> [f64; K] {
+        std::array::from_fn(|k| self.values[i * self.components + k])
+    }
+
+    /// The number of points.
+    pub fn len(&self) -> usize {
+        self.values.len() / self.components.max(1)
+    }
+
+    /// Whether the array holds no point.
+    pub fn is_empty(&self) -> bool {
+        self.values.is_empty()
+    }
+}
+
+/// Reads the array `name` ("Points" for the positions) of a VTK XML file whose arrays are raw
+/// binary in one appended block (little-endian, UInt64 byte counts, Float32 / Float64 /
+/// Int32), as the solid's `.vtp` are. Errors name the file and what is missing.
+pub fn read_vtk_array(path: &Path, name: &str) -> Result<VtkArray, String> {
+    let file = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let bad = |what: &str| format!("{}: {what}", path.display());
+    const MARK: &[u8] = b"<AppendedData encoding=\"raw\">\n_";
+    let start = file
+        .windows(MARK.len())
+        .position(|w| w == MARK)
+        .ok_or_else(|| bad("no raw appended data block"))?
+        + MARK.len();
+    let head = String::from_utf8_lossy(&file[..start]);
+    let tag = format!("Name=\"{name}\"");
+    let element = head
+        .split('<')
+        .find(|e| e.starts_with("DataArray") && e.contains(&tag))
+        .ok_or_else(|| bad(&format!("no array {name:?}")))?;
+    let attr = |key: &str| -> Result<&str, String> {
+        let k = format!(" {key}=\"");
+        let a = element
+            .find(&k)
+            .ok_or_else(|| bad(&format!("array {name:?} has no {key}")))?
+            + k.len();
+        let len = element[a..]
+            .find('"')
+            .ok_or_else(|| bad(&format!("array {name:?}: unterminated {key}")))?;
+        Ok(&element[a..a + len])
+    };
+    let number = |key: &str| -> Result<usize, String> {
+        attr(key)?
+            .parse()
+            .map_err(|_| bad(&format!("array {name:?}: {key} is not a count")))
+    };
+    let (offset, components) = (number("offset")?, number("NumberOfComponents")?);
+    let at = start + offset;
+    let count = file
+        .get(at..at + 8)
+        .ok_or_else(|| bad(&format!("array {name:?} lies past the end of the file")))?;
+    let len = u64::from_le_bytes(count.try_into().expect("8 bytes")) as usize;
+    let bytes = file
+        .get(at + 8..at + 8 + len)
+        .ok_or_else(|| bad(&format!("array {name:?} is cut short")))?;
+    let values = match attr("type")? {
+        "Float32" => bytes
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")) as f64)
+            .collect(),
+        "Float64" => bytes
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
+            .collect(),
+        "Int32" => bytes
+            .chunks_exact(4)
+            .map(|c| i32::from_le_bytes(c.try_into().expect("4 bytes")) as f64)
+            .collect(),
+        other => return Err(bad(&format!("array {name:?}: type {other} is not read"))),
+    };
+    Ok(VtkArray { components, values })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -160,6 +248,51 @@ mod tests {
         assert_eq!(text.matches("fluid_00000008.vti").count(), 1);
         assert!(text.find("fluid_00000000.vti").unwrap() < text.find("fluid_00000008").unwrap());
         assert_eq!(std::fs::read(d.join("fluid_00000008.vti")).unwrap(), b"b");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn a_vtk_array_reads_back_from_the_appended_block() {
+        let d = scratch("vtk");
+        let f = d.join("a.vtp");
+        let points: Vec<f32> = vec![0.5, 1.0, -2.0, 3.0, 4.25, 5.0];
+        let ids: Vec<i32> = vec![7, -1];
+        let mut block = Vec::new();
+        let mut head =
+            String::from("<?xml version=\"1.0\"?>\n<VTKFile type=\"PolyData\">\n<PolyData>\n");
+        let _ = writeln!(
+            head,
+            "<DataArray type=\"Float32\" Name=\"Points\" NumberOfComponents=\"3\" \
+             format=\"appended\" offset=\"0\"/>"
+        );
+        block.extend_from_slice(&24u64.to_le_bytes());
+        points
+            .iter()
+            .for_each(|x| block.extend_from_slice(&x.to_le_bytes()));
+        let _ = writeln!(
+            head,
+            "<DataArray type=\"Int32\" Name=\"id\" NumberOfComponents=\"1\" \
+             format=\"appended\" offset=\"{}\"/>",
+            block.len()
+        );
+        block.extend_from_slice(&8u64.to_le_bytes());
+        ids.iter()
+            .for_each(|x| block.extend_from_slice(&x.to_le_bytes()));
+        head.push_str("</PolyData>\n<AppendedData encoding=\"raw\">\n_");
+        let mut bytes = head.into_bytes();
+        bytes.extend_from_slice(&block);
+        bytes.extend_from_slice(b"\n</AppendedData>\n</VTKFile>\n");
+        std::fs::write(&f, &bytes).unwrap();
+        let p = read_vtk_array(&f, "Points").unwrap();
+        assert_eq!((p.components, p.len()), (3, 2));
+        assert_eq!(p.get::<3>(1), [3.0, 4.25, 5.0]);
+        let id = read_vtk_array(&f, "id").unwrap();
+        assert_eq!(id.values, vec![7.0, -1.0]);
+        let err = read_vtk_array(&f, "load").unwrap_err();
+        assert!(err.contains("no array \"load\""), "{err}");
+        std::fs::write(&f, &bytes[..bytes.len() - 32]).unwrap();
+        let err = read_vtk_array(&f, "id").unwrap_err();
+        assert!(err.contains("cut short"), "{err}");
         let _ = std::fs::remove_dir_all(&d);
     }
 }
