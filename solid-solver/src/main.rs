@@ -68,9 +68,9 @@ enum Cmd {
         #[arg(long, default_value = "half")]
         kernel: String,
     },
-    /// Runs a validation: bar-wave or block-tension.
+    /// Runs a validation: bar-wave, block-tension or beam-bending.
     Validate {
-        /// bar-wave | block-tension.
+        /// bar-wave | block-tension | beam-bending.
         name: String,
     },
 }
@@ -235,7 +235,49 @@ fn main() -> anyhow::Result<()> {
                     if pass { "pass" } else { "fail" }
                 );
             }
-            other => bail!("unknown validation {other:?}: expected bar-wave or block-tension"),
+            "beam-bending" => {
+                let goal = 0.05;
+                let mut err = 0.0;
+                println!(
+                    "beam bending, square fibre D x D x 10 D clamped at one end, uniform load: \
+                     tip over beam theory (Euler-Bernoulli + Timoshenko shear; over \
+                     Euler-Bernoulli alone):"
+                );
+                for (n, m, model) in [
+                    (4, 3.0, Model::Pmb),
+                    (6, 3.0, Model::Pmb),
+                    (8, 3.0, Model::Pmb),
+                    (10, 3.0, Model::Pmb),
+                    (4, 2.0, Model::Pmb),
+                    (6, 2.0, Model::Pmb),
+                    (8, 2.0, Model::Pmb),
+                    (4, 3.0, Model::Lps),
+                    (6, 3.0, Model::Lps),
+                    (8, 3.0, Model::Lps),
+                ] {
+                    let t = Instant::now();
+                    let r = validate::beam_bending(n, m, model);
+                    let e = (r.ratio - 1.0).abs();
+                    println!(
+                        "  {model:?} D/ds={n} m={m} tip/beam={:.4} (bending only {:.4}) \
+                         error={e:.4} settled to {:.1e} wall={:.2}s",
+                        r.ratio,
+                        r.ratio_bending,
+                        r.settle,
+                        t.elapsed().as_secs_f64()
+                    );
+                    if n == 10 && m == 3.0 {
+                        err = e;
+                    }
+                }
+                println!(
+                    "beam-bending: error={err:.4} goal={goal} {}",
+                    if err <= goal { "pass" } else { "fail" }
+                );
+            }
+            other => bail!(
+                "unknown validation {other:?}: expected bar-wave, block-tension or beam-bending"
+            ),
         },
     }
     Ok(())

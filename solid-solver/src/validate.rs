@@ -1,5 +1,5 @@
-//! Validation problems with analytic answers (SPEC §5): the bar wave speed and uniaxial tension
-//! of a block. Used by `solid-solver validate NAME` (series over m and Δs) and by the tests
+//! Validation problems with analytic answers (SPEC §5): the bar wave speed, uniaxial tension
+//! of a block, and a clamped fibre's bending against beam theory. Used by `solid-solver validate NAME` (series over m and Δs) and by the tests
 //! (one small resolution each).
 
 use crate::bench;
@@ -147,5 +147,82 @@ pub fn block_tension(n: [usize; 3], m: f64, model: Model, nu: f64) -> Tension {
     Tension {
         axial_ratio: eps_x / sigma,
         poisson: -eps_lat / eps_x,
+    }
+}
+
+/// Result of [`beam_bending`].
+#[derive(Debug, Clone, Copy)]
+pub struct Bending {
+    /// Tip deflection over beam theory's (Euler-Bernoulli bending plus Timoshenko shear).
+    pub ratio: f64,
+    /// Tip deflection over Euler-Bernoulli's alone.
+    pub ratio_bending: f64,
+    /// Relative change of the tip over the last fifth of the run, before the extrapolation (how
+    /// settled it is).
+    pub settle: f64,
+}
+
+/// A square fibre, `n` x `n` particles (Δs = 1, so its side is D = n), free length 10 D above
+/// three clamped layers (`[[solid.boundary]]`, displacement 0), under a uniform body force
+/// q across its length, relaxed with global damping 2 omega_1 (omega_1 = 3.516 sqrt(E I /
+/// (rho A L^4)), E = rho = 1) for 16 / omega_1. The tip is the mean x displacement of the top
+/// layer, at s = L - 1/2 above the clamp, extrapolated from the run's last three fifths; beam theory's deflection there is
+/// q s^2 (6 L^2 - 4 L s + s^2) / (24 E I) + q (L s - s^2 / 2) / (k G), I = D^4 / 12 (the
+/// lattice's square section holds it exactly), k = 5/6, G = E / (2 (1 + nu)). q makes the tip
+/// move about 2 % of L.
+pub fn beam_bending(n: usize, m: f64, model: Model) -> Bending {
+    let d = n as f64;
+    let (l, clamp) = (10.0 * d, 3.0);
+    let mut sec = block_section([n, n, 10 * n + 3], m, model, 0.25);
+    sec.boundary = vec![BoundaryRegion {
+        min: [-1.0, -1.0, -1.0],
+        max: [d + 1.0, d + 1.0, clamp],
+        displacement: Some([0.0; 3]),
+        velocity: None,
+        ramp_time: 0.0,
+    }];
+    let (ei, a) = (d.powi(4) / 12.0, d * d);
+    // The tip at 2 % of L under Euler-Bernoulli: q A L^4 / (8 E I) = 0.02 L.
+    let q = 0.02 * l * 8.0 * ei / (a * l.powi(4));
+    sec.loads.body_force = [q, 0.0, 0.0];
+    let omega1 = 3.516 * (ei / (a * l.powi(4))).sqrt();
+    sec.damping.global = 2.0 * omega1;
+    // Only the end state matters: CFL 0.5, within the PD bound (about 0.8 on this lattice).
+    sec.time.cfl = 0.5;
+    let mut s = Solid::new(&sec).expect("beam set-up");
+    let dt = s.stable_dt();
+    let steps = (16.0 / omega1 / dt / 5.0).ceil() as usize * 5;
+    let z_top = (0..s.len())
+        .map(|c| s.reference_position(c)[2])
+        .fold(f64::NEG_INFINITY, f64::max);
+    let top: Vec<usize> = (0..s.len())
+        .filter(|&c| s.reference_position(c)[2] > z_top - 0.5)
+        .collect();
+    let tip = |s: &Solid| top.iter().map(|&c| s.displacement(c)[0]).sum::<f64>() / top.len() as f64;
+    // The tip at 3/5, 4/5 and the end of the run.
+    let mut samples = Vec::with_capacity(3);
+    for i in 1..=steps {
+        s.advance(dt).expect("beam step");
+        if i % (steps / 5) == 0 && i >= 3 * steps / 5 {
+            samples.push(tip(&s));
+        }
+    }
+    let (a3, a4, a5) = (samples[0], samples[1], samples[2]);
+    // The settled tip: Aitken's delta-squared of the three (the last where they do not
+    // approach geometrically). The PD fibre is softer than beam theory, so 2 omega_1 damps it
+    // a little over critical and it creeps up to its static deflection.
+    let (d1, d2) = (a4 - a3, a5 - a4);
+    let w = if d1.abs() > d2.abs() && d1 * d2 > 0.0 {
+        a5 - d2 * d2 / (d2 - d1)
+    } else {
+        a5
+    };
+    let x = z_top - clamp;
+    let bending = q * a * x * x * (6.0 * l * l - 4.0 * l * x + x * x) / (24.0 * ei);
+    let shear = q * a * (l * x - 0.5 * x * x) / (5.0 / 6.0 * a / 2.5);
+    Bending {
+        ratio: w / (bending + shear),
+        ratio_bending: w / bending,
+        settle: (a5 - a4) / w,
     }
 }

@@ -530,6 +530,24 @@ fn pmb_uniaxial_tension_matches_linear_elasticity() {
     );
 }
 
+/// A clamped PMB fibre under a uniform load bends more than beam theory says, by the softer
+/// surface layer one horizon deep, and less so as D / Δs grows (docs/ibm.md, "`launcher validate
+/// cantilever`"; `solid-solver validate beam-bending` runs the series to D / Δs = 10).
+#[test]
+fn a_clamped_fibre_bends_towards_beam_theory_as_it_is_refined() {
+    let coarse = validate::beam_bending(4, 3.0, Model::Pmb);
+    let fine = validate::beam_bending(6, 3.0, Model::Pmb);
+    for r in [coarse, fine] {
+        assert!(r.settle.abs() < 2e-3, "not settled: {r:?}");
+        assert!(r.ratio > 1.0, "stiffer than beam theory: {r:?}");
+    }
+    assert!(fine.ratio < 1.15, "D/ds 6: {fine:?}");
+    assert!(
+        fine.ratio - 1.0 < 0.6 * (coarse.ratio - 1.0),
+        "{coarse:?} -> {fine:?}"
+    );
+}
+
 /// A block with a spherical hole and a thin post (rows of every length, short ones included).
 fn holed(extra: &str) -> SolidSection {
     section(&format!(
