@@ -5,7 +5,8 @@
 //! launcher check CASE_DIR          validate the whole case, list every problem, start nothing
 //! launcher start CASE_DIR          validate, then run (progress bar, summary)
 //! launcher resume CASE_DIR         continue from the newest complete checkpoint
-//! launcher validate NAME           coupled cases with known answers (load-transfer)
+//! launcher validate NAME           coupled cases with known answers (load-transfer, settling,
+//!                                  cantilever)
 //! ```
 //!
 //! Exit status: 0 the run finished; 1 a solver failed or died (the message names it);
@@ -56,7 +57,8 @@ enum Cmd {
         #[arg(long)]
         no_progress: bool,
     },
-    /// Run a coupled validation through the launcher and both programs: `load-transfer`.
+    /// Run a coupled validation through the launcher and both programs: `load-transfer`,
+    /// `settling` or `cantilever`.
     /// Ends with `<name>: error=<e> goal=<g> pass|fail`; exit status 0 on pass, 1 on fail.
     Validate {
         /// The validation.

@@ -10,7 +10,10 @@
 //!   corrected for the domain with the factors that `fluid-solver validate sphere-drag`
 //!   measured at D/dx 16; the forcing drag's corrected Cd and its error are printed beside it.
 //!
-//! Environment: `LOAD_TRANSFER_RE` (default `20,100`), `LOAD_TRANSFER_RES` (default `8,12,16`),
+//! - `settling`: a free PD sphere settling under gravity (see [`settling`]).
+//! - `cantilever`: a PD fibre clamped on the floor in a slow steady flow (see [`cantilever`]).
+//!
+//! Environment of `load-transfer`: `LOAD_TRANSFER_RE` (default `20,100`), `LOAD_TRANSFER_RES` (default `8,12,16`),
 //! `LOAD_TRANSFER_T` (simulated time in D/U, default 15), `LOAD_TRANSFER_LOAD` (`forcing`, the
 //! default, or `probes`). The last line reads `load-transfer: error=<e> goal=0.03 pass|fail`.
 
@@ -175,9 +178,9 @@ pub fn validate(name: &str, out: &Path) -> Result<bool, String> {
     match name {
         "load-transfer" => load_transfer(out),
         "settling" => settling(out),
+        "cantilever" => cantilever(out),
         other => Err(format!(
-            "unknown validation {other:?}: expected load-transfer or settling (cantilever is \
-             not built yet)"
+            "unknown validation {other:?}: expected load-transfer, settling or cantilever"
         )),
     }
 }
@@ -467,6 +470,246 @@ fn settling(out: &Path) -> Result<bool, String> {
     Ok(pass)
 }
 
+/// The cantilever: a square PD fibre of side D = 1 standing on the floor, its first three
+/// particle layers clamped, free length 10 D above them; Re_D 20 (nu = 0.05), inflow U = 1.
+const CANTILEVER_RE: f64 = 20.0;
+const CANTILEVER_LENGTH: f64 = 10.0;
+/// E and rho_s: the tip moves about 1.2 % of L under this flow's load; rho_s / rho_f is the
+/// thesis's 800. At rho_s / rho_f = 50 the fibre's cross-section modes (omega dt about 3.8 at
+/// D/dx 10) grew under the forcing rule despite the damping (docs/ibm.md, "Which mode grows").
+const CANTILEVER_E: f64 = 240000.0;
+/// The global damping rate over omega_1: a little under critical for beam theory's omega_1, so
+/// about critical for the softer PD fibre at the coarsest resolution.
+const CANTILEVER_DAMPING: f64 = 1.6;
+const CANTILEVER_RHO: f64 = 800.0;
+/// The clamped layers at the fibre's foot (at least the horizon, m = 3, deep).
+const CANTILEVER_CLAMP_LAYERS: f64 = 3.0;
+/// Simulated time with the fibre held rigid (the flow settles), then free (the fibre settles).
+const CANTILEVER_T_FIXED: f64 = 15.0;
+const CANTILEVER_T_FREE: f64 = 60.0;
+
+/// The steps of a cantilever run at `res`: (fixed steps, output interval, total steps), with
+/// outputs at the end of the fixed phase and at 6/10, 8/10 and the end of the free phase.
+fn cantilever_steps(res: usize) -> (f64, u64, u64, u64) {
+    let dx = 1.0 / res as f64;
+    let dt = (0.4 * dx / 1.3).min(0.9 * 1.65 * dx * dx * CANTILEVER_RE / 12.0);
+    let every = (CANTILEVER_T_FIXED / dt / 6.0).ceil() as u64;
+    let free = ((CANTILEVER_T_FREE / dt / every as f64).ceil() as u64).div_ceil(5) * 5;
+    (dt, every, 6 * every, 6 * every + free * every)
+}
+
+/// omega_1 = 3.516 sqrt(E I / (rho A L^4)) of the clamped fibre (I = D^4 / 12, A = D^2).
+fn cantilever_omega1() -> f64 {
+    3.516 * (CANTILEVER_E / 12.0 / (CANTILEVER_RHO * CANTILEVER_LENGTH.powi(4))).sqrt()
+}
+
+/// The case text of one cantilever run: the fibre (D/dx = `res`, Δs = Δf) on the floor of a
+/// 8 x 5 x 13 D box, 2 D from the inflow, free-slip sides and top; held rigid for
+/// `CANTILEVER_T_FIXED`, then free under global damping (it settles to the static
+/// deflection, which the damping does not change).
+fn cantilever_case(res: usize) -> (String, u64, u64, u64) {
+    let dx = 1.0 / res as f64;
+    let (dt, every, fixed, steps) = cantilever_steps(res);
+    let top = CANTILEVER_LENGTH + CANTILEVER_CLAMP_LAYERS * dx;
+    let text = format!(
+        r#"version = 1
+description = "cantilever: a PD fibre clamped on the floor in a slow steady flow, D/dx {res}"
+
+[fluid]
+re = {re}
+threads = 0
+
+[fluid.grid]
+n = [{nx}, {ny}, {nz}]
+l = [8.0, 5.0, 13.0]
+
+[fluid.bc]
+x_lo = {{ type = "inflow", velocity = [1.0, 0.0, 0.0] }}
+x_hi = {{ type = "outflow" }}
+y_lo = {{ type = "free-slip" }}
+y_hi = {{ type = "free-slip" }}
+z_lo = {{ type = "wall" }}
+z_hi = {{ type = "free-slip" }}
+
+[fluid.time]
+dt = {dt:e}
+
+[fluid.init]
+type = "uniform"
+velocity = [1.0, 0.0, 0.0]
+
+[solid]
+spacing = {dx:e}
+threads = 0
+
+[[solid.geometry]]
+kind = "box"
+min = [2.0, 2.0, 0.0]
+max = [3.0, 3.0, {top:e}]
+
+[[solid.boundary]]
+min = [1.5, 1.5, -1.0]
+max = [3.5, 3.5, {clamp:e}]
+displacement = [0.0, 0.0, 0.0]
+
+[solid.material]
+model = "pmb"
+E = {e}
+nu = 0.25
+rho = {rho}
+s0 = 1.0
+fracture = false
+
+[solid.damping]
+global = {global:e}
+
+[solid.interface]
+fluid_spacing = {dx:e}
+
+[coupling]
+solid_program = "solid-solver"
+fixed_steps = {fixed}
+fracture_from = {steps}
+startup_deadline_s = 600
+step_deadline_s = 600
+
+[run]
+steps = {steps}
+output_every = {every}
+log_every = {every}
+"#,
+        re = CANTILEVER_RE,
+        nx = 8 * res,
+        ny = 5 * res,
+        nz = 13 * res,
+        clamp = CANTILEVER_CLAMP_LAYERS * dx,
+        e = CANTILEVER_E,
+        rho = CANTILEVER_RHO,
+        global = CANTILEVER_DAMPING * cantilever_omega1(),
+    );
+    (text, every, fixed, steps)
+}
+
+/// The deflection at s of a cantilever clamped at s = 0 under a point force P at a: bending
+/// (Euler-Bernoulli) and shear (Timoshenko, k G A), per unit P.
+fn beam_influence(s: f64, a: f64, ei: f64, kga: f64) -> (f64, f64) {
+    let bending = if s <= a {
+        s * s * (3.0 * a - s) / (6.0 * ei)
+    } else {
+        a * a * (3.0 * s - a) / (6.0 * ei)
+    };
+    (bending, s.min(a) / kga)
+}
+
+/// Per-particle 3-vectors.
+type Vectors = Vec<[f64; 3]>;
+
+/// One solid output: reference positions and the named vector array.
+fn solid_output(out: &Path, step: u64, array: &str) -> Result<(Vectors, Vectors), String> {
+    let path = out.join(coupler_proto::files::step_file_name("solid", step, "vtp"));
+    let points = coupler_proto::files::read_vtk_array(&path, "Points")?;
+    let u = coupler_proto::files::read_vtk_array(&path, "displacement")?;
+    let a = coupler_proto::files::read_vtk_array(&path, array)?;
+    let reference = (0..points.len())
+        .map(|i| {
+            let (x, d) = (points.get::<3>(i), u.get::<3>(i));
+            std::array::from_fn(|k| x[k] - d[k])
+        })
+        .collect();
+    Ok((reference, (0..a.len()).map(|i| a.get::<3>(i)).collect()))
+}
+
+/// `cantilever`: a slender PD fibre (square, side D = 1, free length L = 10 D above three
+/// clamped layers) standing on the floor in a slow steady flow (Re_D 20, uniform inflow, the
+/// floor's boundary layer growing from the inflow), D/dx 4 / 6 / 8 / 10 (Δs = Δf). Each run
+/// holds the fibre rigid for 15 D/U (the flow settles; the solid's `load` output at the end of
+/// that phase is the distribution on the rigid fibre), then frees it under global
+/// damping for 60 D/U (it settles on its static deflection). The tip deflection (mean x
+/// displacement of the top layer of particles, extrapolated from the outputs at 3/5, 4/5 and
+/// the end of the free phase with Aitken's delta-squared) against the beam theory deflection at the same
+/// height under the rigid fibre's load, particle by particle: Euler-Bernoulli bending, E I
+/// with I = D^4 / 12 (the lattice's square section holds it exactly), plus Timoshenko's shear
+/// term (k = 5/6, G = E / 2.5: about 1 % here). Goal: within 5 % at the finest resolution,
+/// and the error falling with resolution. Environment: `CANTILEVER_RES` (default
+/// `4,6,8,10`). The last line reads `cantilever: error=<e> goal=0.05 pass|fail`.
+fn cantilever(out: &Path) -> Result<bool, String> {
+    let res_list: Vec<usize> = list("CANTILEVER_RES", &[4, 6, 8, 10])?;
+    if res_list.is_empty() {
+        return Err("CANTILEVER_RES is empty".into());
+    }
+    let ei = CANTILEVER_E / 12.0;
+    let kga = 5.0 / 6.0 * CANTILEVER_E / 2.5;
+    println!(
+        "cantilever: PD fibre D = 1, L = {CANTILEVER_LENGTH} D above {CANTILEVER_CLAMP_LAYERS} \
+         clamped layers, E = {CANTILEVER_E}, rho_s / rho_f = {CANTILEVER_RHO}, Re_D \
+         {CANTILEVER_RE}, box 8 x 5 x 13 D; rigid for {CANTILEVER_T_FIXED} D/U, then free for \
+         {CANTILEVER_T_FREE} D/U (global damping {:.4}, omega_1 = {:.4})",
+        CANTILEVER_DAMPING * cantilever_omega1(),
+        cantilever_omega1()
+    );
+    println!(
+        "| D/dx | cells | steps | wall s | drag on the free length | tip / L | beam: bending | \
+         + shear | tip / beam | error | tip change over the last 1/5 of the free phase / tip |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    let mut errors = Vec::new();
+    for &res in &res_list {
+        let dx = 1.0 / res as f64;
+        let (text, _, fixed, steps) = cantilever_case(res);
+        let (out_dir, wall) = run_case(&out.join(format!("d{res}")), &text)?;
+        let clamp = CANTILEVER_CLAMP_LAYERS * dx;
+        let (x_rigid, load) = solid_output(&out_dir, fixed, "load")?;
+        let (x_end, u_end) = solid_output(&out_dir, steps, "displacement")?;
+        let free_steps = steps - fixed;
+        let (_, u_3) = solid_output(&out_dir, fixed + free_steps * 3 / 5, "displacement")?;
+        let (_, u_4) = solid_output(&out_dir, fixed + free_steps * 4 / 5, "displacement")?;
+        if x_rigid.len() != x_end.len() {
+            return Err(format!(
+                "d{res}: the solid outputs hold different particle counts"
+            ));
+        }
+        let z_top = x_end.iter().map(|x| x[2]).fold(f64::NEG_INFINITY, f64::max);
+        let top: Vec<usize> = (0..x_end.len())
+            .filter(|&i| x_end[i][2] > z_top - 0.5 * dx)
+            .collect();
+        let mean_x = |u: &[[f64; 3]]| top.iter().map(|&i| u[i][0]).sum::<f64>() / top.len() as f64;
+        // The settled tip: Aitken's extrapolation of the last three outputs (their last value
+        // where they do not approach geometrically).
+        let (tip_4, tip_end) = (mean_x(&u_4), mean_x(&u_end));
+        let tip = aitken(mean_x(&u_3), tip_4, tip_end);
+        let s_top = z_top - clamp;
+        let (mut bend, mut shear, mut drag) = (0.0, 0.0, 0.0);
+        for (x, f) in x_rigid.iter().zip(&load) {
+            if x[2] > clamp {
+                let (b, s) = beam_influence(s_top, x[2] - clamp, ei, kga);
+                bend += f[0] * b;
+                shear += f[0] * s;
+                drag += f[0];
+            }
+        }
+        let beam = bend + shear;
+        let err = (tip / beam - 1.0).abs();
+        let cells = 8 * 5 * 13 * res * res * res;
+        println!(
+            "| {res} | {cells} | {steps} | {wall:.1} | {drag:.4} | {:.4} | {bend:.5} | \
+             {beam:.5} | {:.4} | {err:.4} | {:.2e} |",
+            tip / CANTILEVER_LENGTH,
+            tip / beam,
+            (tip_end - tip_4) / tip
+        );
+        errors.push(err);
+    }
+    let finest = *errors.last().expect("one resolution at least");
+    let falling = errors.windows(2).all(|w| w[1] <= w[0]);
+    let pass = finest <= 0.05 && falling;
+    println!(
+        "cantilever: error={finest:.4} goal=0.05 (error falling with resolution: {}) {}",
+        if falling { "yes" } else { "no" },
+        if pass { "pass" } else { "fail" }
+    );
+    Ok(pass)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -478,5 +721,35 @@ mod tests {
         assert!((u - 1.0).abs() < 1e-12, "{u}");
         // Not converging geometrically: the last value.
         assert_eq!(aitken(1.0, 2.0, 4.0), 4.0);
+    }
+
+    #[test]
+    fn the_beam_influence_gives_the_textbook_tip_deflections() {
+        // A tip load P at a = L: P L^3 / (3 E I); bending is symmetric (Maxwell-Betti).
+        let (ei, kga, l) = (2.0, 5.0, 3.0);
+        let (b, s) = beam_influence(l, l, ei, kga);
+        assert!((b - l.powi(3) / (3.0 * ei)).abs() < 1e-12 && (s - l / kga).abs() < 1e-12);
+        let (b1, _) = beam_influence(1.0, 2.5, ei, kga);
+        let (b2, _) = beam_influence(2.5, 1.0, ei, kga);
+        assert!((b1 - b2).abs() < 1e-12);
+        // A uniform load q over [0, L], summed: q L^4 / (8 E I).
+        let n = 20000;
+        let tip: f64 = (0..n)
+            .map(|i| beam_influence(l, (i as f64 + 0.5) * l / n as f64, ei, kga).0 * l / n as f64)
+            .sum();
+        assert!((tip / (l.powi(4) / (8.0 * ei)) - 1.0).abs() < 1e-6, "{tip}");
+    }
+
+    #[test]
+    fn cantilever_runs_hold_the_fibre_then_free_it_with_outputs_where_they_are_read() {
+        for res in [4, 6, 8, 10] {
+            let (dt, every, fixed, steps) = cantilever_steps(res);
+            assert_eq!(fixed % every, 0);
+            assert_eq!((steps - fixed) % (5 * every), 0);
+            assert!(fixed as f64 * dt >= CANTILEVER_T_FIXED);
+            assert!((steps - fixed) as f64 * dt >= CANTILEVER_T_FREE);
+        }
+        // The free phase lasts long enough for the critically damped first mode to settle.
+        assert!(cantilever_omega1() * CANTILEVER_T_FREE > 10.0);
     }
 }
