@@ -395,8 +395,9 @@ fn added_mass_hint(c: &Checked, step: u64) -> String {
     if forcing {
         hint.push_str(&format!(
             "\n  under [fluid.ibm] load = \"forcing\" a free body below rho_s/rho_f = {limit} may \
-             see its deformation modes grow (docs/ibm.md, \"Stability of a free body under the \
-             forcing rule\"): a stiffer material, or load = \"probes\""
+             see its deformation modes grow (docs/ibm.md, \"Which mode grows, and why\"): \
+             pair damping holds them and leaves the rigid motion alone ([solid.damping] \
+             pair = 3 holds the settling validation's sphere), or load = \"probes\""
         ));
     }
     hint

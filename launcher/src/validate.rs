@@ -255,10 +255,16 @@ const SETTLING_NU: f64 = 0.05;
 const SETTLING_G: f64 = 0.28;
 const SETTLING_HEIGHT: f64 = 18.0;
 const SETTLING_START: f64 = 16.5;
+/// `[solid.damping] pair` of the settling sphere (environment `SETTLING_PAIR`): without it the
+/// run blows up at D/dx 12 (docs/ibm.md).
+const SETTLING_PAIR: f64 = 3.0;
+/// The solid's CFL number: only the sphere's slow motion matters, and 0.3 is well inside the PD
+/// bound (about 0.8 on this lattice).
+const SETTLING_CFL: f64 = 0.3;
 
 /// The case text of one settling run: a PD sphere (D = 1, Δs = Δf) at rest in a closed box
 /// `width` x `width` x 18 D of fluid at rest, gravity -g e_z, free from step 0.
-fn settling_case(res: usize, width: f64, t_end: f64, load: &str) -> (String, u64) {
+fn settling_case(res: usize, width: f64, t_end: f64, load: &str, pair: f64) -> (String, u64) {
     let dx = 1.0 / res as f64;
     let nw = (width * res as f64).round() as usize;
     let nh = (SETTLING_HEIGHT * res as f64).round() as usize;
@@ -303,8 +309,9 @@ kind = "sphere"
 centre = [{c0}, {c1}, {c2}]
 radius = 0.5
 
-# Stiff: at E = 2000 the sphere's deformation modes (omega dt about 0.6) grow under the forcing
-# rule at rho_s / rho_f = 8 (docs/ibm.md); at E = 2e5 they are ten times faster and are not fed.
+# Stiff (E = 2e5), and pair damping: the forcing rule answers the markers one step late, which
+# feeds the deformation modes of omega dt about 2-4.5 of a light free body (docs/ibm.md, "Which
+# mode grows, and why"); pair damping, which leaves the rigid motion alone, holds them.
 [solid.material]
 model = "pmb"
 E = 200000.0
@@ -312,6 +319,12 @@ nu = 0.25
 rho = {rho}
 s0 = 1.0
 fracture = false
+
+[solid.damping]
+pair = {pair}
+
+[solid.time]
+cfl = {cfl}
 
 [solid.interface]
 fluid_spacing = {dx:e}
@@ -330,6 +343,7 @@ output_every = 0
 log_every = {log}
 "#,
         rho = SETTLING_RHO,
+        cfl = SETTLING_CFL,
         re = 1.0 / SETTLING_NU,
         h = SETTLING_HEIGHT,
         mg = -SETTLING_G,
@@ -396,15 +410,17 @@ fn aitken(a: f64, b: f64, c: f64) -> f64 {
 /// prediction: the velocity at which (rho_s - rho_f) V_s g balances the drag of Schiller-Naumann
 /// or of Clift, Grace & Weber for the sphere of the particles' volume, times Di Felice's (1996)
 /// wall factor for a tube of the box's cross-section area. Goal: within 5 % of that band at
-/// D/dx 16. Environment: `SETTLING_RES` (default `8,12,16`), `SETTLING_WIDTH` (box width in D,
-/// default 8), `SETTLING_T` (default 16), `SETTLING_LOAD` (`forcing`, the default, or
-/// `probes`). The last line reads `settling: error=<e> goal=0.05 pass|fail`; a run that blows
-/// up stops the validation with the launcher's message (docs/ibm.md: the forcing rule and a
-/// free body this light).
+/// D/dx 16. The sphere has `[solid.damping] pair = 3`: without it the forcing rule feeds its
+/// deformation modes of omega dt 2-4.5 and the run blows up at D/dx 12 (docs/ibm.md).
+/// Environment: `SETTLING_RES` (default `8,12,16`), `SETTLING_WIDTH` (box width in D, default
+/// 8), `SETTLING_T` (default 16), `SETTLING_LOAD` (`forcing`, the default, or `probes`),
+/// `SETTLING_PAIR` (default 3). The last line reads `settling: error=<e> goal=0.05 pass|fail`;
+/// a run that blows up stops the validation with the launcher's message.
 fn settling(out: &Path) -> Result<bool, String> {
     let res_list: Vec<usize> = list("SETTLING_RES", &[8, 12, 16])?;
     let width = list("SETTLING_WIDTH", &[8.0])?[0];
     let t_end = list("SETTLING_T", &[16.0])?[0];
+    let pair = list("SETTLING_PAIR", &[SETTLING_PAIR])?[0];
     let load = std::env::var("SETTLING_LOAD").unwrap_or_else(|_| "forcing".into());
     if load != "forcing" && load != "probes" {
         return Err(format!(
@@ -415,7 +431,7 @@ fn settling(out: &Path) -> Result<bool, String> {
     println!(
         "settling: PD sphere (D = 1, Δs = Δf, rho_s / rho_f = {SETTLING_RHO}), closed box \
          {width} x {width} x {SETTLING_HEIGHT} D, nu = {SETTLING_NU}, g = {SETTLING_G}, \
-         t = {t_end}, load rule {load}; judged at D/dx {judged}"
+         t = {t_end}, load rule {load}, pair damping {pair}, solid CFL {SETTLING_CFL}; judged at D/dx {judged}"
     );
     println!(
         "| D/dx | cells | steps | wall s | U(T) | U terminal (extrapolated) | Re_t | D_v | \
@@ -424,7 +440,7 @@ fn settling(out: &Path) -> Result<bool, String> {
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let mut worst = 0.0f64;
     for &res in &res_list {
-        let (text, steps) = settling_case(res, width, t_end, &load);
+        let (text, steps) = settling_case(res, width, t_end, &load, pair);
         let (out_dir, wall) = run_case(&out.join(format!("d{res}")), &text)?;
         let hist = settling_history(&out_dir)?;
         let t_last = hist.last().ok_or("no steps")?.0;

@@ -374,7 +374,7 @@ fn a_failing_solver_is_named_with_its_message_and_the_added_mass_hint() {
         assert_eq!(
             err.contains(
                 "under [fluid.ibm] load = \"forcing\" a free body below rho_s/rho_f = 200"
-            ),
+            ) && err.contains("pair damping holds them"),
             rho != "800.0",
             "rho_s/rho_f = {rho}: {err}"
         );
