@@ -54,6 +54,14 @@ impl Solid {
         s
     }
 
+    /// The largest stretch among the intact bonds of particle `c` at the last synced state (0
+    /// when none is intact): what a bond must reach to break is s0 (`[solid.material]`).
+    pub fn max_stretch(&self, c: usize) -> f64 {
+        let mut m = f64::NEG_INFINITY;
+        self.for_each_stretch(c, |s| m = m.max(s));
+        if m.is_finite() { m } else { 0.0 }
+    }
+
     /// Stretch of every intact bond of particle `c` (for histograms).
     pub fn for_each_stretch(&self, c: usize, mut f: impl FnMut(f64)) {
         let p = self.lat.pad_of[c];

@@ -662,6 +662,33 @@ fn explore_block_areas() {
     }
 }
 
+/// The per-particle maximum bond stretch (the `.vtp` field `max_stretch`): under a uniform
+/// strain eps along x the bonds along x stretch by exactly eps and every other bond by less;
+/// with no strain it is zero, and under compression along x no bond stretches.
+#[test]
+fn max_stretch_is_the_strain_along_the_stretched_bonds() {
+    let mut s = Solid::new(&block([7, 5, 5], "pmb", "")).unwrap();
+    s.evaluate_forces();
+    assert!((0..s.len()).all(|c| s.max_stretch(c).abs() < 1e-15));
+    let eps = 2e-3;
+    for c in 0..s.len() {
+        let x = s.reference_position(c);
+        s.set_state(c, [eps * x[0], 0.0, 0.0], [0.0; 3]);
+    }
+    s.evaluate_forces();
+    for c in 0..s.len() {
+        let m = s.max_stretch(c);
+        assert!((m - eps).abs() < 1e-12 * (1.0 + eps), "particle {c}: {m}");
+    }
+    // Compression: the bonds along x shorten by eps; those across keep their length.
+    for c in 0..s.len() {
+        let x = s.reference_position(c);
+        s.set_state(c, [-eps * x[0], 0.0, 0.0], [0.0; 3]);
+    }
+    s.evaluate_forces();
+    assert!((0..s.len()).all(|c| s.max_stretch(c).abs() < 1e-12));
+}
+
 /// Pairwise damping is internal: no force under a rigid velocity field (translation plus
 /// rotation), and forces that sum to zero (momentum is conserved) under any other.
 #[test]

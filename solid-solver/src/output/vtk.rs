@@ -60,9 +60,10 @@ impl Array {
 /// The bytes of one `.vtp` with the current positions and the fields displacement, velocity,
 /// damage, stress (symmetric, xx yy zz xy yz xz), von_mises, load (the fluid's force on the
 /// particle over the last step, F_h dV: its share of the forcing plus, on a moving particle,
-/// the inertia of the fluid its volume holds; 0 in a standalone run), interface and id. Every
-/// array is raw binary (Float32 and Int32) in one appended block, each preceded by its UInt64
-/// byte count: 96 bytes a particle, against about 270 in ASCII, and no text formatting.
+/// the inertia of the fluid its volume holds; 0 in a standalone run), max_stretch (the largest
+/// stretch of its intact bonds; they break at s0), interface and id. Every array is raw binary
+/// (Float32 and Int32) in one appended block, each preceded by its UInt64 byte count: 100 bytes
+/// a particle, against about 280 in ASCII, and no text formatting.
 pub fn vtp_bytes(solid: &mut Solid) -> Vec<u8> {
     solid.update_interface();
     let n = solid.len();
@@ -76,6 +77,7 @@ pub fn vtp_bytes(solid: &mut Solid) -> Vec<u8> {
         Array::f32s("stress", n, |c| stress[c]),
         Array::f32s("von_mises", n, |c| [von_mises(&stress[c])]),
         Array::f32s("load", n, |c| solid.fluid_force(c)),
+        Array::f32s("max_stretch", n, |c| [solid.max_stretch(c)]),
         Array::i32s("interface", n, |c| solid.is_interface(c) as i32),
         Array::i32s("id", n, |c| c as i32),
     ];
@@ -86,7 +88,7 @@ pub fn vtp_bytes(solid: &mut Solid) -> Vec<u8> {
     // One pass: each array's element points at the end of the appended block so far, and
     // the array (its UInt64 byte count, then its bytes) goes onto the block.
     let mut xml = String::with_capacity(2048);
-    let mut block = Vec::with_capacity(n * 96 + 16 * 8);
+    let mut block = Vec::with_capacity(n * 100 + 16 * 8);
     let mut append = |xml: &mut String, a: &Array| {
         xml.push_str(&a.element(block.len()));
         block.extend_from_slice(&(a.bytes.len() as u64).to_le_bytes());
@@ -241,6 +243,10 @@ mod tests {
             assert_eq!(load[3 * c..3 * c + 3], narrow(solid.fluid_force(c)));
         }
         assert!(load.iter().any(|&f| f != 0.0), "the load array is all zero");
+        let stretch = f32s(read_array(&file, "max_stretch").2);
+        for c in 0..n {
+            assert_eq!(stretch[c], solid.max_stretch(c) as f32);
+        }
         let (ty, _, b) = read_array(&file, "interface");
         assert_eq!((ty.as_str(), b.len()), ("Int32", 4 * n));
         let interface = i32s(b);
@@ -251,9 +257,9 @@ mod tests {
         let offsets = i32s(read_array(&file, "offsets").2);
         assert_eq!(offsets.len(), n);
         assert_eq!(offsets.last(), Some(&(n as i32)));
-        // 96 bytes a particle plus the XML header.
+        // 100 bytes a particle plus the XML header.
         assert!(
-            file.len() < 96 * n + 2048,
+            file.len() < 100 * n + 2048,
             "{} bytes for {n} particles",
             file.len()
         );
