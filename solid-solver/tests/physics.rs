@@ -843,3 +843,63 @@ fn contact_is_zero_beyond_its_radius_and_equal_and_opposite_within() {
         16.0 * pair
     );
 }
+
+/// Two identical free bars (12 x 3 x 3) meeting head-on: the contact force is a spring that
+/// stores and returns the energy of the approach, and the contact (9 facing pairs, k_c = 15 c0) is
+/// about 8 times stiffer than a bar (E A / L), so, as two equal elastic bars in a stiff impact
+/// (the waves return to the contact face together), they part with the speed they met at
+/// (restitution 1), less what the contact's compliance and the lateral modes leave in the bars:
+/// 0.938 measured (two 4^3 cubes, whose contact is only 3 times stiffer than they are: 0.896).
+/// Momentum is conserved throughout.
+#[test]
+fn blocks_meeting_head_on_part_with_their_approach_speed() {
+    // Bars 12 x 3 x 3, centres 0.5..11.5 and 16.5..27.5: no bond joins them (5 > δ + Δs/2).
+    let sec = section(
+        "spacing = 1.0\n\
+         [[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [12.0, 3.0, 3.0]\n\
+         [[solid.geometry]]\nkind = \"box\"\nmin = [16.0, 0.0, 0.0]\nmax = [28.0, 3.0, 3.0]\n\
+         [solid.material]\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 1.0\nfracture = false\n\
+         [solid.contact]\nenabled = true\n",
+    );
+    let mut s = Solid::new(&sec).unwrap();
+    let v0 = 0.05;
+    let left: Vec<bool> = (0..s.len())
+        .map(|c| s.reference_position(c)[0] < 14.0)
+        .collect();
+    for c in 0..s.len() {
+        let v = if left[c] { v0 } else { -v0 };
+        s.set_state(c, [0.0; 3], [v, 0.0, 0.0]);
+    }
+    let mean_vx = |s: &Solid, side: bool| {
+        let (mut sum, mut n) = (0.0, 0.0);
+        for c in (0..s.len()).filter(|&c| left[c] == side) {
+            sum += s.velocity(c)[0];
+            n += 1.0;
+        }
+        sum / n
+    };
+    let gap = |s: &Solid| {
+        let edge = |side: bool, f: fn(f64, f64) -> f64, init: f64| {
+            (0..s.len())
+                .filter(|&c| left[c] == side)
+                .map(|c| s.position(c)[0])
+                .fold(init, f)
+        };
+        edge(false, f64::min, f64::INFINITY) - edge(true, f64::max, f64::NEG_INFINITY)
+    };
+    let dt = s.stable_dt();
+    // Closing from 5 to r_c = 1 at 2 v0, the impact (a few 2 L / c), then apart again.
+    let steps = ((4.0 / (2.0 * v0) + 120.0) / dt).ceil() as usize;
+    let mut touched = false;
+    for _ in 0..steps {
+        s.advance(dt).unwrap();
+        let momentum: f64 = (0..s.len()).map(|c| s.velocity(c)[0]).sum();
+        assert!(momentum.abs() < 1e-9, "momentum {momentum}");
+        touched |= gap(&s) < 1.0;
+    }
+    assert!(touched, "the blocks never met (gap {})", gap(&s));
+    assert!(gap(&s) > 1.0, "still in contact: gap {}", gap(&s));
+    let e = (mean_vx(&s, false) - mean_vx(&s, true)) / (2.0 * v0);
+    println!("restitution {e}");
+    assert!((e - 1.0).abs() < 0.1, "restitution {e}");
+}
