@@ -29,6 +29,7 @@ pub fn section(n: usize, horizon: f64, threads: usize) -> SolidSection {
             fracture: true,
             fracture_from_step: 0,
             surface_correction: true,
+            no_fail: NoFail::default(),
         },
         damping: Damping::default(),
         contact: Contact::default(),

@@ -7,7 +7,7 @@ use crate::family::{self, Offset};
 use crate::geometry;
 use crate::lattice::Lattice;
 use crate::material::{Constants, lps, pmb, pmb_half};
-use coupler_proto::case::solid::{Integrator, Model, SolidSection};
+use coupler_proto::case::solid::{Integrator, Model, NoFail, SolidSection};
 use coupler_proto::messages::Traction;
 use rayon::prelude::*;
 use std::path::Path;
@@ -246,9 +246,10 @@ impl Solid {
                 motion[c] = Motion::Ghost(r);
             }
         }
-        // The clamps' no-fail zone: bonds (both directions) of ghost particles and of the
-        // particles within one horizon of them never break, so that the grips' corners do not
-        // crack (a common practice, e.g. Madenci & Oterkus 2014, sec. 6).
+        // The clamps' no-fail zone (`[solid.material] no_fail`): the bonds (both directions) of
+        // ghost particles, and with `horizon` those of the particles bonded to one, never break,
+        // so that the grips' corners do not crack (a common practice, e.g. Madenci & Oterkus
+        // 2014, sec. 6).
         let opposite: Vec<usize> = stencil
             .iter()
             .map(|o| {
@@ -258,17 +259,22 @@ impl Solid {
                     .expect("stencils are symmetric")
             })
             .collect();
-        let near_ghost: Vec<bool> = (0..np)
-            .map(|c| {
-                motion[c] != Motion::Free
-                    || bonds.iter().any(|b| {
-                        let l = occ[(lat.pad_of[c] as isize + b.delta) as usize];
-                        l != u32::MAX && motion[l as usize] != Motion::Free
-                    })
-            })
-            .collect();
+        let ghost = |c: usize| motion[c] != Motion::Free;
+        let protected: Vec<bool> = match sec.material.no_fail {
+            NoFail::None => vec![false; np],
+            NoFail::Ghosts => (0..np).map(ghost).collect(),
+            NoFail::Horizon => (0..np)
+                .map(|c| {
+                    ghost(c)
+                        || bonds.iter().any(|b| {
+                            let l = occ[(lat.pad_of[c] as isize + b.delta) as usize];
+                            l != u32::MAX && ghost(l as usize)
+                        })
+                })
+                .collect(),
+        };
         for c in 0..np {
-            if !near_ghost[c] {
+            if !protected[c] {
                 continue;
             }
             let p = lat.pad_of[c];

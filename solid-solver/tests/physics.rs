@@ -903,3 +903,67 @@ fn blocks_meeting_head_on_part_with_their_approach_speed() {
     println!("restitution {e}");
     assert!((e - 1.0).abs() < 0.1, "restitution {e}");
 }
+
+/// A bar 24 x 8 x 4 (Δs = 1, s0 = 0.01) held by two grips (`[[solid.boundary]]`, x < 2 fixed,
+/// x > 22 pulled to +0.4 over t = 600), its middle third `neck` spacings narrower in y; returns
+/// the time of the first broken bond and the x range of the particles damaged at that moment.
+fn pulled_bar(no_fail: &str, neck: usize) -> (f64, f64, f64) {
+    let sec = section(&format!(
+        "spacing = 1.0\n\
+         [[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [8.0, 8.0, 4.0]\n\
+         [[solid.geometry]]\nkind = \"box\"\nmin = [8.0, {neck}.0, 0.0]\nmax = [16.0, 8.0, 4.0]\n\
+         [[solid.geometry]]\nkind = \"box\"\nmin = [16.0, 0.0, 0.0]\nmax = [24.0, 8.0, 4.0]\n\
+         [[solid.boundary]]\nmin = [-1.0, -1.0, -1.0]\nmax = [2.0, 9.0, 5.0]\n\
+         displacement = [0.0, 0.0, 0.0]\n\
+         [[solid.boundary]]\nmin = [22.0, -1.0, -1.0]\nmax = [25.0, 9.0, 5.0]\n\
+         displacement = [0.4, 0.0, 0.0]\nramp_time = 600.0\n\
+         [solid.material]\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 0.01\nno_fail = \"{no_fail}\"\n\
+         [solid.damping]\nglobal = 0.05\n"
+    ));
+    let mut s = Solid::new(&sec).unwrap();
+    let dt = s.stable_dt();
+    for _ in 0..(600.0 / dt) as usize {
+        s.advance(dt).unwrap();
+        if s.broken_total() > 0 {
+            let x: Vec<f64> = (0..s.len())
+                .filter(|&c| s.damage(c) > 0.0)
+                .map(|c| s.reference_position(c)[0])
+                .collect();
+            let lo = x.iter().cloned().fold(f64::INFINITY, f64::min);
+            let hi = x.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            return (s.time(), lo, hi);
+        }
+    }
+    panic!("no_fail = {no_fail}: nothing broke");
+}
+
+/// `[solid.material] no_fail`. A bar with a neck one spacing narrower (8 -> 7, 12.5 %) breaks
+/// in the neck first under the default. A uniform bar breaks first where the protected zone
+/// ends, so each setting moves the first break: at the pulled grip's face with `none`, one to
+/// two spacings from it with `ghosts`, beyond one horizon (3) with `horizon`, the default, and
+/// a little later each time (docs/solid.md, "No-fail zone").
+#[test]
+fn the_no_fail_setting_moves_the_first_break_off_the_grip() {
+    let (_, lo, hi) = pulled_bar("horizon", 1);
+    assert!(
+        lo > 8.0 && hi < 16.0,
+        "necked bar, default: first damage at x {lo}..{hi}"
+    );
+    let (t_none, _, hi_none) = pulled_bar("none", 0);
+    let (t_ghosts, _, hi_ghosts) = pulled_bar("ghosts", 0);
+    let (t_horizon, _, hi_horizon) = pulled_bar("horizon", 0);
+    // The pulled grip's ghost particles start at x = 22.5.
+    assert!(hi_none > 21.0, "none: first damage up to x {hi_none}");
+    assert!(
+        hi_ghosts > 19.0 && hi_ghosts < 21.0,
+        "ghosts: first damage up to x {hi_ghosts}"
+    );
+    assert!(
+        hi_horizon < 19.0,
+        "horizon: first damage up to x {hi_horizon}"
+    );
+    assert!(
+        t_none < t_ghosts && t_ghosts < t_horizon,
+        "{t_none} {t_ghosts} {t_horizon}"
+    );
+}

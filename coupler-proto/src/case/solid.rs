@@ -15,6 +15,7 @@
 //! nu = 0.25
 //! rho = 800.0
 //! G0 = 9e-4                   # or s0 = 0.003 (exactly one of them)
+//! no_fail = "horizon"         # bonds near [[solid.boundary]] that never break: horizon | ghosts | none
 //! ```
 //!
 //! Every key is documented on its field below; `solid-solver print-config` shows the defaults.
@@ -249,6 +250,24 @@ pub struct Material {
     /// matches the continuum one.
     #[serde(default = "yes")]
     pub surface_correction: bool,
+    /// Which bonds near a `[[solid.boundary]]` region (a clamp or grip) never break.
+    #[serde(default)]
+    pub no_fail: NoFail,
+}
+
+/// `[solid.material] no_fail`: the bonds near the ghost particles of `[[solid.boundary]]`
+/// regions that never break (docs/solid.md, "No-fail zone").
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NoFail {
+    /// Every bond may break.
+    None,
+    /// The ghost particles' own bonds (ghost-ghost and ghost-free).
+    Ghosts,
+    /// Every bond of the ghost particles and of the particles bonded to one: a zone one horizon
+    /// deep around each region (the behaviour before the setting existed).
+    #[default]
+    Horizon,
 }
 
 fn default_nu() -> f64 {
