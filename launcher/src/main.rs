@@ -97,6 +97,17 @@ fn main() -> ExitCode {
                         format!("from step {from}")
                     };
                     println!("  bonds break by {rule}, {when}");
+                    println!(
+                        "  contact {} ({})",
+                        if s.contact_on() { "on" } else { "off" },
+                        if s.contact.enabled.is_some() {
+                            "[solid.contact] enabled"
+                        } else if m.fracture {
+                            "the default where bonds may break"
+                        } else {
+                            "the default where no bond breaks"
+                        }
+                    );
                 }
                 ExitCode::SUCCESS
             }

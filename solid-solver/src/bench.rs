@@ -32,7 +32,11 @@ pub fn section(n: usize, horizon: f64, threads: usize) -> SolidSection {
             no_fail: NoFail::default(),
         },
         damping: Damping::default(),
-        contact: Contact::default(),
+        // The kernel alone: contact off (it would be on by default, fracture being on).
+        contact: Contact {
+            enabled: Some(false),
+            ..Contact::default()
+        },
         boundary: vec![],
         loads: Loads::default(),
         time: Time::default(),

@@ -143,6 +143,8 @@ impl CoupledSolid {
             from = if k.s0_from_g0 { "G0" } else { "s0" },
             fracture = s.sec.material.fracture,
             fracture_from = case.coupling.as_ref().map_or(0, |c| c.fracture_from),
+            contact = s.solid.contact_enabled(),
+            contact_from = s.sec.contact_source(),
             particles = s.solid.len(),
             markers = s.markers.len(),
             "critical stretch"

@@ -313,8 +313,7 @@ impl Solid {
         let damping = sec.damping.pair > 0.0;
         let rk = sec.time.integrator == Integrator::Rk3;
         let contact = sec
-            .contact
-            .enabled
+            .contact_on()
             .then(|| crate::contact::CellList::new(np, &stencil));
         let iv = sec.loads.initial_velocity;
         let half = (m.model == Model::Pmb).then(|| pmb_half::HalfPlan::new(&lat, &bonds, &layout));
@@ -587,6 +586,11 @@ impl Solid {
             s.dt = 0.0;
         }
         self.forces_stale = true;
+    }
+
+    /// Whether contact is on (`[solid.contact]`, see `SolidSection::contact_on`).
+    pub fn contact_enabled(&self) -> bool {
+        self.contact.is_some()
     }
 
     /// Enables or disables bond breaking.

@@ -81,6 +81,8 @@ pub fn run(dir: &Path, case: &Case) -> Result<Summary, RunError> {
         dt_limit = solid.dt_limit(),
         s0 = c.s0,
         s0_from = if c.s0_from_g0 { "G0" } else { "s0" },
+        contact = solid.contact_enabled(),
+        contact_from = sec.contact_source(),
         threads = solid.threads(),
         "solid set up"
     );

@@ -64,3 +64,36 @@ fn bad_solid_configs_are_refused_with_their_message() {
     }
     assert!(n >= 8, "only {n} bad configs found");
 }
+
+/// Contact follows fracture unless the case says otherwise, and every shipped case that lets
+/// bonds break has it on (the coupled tiny case and channel-fibres included).
+#[test]
+fn contact_is_on_where_bonds_may_break_unless_turned_off() {
+    let sec = |material: &str, contact: &str| {
+        let text = format!(
+            "version = 1\n[solid]\nspacing = 1.0\n[[solid.geometry]]\nkind = \"box\"\n\
+             min = [0.0, 0.0, 0.0]\nmax = [6.0, 5.0, 4.0]\n[solid.material]\nE = 1.0\n\
+             rho = 1.0\ns0 = 0.01\n{material}\n{contact}"
+        );
+        let case = Case::from_toml_str(&text, "contact.toml".as_ref()).unwrap();
+        Solid::new(case.solid.as_ref().unwrap()).unwrap()
+    };
+    assert!(sec("fracture = true", "").contact_enabled());
+    assert!(!sec("fracture = false", "").contact_enabled());
+    assert!(!sec("fracture = true", "[solid.contact]\nenabled = false").contact_enabled());
+    assert!(sec("fracture = false", "[solid.contact]\nenabled = true").contact_enabled());
+    for path in [
+        root().join("notched-plate"),
+        root().join("fibre-block"),
+        root().join("channel-fibres"),
+        root().join("tests").join("coupled-tiny.toml"),
+    ] {
+        let case = Case::load(&path).unwrap();
+        let s = case.solid.as_ref().unwrap();
+        assert!(
+            !s.material.fracture || s.contact_on(),
+            "{}: fracture without contact",
+            path.display()
+        );
+    }
+}

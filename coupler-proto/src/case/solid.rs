@@ -71,6 +71,24 @@ pub struct SolidSection {
     pub threads: usize,
 }
 
+impl SolidSection {
+    /// Whether contact is on: `[solid.contact] enabled` where the case gives it, else
+    /// `[solid.material] fracture`.
+    pub fn contact_on(&self) -> bool {
+        self.contact.enabled.unwrap_or(self.material.fracture)
+    }
+
+    /// Where [`SolidSection::contact_on`] comes from: "set" or "default with fracture" (or
+    /// "default without fracture").
+    pub fn contact_source(&self) -> &'static str {
+        match (self.contact.enabled, self.material.fracture) {
+            (Some(_), _) => "set",
+            (None, true) => "default with fracture",
+            (None, false) => "default without fracture",
+        }
+    }
+}
+
 /// The largest horizon m = δ / Δs accepted (the thesis uses 3; convergence studies rarely go
 /// past 8).
 pub const MAX_HORIZON: f64 = 12.0;
@@ -291,8 +309,11 @@ pub struct Damping {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Contact {
-    /// Contact on or off (off: no search at all).
-    pub enabled: bool,
+    /// Contact on or off (off: no search at all). Left out, it follows
+    /// `[solid.material] fracture`: on where bonds may break, so that crack faces and fragments
+    /// do not pass through each other (see [`SolidSection::contact_on`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub enabled: Option<bool>,
     /// k_c / c0 (15 by default).
     pub stiffness_factor: f64,
     /// r_c / Δs (1 by default).
@@ -306,7 +327,7 @@ pub struct Contact {
 impl Default for Contact {
     fn default() -> Self {
         Contact {
-            enabled: false,
+            enabled: None,
             stiffness_factor: 15.0,
             radius_factor: 1.0,
             exponent: 1.0,
@@ -664,7 +685,7 @@ impl Validate for SolidSection {
         p.non_negative(key(prefix, "damping.pair"), d.pair);
         p.non_negative(key(prefix, "damping.global"), d.global);
         let c = &self.contact;
-        if c.enabled {
+        if self.contact_on() {
             p.positive(key(prefix, "contact.stiffness_factor"), c.stiffness_factor);
             p.positive(key(prefix, "contact.radius_factor"), c.radius_factor);
             p.positive(key(prefix, "contact.exponent"), c.exponent);
