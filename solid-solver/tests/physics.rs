@@ -781,20 +781,31 @@ fn damping_makes_the_energy_of_a_vibrating_block_decay() {
     assert!(*r.last().unwrap() < 0.5, "it decays: {r:?}");
 }
 
+/// Two PMB blocks of size `n` (Δs = 1), the second 4 spacings beyond the first along x (their
+/// nearest centres 5 apart, so no bond joins them), with contact on and no fracture.
+fn two_blocks(n: [f64; 3]) -> Solid {
+    Solid::new(&section(&format!(
+        "spacing = 1.0\n\
+         [[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [{a}, {b}, {c}]\n\
+         [[solid.geometry]]\nkind = \"box\"\nmin = [{x0}, 0.0, 0.0]\nmax = [{x1}, {b}, {c}]\n\
+         [solid.material]\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 1.0\nfracture = false\n\
+         [solid.contact]\nenabled = true\n",
+        a = n[0],
+        b = n[1],
+        c = n[2],
+        x0 = n[0] + 4.0,
+        x1 = 2.0 * n[0] + 4.0,
+    )))
+    .unwrap()
+}
+
 /// Contact (Macek & Silling): between two unbonded blocks it is zero while their nearest
 /// particles are farther apart than r_c = Δs, and once closer it pushes them apart with equal
 /// and opposite total forces.
 #[test]
 fn contact_is_zero_beyond_its_radius_and_equal_and_opposite_within() {
     // Particle centres 0.5..3.5 and 8.5..11.5 apart by 5 > δ + Δs/2 = 3.5: no bond joins them.
-    let sec = section(
-        "spacing = 1.0\n\
-         [[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [4.0, 4.0, 4.0]\n\
-         [[solid.geometry]]\nkind = \"box\"\nmin = [8.0, 0.0, 0.0]\nmax = [12.0, 4.0, 4.0]\n\
-         [solid.material]\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 1.0\nfracture = false\n\
-         [solid.contact]\nenabled = true\n",
-    );
-    let mut s = Solid::new(&sec).unwrap();
+    let mut s = two_blocks([4.0, 4.0, 4.0]);
     let totals = |s: &mut Solid, shift: f64| {
         for c in 0..s.len() {
             let x = s.reference_position(c);
@@ -854,14 +865,7 @@ fn contact_is_zero_beyond_its_radius_and_equal_and_opposite_within() {
 #[test]
 fn blocks_meeting_head_on_part_with_their_approach_speed() {
     // Bars 12 x 3 x 3, centres 0.5..11.5 and 16.5..27.5: no bond joins them (5 > δ + Δs/2).
-    let sec = section(
-        "spacing = 1.0\n\
-         [[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [12.0, 3.0, 3.0]\n\
-         [[solid.geometry]]\nkind = \"box\"\nmin = [16.0, 0.0, 0.0]\nmax = [28.0, 3.0, 3.0]\n\
-         [solid.material]\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 1.0\nfracture = false\n\
-         [solid.contact]\nenabled = true\n",
-    );
-    let mut s = Solid::new(&sec).unwrap();
+    let mut s = two_blocks([12.0, 3.0, 3.0]);
     let v0 = 0.05;
     let left: Vec<bool> = (0..s.len())
         .map(|c| s.reference_position(c)[0] < 14.0)
