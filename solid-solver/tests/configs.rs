@@ -95,5 +95,11 @@ fn contact_is_on_where_bonds_may_break_unless_turned_off() {
             "{}: fracture without contact",
             path.display()
         );
+        // print-config writes the value the switch takes, and reads back to the same.
+        let text = case.to_toml_string();
+        let want = format!("[solid.contact]\nenabled = {}\n", s.contact_on());
+        assert!(text.contains(&want), "{}: {text}", path.display());
+        let back = Case::from_toml_str(&text, "printed.toml".as_ref()).unwrap();
+        assert_eq!(back.solid.unwrap().contact_on(), s.contact_on());
     }
 }

@@ -239,9 +239,14 @@ impl Case {
         }
     }
 
-    /// The case as TOML, defaults filled in (for `print-config`).
+    /// The case as TOML, defaults filled in (for `print-config`): a contact switch left out
+    /// is written as the value it takes (see `SolidSection::contact_on`).
     pub fn to_toml_string(&self) -> String {
-        toml::to_string_pretty(self).expect("a Case always serialises")
+        let mut case = self.clone();
+        if let Some(s) = case.solid.as_mut() {
+            s.contact.enabled = Some(s.contact_on());
+        }
+        toml::to_string_pretty(&case).expect("a Case always serialises")
     }
 }
 
