@@ -410,6 +410,27 @@ fn a_resumed_run_gives_the_same_bytes_as_one_that_never_stopped() {
         broken[11] > 0 && broken[23] > broken[11],
         "bonds break in both halves: {broken:?}"
     );
+    // No two particles come closer than r_c / 2 = Δs / 2 (Δs = 1/32), bonded or not, at any
+    // output (issue 11 asks it of a coupled fracture run). In these 24 steps the pieces do not
+    // yet approach each other: the closest pair stays 0.998 Δs apart with contact off too, so
+    // this guards the run, it does not exercise the contact force (the solid's own contact
+    // tests do).
+    for k in (0..=24).step_by(4) {
+        let f = whole.join(format!("output/solid_{k:08}.vtp"));
+        let x = coupler_proto::files::read_vtk_array(&f, "Points").unwrap();
+        let n = x.len();
+        let closest = (0..n)
+            .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+            .map(|(i, j)| {
+                let (a, b) = (x.get::<3>(i), x.get::<3>(j));
+                ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+            })
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            closest > 0.5 / 32.0,
+            "step {k}: two particles {closest} apart"
+        );
+    }
     assert_same_outputs(&whole, &halves);
     // The in-process driver resumes from the same checkpoint to the same bytes too.
     let inproc = breaking_case("inproc", 24);
