@@ -159,7 +159,20 @@ impl VtkArray {
 /// binary in one appended block (little-endian, UInt64 byte counts, Float32 / Float64 /
 /// Int32), as the solid's `.vtp` are. Errors name the file and what is missing.
 pub fn read_vtk_array(path: &Path, name: &str) -> Result<VtkArray, String> {
+    read_vtk_arrays(path, &[name]).map(|mut a| a.remove(0))
+}
+
+/// The arrays `names` of one such file, read once, in the order asked.
+pub fn read_vtk_arrays(path: &Path, names: &[&str]) -> Result<Vec<VtkArray>, String> {
     let file = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    names
+        .iter()
+        .map(|name| vtk_array(path, &file, name))
+        .collect()
+}
+
+/// The array `name` of the VTK file `file` (read from `path`, which errors name).
+fn vtk_array(path: &Path, file: &[u8], name: &str) -> Result<VtkArray, String> {
     let bad = |what: &str| format!("{}: {what}", path.display());
     const MARK: &[u8] = b"<AppendedData encoding=\"raw\">\n_";
     let start = file

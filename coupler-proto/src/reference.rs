@@ -1,6 +1,7 @@
 //! Published results the validations compare against: the drag coefficient of a sphere in
 //! steady uniform flow, the relative error of a measured value against a band of them, the
-//! terminal velocity a drag law predicts for a settling sphere, and the wall effect on it.
+//! terminal velocity a drag law predicts for a settling sphere, and the wall effect on it; and
+//! the extrapolation the validations use for the settled value of a run.
 
 /// Schiller & Naumann (1933): Cd = 24/Re (1 + 0.15 Re^0.687), Re < 800.
 pub fn schiller_naumann(re: f64) -> f64 {
@@ -73,9 +74,28 @@ pub fn di_felice_wall_factor(lambda: f64, re: f64) -> f64 {
     ((1.0 - lambda) / (1.0 - 0.33 * lambda)).powf(alpha)
 }
 
+/// The limit of a sequence approaching it geometrically, from three equally spaced samples
+/// (Aitken's delta-squared); the last sample when the differences do not shrink.
+pub fn aitken(a: f64, b: f64, c: f64) -> f64 {
+    let (d1, d2) = (b - a, c - b);
+    if d1.abs() <= d2.abs() || d1 * d2 <= 0.0 {
+        return c;
+    }
+    c - d2 * d2 / (d2 - d1)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn aitken_finds_the_limit_of_a_geometric_approach() {
+        let f = |t: f64| 1.0 - 0.3 * (-t / 4.0).exp();
+        let u = aitken(f(8.0), f(12.0), f(16.0));
+        assert!((u - 1.0).abs() < 1e-12, "{u}");
+        // Not converging geometrically: the last value.
+        assert_eq!(aitken(1.0, 2.0, 4.0), 4.0);
+    }
 
     #[test]
     fn schiller_naumann_matches_the_band_at_re_20() {

@@ -18,7 +18,7 @@
 //! default, or `probes`). The last line reads `load-transfer: error=<e> goal=0.03 pass|fail`.
 
 use coupler_proto::reference::{
-    band_error, clift_grace_weber, di_felice_wall_factor, schiller_naumann, sphere_cd_band,
+    aitken, band_error, clift_grace_weber, di_felice_wall_factor, schiller_naumann, sphere_cd_band,
     terminal_velocity,
 };
 use std::path::{Path, PathBuf};
@@ -33,6 +33,12 @@ fn domain_factor(re: f64) -> f64 {
         100 => 0.9498,
         _ => 1.0,
     }
+}
+
+/// The fixed dt of a validation run: CFL 0.4 at the largest velocity `u_max`, and 0.9 of the
+/// RK3 viscous limit 1.65 dx^2 Re / 12.
+fn fixed_dt(dx: f64, u_max: f64, re: f64) -> f64 {
+    (0.4 * dx / u_max).min(0.9 * 1.65 * dx * dx * re / 12.0)
 }
 
 fn list<T: std::str::FromStr + Clone>(name: &str, default: &[T]) -> Result<Vec<T>, String> {
@@ -53,9 +59,8 @@ fn list<T: std::str::FromStr + Clone>(name: &str, default: &[T]) -> Result<Vec<T
 fn case_text(re: f64, res: usize, t_end: f64, load: &str) -> (String, u64) {
     let dx = 1.0 / res as f64;
     let (nl, nw) = (10 * res, 5 * res);
-    // A fixed dt: CFL 0.4 at U = 1 (the flow past the sphere stays below 1.3 U), and within
-    // 0.9 of the RK3 viscous limit 1.65 dx^2 Re / 12.
-    let dt = (0.4 * dx).min(0.9 * 1.65 * dx * dx * re / 12.0);
+    // CFL 0.4 at U = 1 (the flow past the sphere stays below 1.3 U).
+    let dt = fixed_dt(dx, 1.0, re);
     let steps = (t_end / dt).ceil() as u64;
     let centre = [3.0, 2.5, 2.5];
     let origin = centre.map(|c| c - 0.5 * dx);
@@ -132,29 +137,41 @@ log_every = {steps}
     (text, steps)
 }
 
+/// The named columns of every row of a CSV file with a header line, as numbers.
+fn csv_columns(path: &Path, names: &[&str]) -> Result<Vec<Vec<f64>>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let head: Vec<&str> = text.lines().next().unwrap_or("").split(',').collect();
+    let cols = names
+        .iter()
+        .map(|name| {
+            head.iter()
+                .position(|h| h == name)
+                .ok_or_else(|| format!("{}: no column {name}", path.display()))
+        })
+        .collect::<Result<Vec<usize>, String>>()?;
+    text.lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            cols.iter()
+                .map(|&i| {
+                    f.get(i)
+                        .and_then(|x| x.parse::<f64>().ok())
+                        .ok_or_else(|| format!("{}: unreadable row {l:?}", path.display()))
+                })
+                .collect()
+        })
+        .collect()
+}
+
 /// The last row's (load_x, forcing_x) of a run's `coupling-steps.csv`.
 fn last_loads(out: &Path) -> Result<(f64, f64), String> {
     let path = out.join("coupling-steps.csv");
-    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let head: Vec<&str> = text.lines().next().unwrap_or("").split(',').collect();
-    let col = |name: &str| {
-        head.iter()
-            .position(|h| *h == name)
-            .ok_or_else(|| format!("{}: no column {name}", path.display()))
-    };
-    let (l, f) = (col("load_x")?, col("forcing_x")?);
-    let last: Vec<&str> = text
-        .lines()
+    let rows = csv_columns(&path, &["load_x", "forcing_x"])?;
+    let last = rows
         .last()
-        .ok_or_else(|| format!("{}: empty", path.display()))?
-        .split(',')
-        .collect();
-    let num = |i: usize| {
-        last.get(i)
-            .and_then(|x| x.parse::<f64>().ok())
-            .ok_or_else(|| format!("{}: unreadable last row", path.display()))
-    };
-    Ok((num(l)?, num(f)?))
+        .ok_or_else(|| format!("{}: empty", path.display()))?;
+    Ok((last[0], last[1]))
 }
 
 /// Writes `text` as the case of folder `dir`, checks it and runs it through the launcher (its
@@ -215,23 +232,17 @@ fn load_transfer(out: &Path) -> Result<bool, String> {
             let (cd_l, cd_f) = (load / q, forcing / q);
             let ratio = load / forcing;
             let (corr_l, corr_f) = (cd_l * domain_factor(re), cd_f * domain_factor(re));
-            let band = Some(sphere_cd_band(re));
-            let err = band.map(|b| band_error(corr_l, b));
-            let err_f = band.map(|b| band_error(corr_f, b));
+            let band = sphere_cd_band(re);
+            let (err, err_f) = (band_error(corr_l, band), band_error(corr_f, band));
             let cells = 10 * 25 * res * res * res;
-            let e = |x: Option<f64>| x.map_or("-".into(), |e| format!("{e:.4}"));
             println!(
                 "| {re} | {res} | {cells} | {steps} | {wall:.1} | {cd_l:.4} | {cd_f:.4} | \
-                 {ratio:.4} | {} | {corr_l:.4} ({}) | {corr_f:.4} ({}) |",
-                band.map_or("-".into(), |(a, b)| format!("{a}-{b}")),
-                e(err),
-                e(err_f)
+                 {ratio:.4} | {}-{} | {corr_l:.4} ({err:.4}) | {corr_f:.4} ({err_f:.4}) |",
+                band.0, band.1
             );
             if res == judged {
                 worst_ratio = worst_ratio.max((ratio - 1.0).abs());
-                if let Some(e) = err {
-                    worst_cd = worst_cd.max(e);
-                }
+                worst_cd = worst_cd.max(err);
             }
         }
     }
@@ -268,8 +279,8 @@ fn settling_case(res: usize, width: f64, t_end: f64, load: &str, pair: f64) -> (
     let dx = 1.0 / res as f64;
     let nw = (width * res as f64).round() as usize;
     let nh = (SETTLING_HEIGHT * res as f64).round() as usize;
-    // A fixed dt: CFL 0.4 at 1.3 U (U about 1) and 0.9 of the RK3 viscous limit.
-    let dt = (0.4 * dx / 1.3).min(0.9 * 1.65 * dx * dx / (12.0 * SETTLING_NU));
+    // CFL 0.4 at 1.3 U (U about 1).
+    let dt = fixed_dt(dx, 1.3, 1.0 / SETTLING_NU);
     let steps = (t_end / dt).ceil() as u64;
     let centre = [0.5 * width, 0.5 * width, SETTLING_START];
     let origin = centre.map(|c| c - 0.5 * dx);
@@ -370,37 +381,8 @@ fn particles_of(out: &Path) -> Result<usize, String> {
 
 /// (time, u_z, z_c) of every row of the solid's `broken_bonds.csv`.
 fn settling_history(out: &Path) -> Result<Vec<(f64, f64, f64)>, String> {
-    let path = out.join("broken_bonds.csv");
-    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let head: Vec<&str> = text.lines().next().unwrap_or("").split(',').collect();
-    let col = |name: &str| {
-        head.iter()
-            .position(|h| *h == name)
-            .ok_or_else(|| format!("{}: no column {name}", path.display()))
-    };
-    let (t, u, z) = (col("time")?, col("u_z")?, col("z_c")?);
-    text.lines()
-        .skip(1)
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            let num = |i: usize| {
-                f.get(i)
-                    .and_then(|x| x.parse::<f64>().ok())
-                    .ok_or_else(|| format!("{}: unreadable row {l:?}", path.display()))
-            };
-            Ok((num(t)?, num(u)?, num(z)?))
-        })
-        .collect()
-}
-
-/// The limit of a sequence approaching it geometrically, from three equally spaced samples
-/// (Aitken's delta-squared); the last sample when the differences do not shrink.
-fn aitken(a: f64, b: f64, c: f64) -> f64 {
-    let (d1, d2) = (b - a, c - b);
-    if d1.abs() <= d2.abs() || d1 * d2 <= 0.0 {
-        return c;
-    }
-    c - d2 * d2 / (d2 - d1)
+    let rows = csv_columns(&out.join("broken_bonds.csv"), &["time", "u_z", "z_c"])?;
+    Ok(rows.iter().map(|r| (r[0], r[1], r[2])).collect())
 }
 
 /// `settling`: a stiff free PD sphere (D = 1, rho_s / rho_f = 8) settling from rest under
@@ -504,11 +486,11 @@ const CANTILEVER_CLAMP_LAYERS: f64 = 3.0;
 const CANTILEVER_T_FIXED: f64 = 15.0;
 const CANTILEVER_T_FREE: f64 = 60.0;
 
-/// The steps of a cantilever run at `res`: (fixed steps, output interval, total steps), with
-/// outputs at the end of the fixed phase and at 6/10, 8/10 and the end of the free phase.
+/// The steps of a cantilever run at `res`: (dt, output interval, fixed steps, total steps),
+/// with outputs at the end of the fixed phase and at every fifth of the free phase.
 fn cantilever_steps(res: usize) -> (f64, u64, u64, u64) {
     let dx = 1.0 / res as f64;
-    let dt = (0.4 * dx / 1.3).min(0.9 * 1.65 * dx * dx * CANTILEVER_RE / 12.0);
+    let dt = fixed_dt(dx, 1.3, CANTILEVER_RE);
     let every = (CANTILEVER_T_FIXED / dt / 6.0).ceil() as u64;
     let free = ((CANTILEVER_T_FREE / dt / every as f64).ceil() as u64).div_ceil(5) * 5;
     (dt, every, 6 * every, 6 * every + free * every)
@@ -523,7 +505,7 @@ fn cantilever_omega1() -> f64 {
 /// 8 x 5 x 13 D box, 2 D from the inflow, free-slip sides and top; held rigid for
 /// `CANTILEVER_T_FIXED`, then free under global damping (it settles to the static
 /// deflection, which the damping does not change).
-fn cantilever_case(res: usize) -> (String, u64, u64, u64) {
+fn cantilever_case(res: usize) -> (String, u64, u64) {
     let dx = 1.0 / res as f64;
     let (dt, every, fixed, steps) = cantilever_steps(res);
     let top = CANTILEVER_LENGTH + CANTILEVER_CLAMP_LAYERS * dx;
@@ -603,7 +585,7 @@ log_every = {every}
         rho = CANTILEVER_RHO,
         global = CANTILEVER_DAMPING * cantilever_omega1(),
     );
-    (text, every, fixed, steps)
+    (text, fixed, steps)
 }
 
 /// The deflection at s of a cantilever clamped at s = 0 under a point force P at a: bending
@@ -623,9 +605,10 @@ type Vectors = Vec<[f64; 3]>;
 /// One solid output: reference positions and the named vector array.
 fn solid_output(out: &Path, step: u64, array: &str) -> Result<(Vectors, Vectors), String> {
     let path = out.join(coupler_proto::files::step_file_name("solid", step, "vtp"));
-    let points = coupler_proto::files::read_vtk_array(&path, "Points")?;
-    let u = coupler_proto::files::read_vtk_array(&path, "displacement")?;
-    let a = coupler_proto::files::read_vtk_array(&path, array)?;
+    let [points, u, a]: [coupler_proto::files::VtkArray; 3] =
+        coupler_proto::files::read_vtk_arrays(&path, &["Points", "displacement", array])?
+            .try_into()
+            .expect("three arrays asked, three read");
     let reference = (0..points.len())
         .map(|i| {
             let (x, d) = (points.get::<3>(i), u.get::<3>(i));
@@ -671,7 +654,7 @@ fn cantilever(out: &Path) -> Result<bool, String> {
     let mut errors = Vec::new();
     for &res in &res_list {
         let dx = 1.0 / res as f64;
-        let (text, _, fixed, steps) = cantilever_case(res);
+        let (text, fixed, steps) = cantilever_case(res);
         let (out_dir, wall) = run_case(&out.join(format!("d{res}")), &text)?;
         let clamp = CANTILEVER_CLAMP_LAYERS * dx;
         let (x_rigid, load) = solid_output(&out_dir, fixed, "load")?;
@@ -729,15 +712,6 @@ fn cantilever(out: &Path) -> Result<bool, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn aitken_finds_the_limit_of_a_geometric_approach() {
-        let f = |t: f64| 1.0 - 0.3 * (-t / 4.0).exp();
-        let u = aitken(f(8.0), f(12.0), f(16.0));
-        assert!((u - 1.0).abs() < 1e-12, "{u}");
-        // Not converging geometrically: the last value.
-        assert_eq!(aitken(1.0, 2.0, 4.0), 4.0);
-    }
 
     #[test]
     fn the_beam_influence_gives_the_textbook_tip_deflections() {

@@ -211,12 +211,7 @@ pub fn beam_bending(n: usize, m: f64, model: Model) -> Bending {
     // The settled tip: Aitken's delta-squared of the three (the last where they do not
     // approach geometrically). The PD fibre is softer than beam theory, so 2 omega_1 damps it
     // a little over critical and it creeps up to its static deflection.
-    let (d1, d2) = (a4 - a3, a5 - a4);
-    let w = if d1.abs() > d2.abs() && d1 * d2 > 0.0 {
-        a5 - d2 * d2 / (d2 - d1)
-    } else {
-        a5
-    };
+    let w = coupler_proto::reference::aitken(a3, a4, a5);
     let x = z_top - clamp;
     let bending = q * a * x * x * (6.0 * l * l - 4.0 * l * x + x * x) / (24.0 * ei);
     let shear = q * a * (l * x - 0.5 * x * x) / (5.0 / 6.0 * a / 2.5);
