@@ -911,7 +911,13 @@ fn blocks_meeting_head_on_part_with_their_approach_speed() {
 /// A bar 24 x 8 x 4 (Δs = 1, s0 = 0.01) held by two grips (`[[solid.boundary]]`, x < 2 fixed,
 /// x > 22 pulled to +0.4 over t = 600), its middle third `neck` spacings narrower in y; returns
 /// the time of the first broken bond and the x range of the particles damaged at that moment.
+/// `no_fail` "" leaves the key out (the default).
 fn pulled_bar(no_fail: &str, neck: usize) -> (f64, f64, f64) {
+    let no_fail_line = if no_fail.is_empty() {
+        String::new()
+    } else {
+        format!("no_fail = \"{no_fail}\"\n")
+    };
     let sec = section(&format!(
         "spacing = 1.0\n\
          [[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [8.0, 8.0, 4.0]\n\
@@ -921,7 +927,7 @@ fn pulled_bar(no_fail: &str, neck: usize) -> (f64, f64, f64) {
          displacement = [0.0, 0.0, 0.0]\n\
          [[solid.boundary]]\nmin = [22.0, -1.0, -1.0]\nmax = [25.0, 9.0, 5.0]\n\
          displacement = [0.4, 0.0, 0.0]\nramp_time = 600.0\n\
-         [solid.material]\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 0.01\nno_fail = \"{no_fail}\"\n\
+         [solid.material]\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 0.01\n{no_fail_line}\
          [solid.damping]\nglobal = 0.05\n"
     ));
     let mut s = Solid::new(&sec).unwrap();
@@ -942,20 +948,23 @@ fn pulled_bar(no_fail: &str, neck: usize) -> (f64, f64, f64) {
 }
 
 /// `[solid.material] no_fail`. A bar with a neck one spacing narrower (8 -> 7, 12.5 %) breaks
-/// in the neck first under the default. A uniform bar breaks first where the protected zone
+/// in the neck first under the default (the key left out). A uniform bar breaks first where the protected zone
 /// ends, so each setting moves the first break: at the pulled grip's face with `none`, one to
 /// two spacings from it with `ghosts`, beyond one horizon (3) with `horizon`, the default, and
 /// a little later each time (docs/solid.md, "No-fail zone").
 #[test]
 fn the_no_fail_setting_moves_the_first_break_off_the_grip() {
-    let (_, lo, hi) = pulled_bar("horizon", 1);
+    let (_, lo, hi) = pulled_bar("", 1);
     assert!(
         lo > 8.0 && hi < 16.0,
         "necked bar, default: first damage at x {lo}..{hi}"
     );
     let (t_none, _, hi_none) = pulled_bar("none", 0);
     let (t_ghosts, _, hi_ghosts) = pulled_bar("ghosts", 0);
-    let (t_horizon, _, hi_horizon) = pulled_bar("horizon", 0);
+    let horizon = pulled_bar("horizon", 0);
+    let (t_horizon, _, hi_horizon) = horizon;
+    // Leaving the key out is `horizon`, to the bit.
+    assert_eq!(pulled_bar("", 0), horizon);
     // The pulled grip's ghost particles start at x = 22.5.
     assert!(hi_none > 21.0, "none: first damage up to x {hi_none}");
     assert!(
