@@ -43,6 +43,12 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     result
 }
 
+/// `e` with the file it happened to in its message (same kind): "PATH: No space left on
+/// device (os error 28)".
+pub fn named(path: &Path, e: std::io::Error) -> std::io::Error {
+    std::io::Error::new(e.kind(), format!("{}: {e}", path.display()))
+}
+
 /// A `.pvd` collection `<dir>/<name>.pvd`: the files of a series with their times, rewritten
 /// atomically after each new file. Its entries are part of a checkpoint, so that a resumed
 /// run's collection lists the files of both halves.
@@ -94,11 +100,12 @@ impl PvdSeries {
         bytes: &[u8],
     ) -> std::io::Result<PathBuf> {
         let path = self.file_path(step, ext);
-        write_atomic(&path, bytes)?;
+        write_atomic(&path, bytes).map_err(|e| named(&path, e))?;
         let file = step_file_name(&self.name, step, ext);
         self.entries.retain(|(_, f)| *f != file);
         self.entries.push((time, file));
-        write_atomic(&self.pvd_path(), self.pvd_text().as_bytes())?;
+        let pvd = self.pvd_path();
+        write_atomic(&pvd, self.pvd_text().as_bytes()).map_err(|e| named(&pvd, e))?;
         Ok(path)
     }
 
@@ -243,6 +250,13 @@ mod tests {
         assert!(write_atomic(&f, b"new\n").is_err());
         assert_eq!(std::fs::read(&f).unwrap(), b"old\n");
         std::fs::remove_dir_all(temporary_path(&f)).unwrap();
+        // A series' failed write names the file.
+        let mut series = PvdSeries::new(&d.join("missing"), "solid");
+        let e = series.write(3, 0.1, "vtp", b"x").unwrap_err();
+        assert!(
+            e.to_string().contains("missing/solid_00000003.vtp: "),
+            "{e}"
+        );
         write_atomic(&f, b"new\n").unwrap();
         assert_eq!(std::fs::read(&f).unwrap(), b"new\n");
         assert!(!temporary_path(&f).exists());

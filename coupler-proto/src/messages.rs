@@ -10,7 +10,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// The coupling protocol version. Every message carries it in [`Header::protocol`]; a program
 /// that meets another version refuses to go on.
-pub const PROTOCOL_VERSION: u32 = 3;
+pub const PROTOCOL_VERSION: u32 = 4;
 
 /// Marker flag: the marker receives a fluid force (a fresh crack face whose gap is still below
 /// 3 Δf does not; SPEC §3).
@@ -188,6 +188,10 @@ pub mod report {
     pub const DONE: u32 = 2;
     /// The solver failed; `message` says why. It exits non-zero afterwards.
     pub const FAILED: u32 = 3;
+    /// The solver has waited a quarter of the step deadline for its peer's data of
+    /// `header.step` (`message` says which): sent once per wait, so that the launcher, when
+    /// neither solver answers, names the one the other waits for.
+    pub const WAITING: u32 = 4;
 }
 
 /// Which program sent a [`Status`] (`Status::role`).

@@ -69,6 +69,10 @@ pub const POLL: Duration = Duration::from_millis(250);
 /// How long a solver whose peer died waits for the launcher's STOP before it reports the
 /// death itself.
 pub const DEATH_GRACE: Duration = Duration::from_millis(300);
+
+/// How much longer than the step deadline a solver waits for its peer's data before it gives
+/// up on its own (the launcher names the frozen one first).
+pub const DATA_GRACE: Duration = Duration::from_secs(2);
 /// The root directory under which each run gets its own iceoryx2 root.
 pub const IOX_ROOT: &str = "/tmp/fsi-iox2";
 
@@ -682,15 +686,30 @@ impl Endpoint {
         Ok(limit - e)
     }
 
+    /// What is left of a wait for the peer's data: the step deadline plus a grace of
+    /// [`DATA_GRACE`]. The launcher's clock for the step started earlier and ends first, so it
+    /// is the launcher that names a frozen peer (this solver's [`report::WAITING`] tells it
+    /// whom this one waits for); the grace only matters without a launcher.
     fn deadline_left(&self, t0: Instant, what: &str) -> Result<Duration, CouplingError> {
+        let limit = self.opts.deadline + DATA_GRACE;
         let e = t0.elapsed();
-        if e >= self.opts.deadline {
+        if e >= limit {
             return Err(CouplingError::Deadline {
                 what: what.into(),
                 waited_s: e.as_secs_f64(),
             });
         }
-        Ok(self.opts.deadline - e)
+        Ok(limit - e)
+    }
+
+    /// Tells the launcher that this solver waits for `awaited` (once per wait).
+    fn send_waiting(&mut self, awaited: &str) -> Result<(), CouplingError> {
+        let mut s = Status {
+            report: report::WAITING,
+            ..Default::default()
+        };
+        s.set_message(&format!("waiting for {awaited}"));
+        self.send_status(s)
     }
 
     /// A command of the launcher arriving within `grace` (polled), if any.
@@ -862,6 +881,8 @@ impl Endpoint {
             return Err(self.wrong(flow.recv_call));
         }
         let t0 = Instant::now();
+        let announce_after = self.opts.deadline / 4;
+        let mut announced = false;
         loop {
             let sub = subscriber(self).expect("checked");
             if let Some(sample) = sub
@@ -892,7 +913,16 @@ impl Endpoint {
                 return Ok(());
             }
             self.stop_pending(flow.the)?;
-            let left = self.deadline_left(t0, flow.awaited)?;
+            let mut left = self.deadline_left(t0, flow.awaited)?;
+            if !announced {
+                let e = t0.elapsed();
+                if e >= announce_after {
+                    self.send_waiting(flow.awaited)?;
+                    announced = true;
+                } else {
+                    left = left.min(announce_after - e);
+                }
+            }
             if let Wake::Dead = self.wait_bell(left)? {
                 // At the end of a run the peer may exit on its STOP a moment before this
                 // solver's STOP arrives: a STOP within the grace is a clean stop.

@@ -205,6 +205,8 @@ impl Driver<'_> {
         what: &str,
     ) -> Result<[Status; 2], Stop> {
         let mut got: [Option<Status>; 2] = [None, None];
+        // What each solver said it waits for (its WAITING report of this step), if anything.
+        let mut waits: [Option<String>; 2] = [None, None];
         let t0 = Instant::now();
         loop {
             for i in 0..self.solvers.len() {
@@ -223,14 +225,7 @@ impl Driver<'_> {
                 return Ok([got[0].unwrap(), got[1].unwrap()]);
             }
             if t0.elapsed() > deadline {
-                let i = got.iter().position(Option::is_none).unwrap_or(0);
-                return Err(Stop::Hung(
-                    i,
-                    format!(
-                        "sent no answer to {what} within {:.0} s",
-                        deadline.as_secs_f64()
-                    ),
-                ));
+                return Err(self.hung(&got, &waits, what, deadline));
             }
             let polled = if self.stop_signal.is_some() {
                 let p = self.sup.poll_status();
@@ -267,6 +262,9 @@ impl Driver<'_> {
             }
             match s.report {
                 report::FAILED => return Err(Stop::Failed(i, s.message_text())),
+                report::WAITING if answers != 0 && s.header.step == self.step => {
+                    waits[i] = Some(s.message_text());
+                }
                 report::READY if answers == 0 => got[i] = Some(s),
                 report::DONE if answers != 0 && s.answers == answers => {
                     if s.header.step != self.step {
@@ -288,6 +286,41 @@ impl Driver<'_> {
                 }
             }
         }
+    }
+
+    /// The solver to blame when `what` was not answered within `deadline`: the first one
+    /// without an answer that is not itself waiting for its peer (a solid waiting for the
+    /// tractions of a frozen fluid is not the one that hung). When every solver without an
+    /// answer waits, the first is named, with what each waits for.
+    fn hung(
+        &self,
+        got: &[Option<Status>; 2],
+        waits: &[Option<String>; 2],
+        what: &str,
+        deadline: Duration,
+    ) -> Stop {
+        let silent: Vec<usize> = (0..2).filter(|&k| got[k].is_none()).collect();
+        let i = silent
+            .iter()
+            .copied()
+            .find(|&k| waits[k].is_none())
+            .or(silent.first().copied())
+            .unwrap_or(0);
+        let mut m = format!(
+            "sent no answer to {what} within {:.0} s",
+            deadline.as_secs_f64()
+        );
+        for k in 0..2 {
+            if let Some(w) = &waits[k] {
+                let who = if k == i {
+                    "it was itself".to_string()
+                } else {
+                    format!("the {} was", self.solvers[k].name())
+                };
+                m.push_str(&format!(" ({who} {w})"));
+            }
+        }
+        Stop::Hung(i, m)
     }
 
     /// A signal seen while waiting: stop at once, or (`finish`) note it, and let the step,
@@ -748,12 +781,21 @@ pub fn start(c: Checked, opts: StartOptions) -> Result<(), RunFailure> {
     if !left.is_empty() {
         eprintln!("launcher: warning: files of run {run} remain: {left:?}");
     }
-    let outcome = outcome.and_then(|()| {
-        csv_written.map_err(|e| RunFailure {
-            message: format!("cannot write {}: {e}", csv_path.display()),
+    let csv_failure = csv_written
+        .err()
+        .map(|e| format!("cannot write {}: {e}", csv_path.display()));
+    let outcome = match (outcome, csv_failure) {
+        (Ok(()), Some(m)) => Err(RunFailure {
+            message: m,
             code: 1,
-        })
-    });
+        }),
+        (Err(mut f), Some(m)) => {
+            // The run's own failure stays the message; the lost CSV is said too.
+            f.message.push_str(&format!("\n  and {m}"));
+            Err(f)
+        }
+        (outcome, None) => outcome,
+    };
     if outcome.is_ok() {
         print_summary(&c, &mut records[first_new..], wall, &out_dir);
     } else {

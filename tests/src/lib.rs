@@ -5,7 +5,8 @@
 //! The fakes take the arguments every coupled solver takes (`coupled CASE_DIR --run-id ID`)
 //! and these test knobs: `--markers N` (solid), `--dt X` (fluid's dt limit, solid's dt_s),
 //! `--work-ms M` (sleep per step), `--die-at-step N` (SIGKILL itself at the start of step N,
-//! after writing `died-at-<role>` with the time), `--fail-at-step N` (report FAILED),
+//! after writing `died-at-<role>` with the time), `--freeze-at-step N` (SIGSTOP itself at the
+//! start of step N: a frozen process), `--fail-at-step N` (report FAILED),
 //! `--protocol V` (write another protocol version into every header), `--restore DIR` (a
 //! checkpoint folder to start from, as `launcher resume` passes), `--startup-ms M` (sleep
 //! before connecting: a slow set-up).
@@ -39,6 +40,8 @@ pub struct FakeArgs {
     pub work: Duration,
     /// SIGKILL itself at the start of this step.
     pub die_at: Option<u64>,
+    /// SIGSTOP itself at the start of this step.
+    pub freeze_at: Option<u64>,
     /// Report FAILED at this step.
     pub fail_at: Option<u64>,
     /// Protocol version written into headers.
@@ -63,6 +66,7 @@ pub fn parse_args(args: &[String]) -> Result<FakeArgs, String> {
         dt: 1e-3,
         work: Duration::ZERO,
         die_at: None,
+        freeze_at: None,
         fail_at: None,
         protocol: PROTOCOL_VERSION,
         restore: None,
@@ -81,6 +85,7 @@ pub fn parse_args(args: &[String]) -> Result<FakeArgs, String> {
             "--dt" => a.dt = v.parse().map_err(|e| bad(&e))?,
             "--work-ms" => a.work = Duration::from_millis(v.parse().map_err(|e| bad(&e))?),
             "--die-at-step" => a.die_at = Some(v.parse().map_err(|e| bad(&e))?),
+            "--freeze-at-step" => a.freeze_at = Some(v.parse().map_err(|e| bad(&e))?),
             "--fail-at-step" => a.fail_at = Some(v.parse().map_err(|e| bad(&e))?),
             "--protocol" => a.protocol = v.parse().map_err(|e| bad(&e))?,
             "--restore" => a.restore = Some(PathBuf::from(v)),
@@ -96,6 +101,7 @@ pub fn parse_args(args: &[String]) -> Result<FakeArgs, String> {
 
 fn write_atomic(path: &Path, text: &str) -> std::io::Result<()> {
     coupler_proto::files::write_atomic(path, text.as_bytes())
+        .map_err(|e| coupler_proto::files::named(path, e))
 }
 
 fn now_ns() -> u128 {
@@ -231,6 +237,10 @@ impl Participant for Fake {
             );
             // SAFETY: kill(2) on our own pid.
             unsafe { libc::kill(libc::getpid(), libc::SIGKILL) };
+        }
+        if self.a.freeze_at == Some(s.step) {
+            // SAFETY: raise(3) in our own process; it stays stopped until killed.
+            unsafe { libc::raise(libc::SIGSTOP) };
         }
         if self.a.fail_at == Some(s.step) {
             anyhow::bail!("fake {name} fails at step {} as asked", s.step);

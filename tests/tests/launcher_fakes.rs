@@ -332,13 +332,17 @@ fn a_missing_solid_program_is_refused_before_anything_starts() {
 
 #[test]
 fn a_peer_of_another_protocol_version_is_refused_by_name() {
-    let case = Case::new("proto", 5, &["--protocol", "4"], &[], "");
+    let other = (coupler_proto::messages::PROTOCOL_VERSION + 1).to_string();
+    let case = Case::new("proto", 5, &["--protocol", &other], &[], "");
     let o = case.run();
     let (out, err) = text(&o);
     assert_eq!(o.status.code(), Some(2), "{out}{err}");
     assert!(
         err.contains("the solid (")
-            && err.contains("speaks coupler protocol version 4, this launcher speaks version 3"),
+            && err.contains(&format!(
+                "speaks coupler protocol version {other}, this launcher speaks version {}",
+                coupler_proto::messages::PROTOCOL_VERSION
+            )),
         "{err}"
     );
     assert!(run_files(run_id(&out)).is_empty());
@@ -833,6 +837,141 @@ fn a_hung_solver_behind_a_wrapper_script_is_stopped_with_its_children() {
         .parse()
         .unwrap();
     wait_gone(pid, Duration::from_secs(1));
+}
+
+/// A solver frozen (SIGSTOP) at the start of step 5 while the other waits for its data: the
+/// launcher names the frozen one, not the one waiting for it (which says what it waits for),
+/// stops the run within 2 s after the step deadline, and the waiting one stops cleanly.
+fn frozen_test(victim: &str) {
+    let freeze = ["--freeze-at-step", "5"];
+    let (sa, fa): (&[&str], &[&str]) = if victim == "fluid" {
+        (&[], &freeze)
+    } else {
+        (&freeze, &[])
+    };
+    let case = Case::new(&format!("frozen-{victim}"), 1000, sa, fa, "");
+    edit(&case, "step_deadline_s = 10", "step_deadline_s = 1");
+    let _ = e2e_tests::launcher(); // built before the clock starts
+    let t0 = Instant::now();
+    let o = case.run();
+    let took = t0.elapsed();
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{out}{err}");
+    let other = if victim == "fluid" { "solid" } else { "fluid" };
+    let awaited = if victim == "fluid" {
+        "tractions from the fluid"
+    } else {
+        "markers from the solid"
+    };
+    let line = err
+        .lines()
+        .find(|l| l.contains("sent no answer to STEP 5 within 1 s"))
+        .unwrap_or_else(|| panic!("no hang named: {err}"));
+    let named = line.split(" (").next().unwrap();
+    assert!(
+        named.ends_with(&format!("the {victim}")),
+        "the frozen {victim} is named: {line}"
+    );
+    assert!(
+        line.contains(&format!("(the {other} was waiting for {awaited})")),
+        "{line}"
+    );
+    // Start-up and five quick steps, the 1 s deadline, then at most 2 s to stop everything.
+    eprintln!("{victim} frozen: the launcher took {took:?}:\n{err}");
+    assert!(took < Duration::from_secs(4), "the launcher took {took:?}");
+    assert!(
+        err.contains(&format!("stopped the {other} (")) && err.contains("exited with status 0"),
+        "the waiting one stops cleanly: {err}"
+    );
+    for pid in solver_pids(&out) {
+        wait_gone(pid, Duration::from_millis(500));
+    }
+    assert!(run_files(run_id(&out)).is_empty());
+}
+
+#[test]
+fn a_frozen_fluid_is_named_not_the_solid_waiting_for_its_tractions() {
+    frozen_test("fluid");
+}
+
+#[test]
+fn a_frozen_solid_is_named_not_the_fluid_waiting_for_its_markers() {
+    frozen_test("solid");
+}
+
+/// The disk fills in the middle of a run (the case lives on a 1 MiB tmpfs, filled up once
+/// the run has written its second output): the solver whose write failed is named with the
+/// cause, the launcher's own failed write of coupling-steps.csv is said too, no `.tmp` is
+/// left, every file written before is whole, and nothing outlives the run. The tmpfs needs a
+/// mount namespace (`unshare -rm`); where the machine allows none the test says so and
+/// passes, unless `FSI_REQUIRE_TMPFS=1`.
+#[test]
+fn a_full_disk_is_named_and_leaves_whole_files_and_no_temporaries() {
+    let case = Case::new("disk-full", 1_000_000, &["--work-ms", "1"], &[], "");
+    let (mnt, res) = (case.dir.join("mnt"), case.dir.join("result"));
+    std::fs::create_dir_all(&mnt).unwrap();
+    std::fs::create_dir_all(&res).unwrap();
+    let script = r#"
+set -u
+M=$1; C=$2; R=$3; L=$4
+mount -t tmpfs -o size=1m fsi-disk-full "$M" || exit 97
+mkdir "$M/case" && cp "$C/case.toml" "$M/case/"
+"$L" start "$M/case" --no-progress >"$R/out.txt" 2>"$R/err.txt" &
+pid=$!
+i=0
+while [ ! -e "$M/case/output/fake-solid-0001.txt" ] && [ $i -lt 2000 ]; do
+  sleep 0.01; i=$((i + 1))
+done
+dd if=/dev/zero of="$M/filler" bs=4096 2>/dev/null
+wait $pid; echo $? >"$R/code"
+find "$M/case" -name '*.tmp' >"$R/tmps"
+rm -f "$M/filler"
+cp -r "$M/case/output" "$R/output"
+"#;
+    let _ = e2e_tests::launcher();
+    let st = Command::new("unshare")
+        .args(["-rm", "sh", "-c", script, "sh"])
+        .args([&mnt, &case.dir, &res, &e2e_tests::launcher()])
+        .status();
+    let code = st.as_ref().ok().and_then(|s| s.code());
+    if !res.join("code").exists() {
+        let why = format!("cannot mount a tmpfs here (unshare -rm ...: {st:?})");
+        assert!(
+            std::env::var("FSI_REQUIRE_TMPFS").as_deref() != Ok("1"),
+            "{why}"
+        );
+        eprintln!("skipped: {why}");
+        return;
+    }
+    assert_eq!(code, Some(0), "the script");
+    let read = |f: &str| std::fs::read_to_string(res.join(f)).unwrap();
+    let (out, err) = (read("out.txt"), read("err.txt"));
+    assert_eq!(read("code").trim(), "1", "{out}{err}");
+    assert!(
+        err.contains("failed at step")
+            && err.contains("/output/fake-")
+            && err.contains(".txt: No space left on device"),
+        "the solver that could not write is named with the cause: {err}"
+    );
+    assert!(
+        err.contains("and cannot write") && err.contains("coupling-steps.csv: No space left"),
+        "the launcher's own failed write is said: {err}"
+    );
+    assert_eq!(read("tmps"), "", "temporaries left");
+    // What was written before the disk filled is whole.
+    for who in ["fluid", "solid"] {
+        for k in 0..2 {
+            let f = format!("output/fake-{who}-{k:04}.txt");
+            let t = read(&f);
+            assert!(t.starts_with("step ") && t.ends_with('\n'), "{f}: {t:?}");
+        }
+        let seen = steps_seen(&res.join(format!("output/fake-{who}-steps.txt")));
+        assert!(seen.len() >= 5, "{who}: {} steps", seen.len());
+    }
+    for pid in solver_pids(&out) {
+        wait_gone(pid, Duration::from_millis(500));
+    }
+    assert!(run_files(run_id(&out)).is_empty());
 }
 
 /// Sizes are checked before any process starts: a grid that cannot fit in memory, a horizon
