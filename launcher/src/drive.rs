@@ -393,12 +393,18 @@ fn spawn(
         .spawn()
 }
 
+/// The median (of an even count, the mean of the two middle values); 0 for none.
 fn median(v: &mut [f64]) -> f64 {
     if v.is_empty() {
         return 0.0;
     }
     v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
 }
 
 fn added_mass_hint(c: &Checked, step: u64) -> String {

@@ -141,6 +141,124 @@ fn tiny_real_case_runs_to_completion_with_outputs_at_the_same_times() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The columns of a CSV file by header name (every value as f64).
+fn csv_columns(path: &Path) -> std::collections::BTreeMap<String, Vec<f64>> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut lines = text.lines();
+    let head: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
+    let mut cols: std::collections::BTreeMap<String, Vec<f64>> =
+        head.iter().map(|h| (h.clone(), Vec::new())).collect();
+    for l in lines {
+        for (h, v) in head.iter().zip(l.split(',')) {
+            cols.get_mut(h).unwrap().push(v.parse().unwrap());
+        }
+    }
+    cols
+}
+
+/// The summary's per-step figures are medians of what coupling-steps.csv holds, each labelled
+/// (the medians of the parts do not add up to the median of the whole step, and the summary
+/// does not pretend they do); every row's parts add up to its wall time; coupling-steps.csv,
+/// broken_bonds.csv and the VTK file names count steps alike (step k = after k steps, at the
+/// same time), with one 8-digit padding for both solvers.
+#[test]
+fn the_summary_the_csvs_and_the_file_names_count_steps_alike() {
+    let dir = case_dir("coupled-tiny", "steps", &[]);
+    let (o, out, err) = launch("start", &dir);
+    assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
+    let o_dir = dir.join("output");
+    let steps = csv_columns(&o_dir.join("coupling-steps.csv"));
+    let solid = csv_columns(&o_dir.join("broken_bonds.csv"));
+    let want: Vec<f64> = (1..=12).map(|k| k as f64).collect();
+    assert_eq!(steps["step"], want);
+    assert_eq!(solid["step"], want);
+    for (a, b) in steps["time"].iter().zip(&solid["time"]) {
+        assert!(
+            (a - b).abs() <= 1e-12 * a.abs(),
+            "{:?} vs {:?}",
+            steps["time"],
+            solid["time"]
+        );
+    }
+    for name in ["fluid", "solid"] {
+        let times = pvd_times(&o_dir.join(format!("{name}.pvd")));
+        let text = std::fs::read_to_string(o_dir.join(format!("{name}.pvd"))).unwrap();
+        for (i, k) in [4usize, 8, 12].iter().enumerate() {
+            let ext = if name == "fluid" { "vti" } else { "vtp" };
+            assert!(text.contains(&format!("{name}_{k:08}.{ext}")), "{text}");
+            let t: f64 = times[i + 1].parse().unwrap();
+            let t_csv = steps["time"][k - 1];
+            assert!(
+                (t - t_csv).abs() <= 1e-9 * t_csv,
+                "{name} file {k}: {t} vs {t_csv}"
+            );
+        }
+    }
+    let (wall, fluid, solid_s, exch) = (
+        &steps["wall_s"],
+        &steps["fluid_s"],
+        &steps["solid_s"],
+        &steps["exchange_s"],
+    );
+    // The exchange is what the solvers' own compute times leave of the step's wall time; it
+    // is 0 (never negative) where the two overlap (the solid's marker work runs while the
+    // fluid starts its step).
+    for i in 0..wall.len() {
+        let sum = fluid[i] + solid_s[i] + exch[i];
+        let ok = if exch[i] > 0.0 {
+            (sum - wall[i]).abs() <= 1e-6 * wall[i]
+        } else {
+            exch[i] == 0.0 && sum >= wall[i] * (1.0 - 1e-6)
+        };
+        assert!(
+            ok,
+            "row {i}: {} + {} + {} vs {}",
+            fluid[i], solid_s[i], exch[i], wall[i]
+        );
+    }
+    let median = |v: &[f64]| {
+        let mut v = v.to_vec();
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            0.5 * (v[n / 2 - 1] + v[n / 2])
+        }
+    };
+    let line = out
+        .lines()
+        .find(|l| l.contains("per step: median wall "))
+        .unwrap_or_else(|| panic!("no per-step line: {out}"));
+    let ms = |label: &str| -> f64 {
+        let rest = line
+            .split(label)
+            .nth(1)
+            .unwrap_or_else(|| panic!("{label:?}: {line}"));
+        rest.trim_start()
+            .split(' ')
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    assert!(line.contains("; medians of the parts: "), "{line}");
+    for (label, col) in [
+        ("median wall", wall),
+        ("fluid", fluid),
+        ("solid", solid_s),
+        ("exchange", exch),
+    ] {
+        let printed = ms(label);
+        let m = 1e3 * median(col);
+        assert!(
+            (printed - m).abs() <= 5.1e-4,
+            "{label}: printed {printed}, csv {m}: {line}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// The last step's load the solid received and the fluid's forcing integral, from a run's
 /// `coupling-steps.csv` in `out`.
 fn last_loads(out: &Path) -> ([f64; 3], [f64; 3]) {
