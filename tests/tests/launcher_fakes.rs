@@ -109,6 +109,17 @@ output_every = 5
         self.start().wait_with_output().unwrap()
     }
 
+    /// `run`, timed from the start (the launcher built before the clock starts): the exit
+    /// code, how long it took, stdout and stderr.
+    fn timed_run(&self) -> (Option<i32>, Duration, String, String) {
+        let _ = e2e_tests::launcher();
+        let t0 = Instant::now();
+        let o = self.run();
+        let took = t0.elapsed();
+        let (out, err) = text(&o);
+        (o.status.code(), took, out, err)
+    }
+
     /// `launcher SUB [ARGS] CASE_DIR`, waited for.
     fn launch(&self, sub: &str, args: &[&str]) -> Output {
         launch_at(sub, args, &self.dir)
@@ -851,12 +862,8 @@ fn frozen_test(victim: &str) {
     };
     let case = Case::new(&format!("frozen-{victim}"), 1000, sa, fa, "");
     edit(&case, "step_deadline_s = 10", "step_deadline_s = 1");
-    let _ = e2e_tests::launcher(); // built before the clock starts
-    let t0 = Instant::now();
-    let o = case.run();
-    let took = t0.elapsed();
-    let (out, err) = text(&o);
-    assert_eq!(o.status.code(), Some(1), "{out}{err}");
+    let (code, took, out, err) = case.timed_run();
+    assert_eq!(code, Some(1), "{out}{err}");
     let other = if victim == "fluid" { "solid" } else { "fluid" };
     let awaited = if victim == "fluid" {
         "tractions from the fluid"
@@ -1037,12 +1044,8 @@ fn a_solver_dying_at_start_up_is_named_by_its_error_and_the_other_stopped_at_onc
          echo '             at /rustc/abc/library/core/src/error.rs:83:36'\n\
          echo '   1: solid_solver::main'\nexit 1\n",
     );
-    let _ = e2e_tests::launcher(); // built before the clock starts
-    let t0 = Instant::now();
-    let o = case.run();
-    let took = t0.elapsed();
-    let (out, err) = text(&o);
-    assert_eq!(o.status.code(), Some(1), "{out}{err}");
+    let (code, took, out, err) = case.timed_run();
+    assert_eq!(code, Some(1), "{out}{err}");
     assert!(
         err.contains("broken-solid.sh")
             && err.contains("exited with status 1")
