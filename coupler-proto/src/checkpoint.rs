@@ -21,7 +21,7 @@
 //! Every field is little-endian. A file with another magic, format, role or case, a short
 //! payload or a wrong checksum is refused with an error naming the file and the reason.
 
-use crate::case::Case;
+use crate::case::CaseOf;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 use std::fmt::Write as _;
@@ -89,11 +89,13 @@ pub fn fnv1a(bytes: &[u8]) -> u64 {
     h
 }
 
-/// The hash of what a checkpoint depends on: the `[fluid]` and `[solid]` sections and the
-/// physics of `[coupling]` (phases, dt rules, CFL per phase, sub-step limit, gravity). The run's length,
-/// output and checkpoint cadence, deadlines and programs' arguments may change between a run
-/// and its resume (to extend a run, say); anything else may not.
-pub fn case_hash(case: &Case) -> u64 {
+/// The hash of what a checkpoint depends on: the `[fluid]` and `[solid]` tables as written
+/// (so every program of a run computes the same hash, whatever schema it reads them with: a
+/// default written out is another case) and the physics of `[coupling]` (phases, dt rules,
+/// CFL per phase, sub-step limit, gravity). The run's length, output and checkpoint cadence,
+/// deadlines and programs' arguments may change between a run and its resume (to extend a
+/// run, say); anything else may not.
+pub fn case_hash<F, S>(case: &CaseOf<F, S>) -> u64 {
     #[derive(Serialize)]
     struct CouplingPhysics {
         fixed_steps: u64,
@@ -105,16 +107,20 @@ pub fn case_hash(case: &Case) -> u64 {
         gravity: [f64; 3],
     }
     #[derive(Serialize)]
-    struct Physics<'a> {
+    struct Physics {
         version: u32,
-        fluid: &'a Option<crate::case::fluid::FluidSection>,
-        solid: &'a Option<crate::case::solid::SolidSection>,
+        fluid: Option<String>,
+        solid: Option<String>,
         coupling: Option<CouplingPhysics>,
     }
+    let text = |v: &Option<toml::Value>| {
+        v.as_ref()
+            .map(|v| toml::to_string(v).expect("a TOML table prints"))
+    };
     let p = Physics {
         version: case.version,
-        fluid: &case.fluid,
-        solid: &case.solid,
+        fluid: text(&case.written.fluid),
+        solid: text(&case.written.solid),
         coupling: case.coupling.as_ref().map(|c| CouplingPhysics {
             fixed_steps: c.fixed_steps,
             fracture_from: c.fracture_from,

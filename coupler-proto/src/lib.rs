@@ -19,6 +19,7 @@
 pub mod case;
 pub mod checkpoint;
 pub mod coupling;
+pub mod facts;
 pub mod files;
 pub mod messages;
 pub mod participant;

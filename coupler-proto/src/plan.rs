@@ -9,7 +9,7 @@
 //! limit dt_s then sets the sub-steps R = ceil(dt / dt_s), and a step whose R would exceed
 //! `coupling.max_substeps` is refused before it is taken.
 
-use crate::case::Case;
+use crate::case::CaseOf;
 use crate::case::coupling::CouplingSection;
 use crate::case::run::RunSection;
 use crate::coupling::StepInfo;
@@ -109,7 +109,7 @@ pub fn substeps(dt: f64, dt_s: f64) -> u64 {
 
 impl Plan {
     /// The plan of a case with a `[coupling]` table.
-    pub fn of(case: &Case) -> Option<Plan> {
+    pub fn of<F, S>(case: &CaseOf<F, S>) -> Option<Plan> {
         Some(Plan::new(case.coupling.as_ref()?, &case.run))
     }
 

@@ -6,7 +6,7 @@ use crate::field::{Field, Velocity};
 use crate::grid::{Grid, Location};
 use crate::rk3::{Drive, Params, SetupError, Solver};
 use crate::rng::SplitMix64;
-use coupler_proto::case::Case;
+use coupler_proto::case::FluidCase;
 use coupler_proto::case::fluid::{DriveSpec, FluidSection, InitSpec};
 use std::f64::consts::PI;
 
@@ -54,7 +54,7 @@ pub fn solver_from_section(f: &FluidSection, check_every: u64) -> Result<Solver,
 }
 
 /// A solver for a loaded case (which must have a `[fluid]` table).
-pub fn solver_from_case(case: &Case) -> Result<Solver, SetupError> {
+pub fn solver_from_case(case: &FluidCase) -> Result<Solver, SetupError> {
     let f = case
         .fluid
         .as_ref()
@@ -133,7 +133,7 @@ pub fn initial_state(grid: &Grid, bc: &Boundary, init: &InitSpec) -> (Velocity, 
 
 impl Solver {
     /// A solver for a loaded case with a `[fluid]` table (see [`solver_from_case`]).
-    pub fn from_case(case: &Case) -> Result<Solver, SetupError> {
+    pub fn from_case(case: &FluidCase) -> Result<Solver, SetupError> {
         solver_from_case(case)
     }
 

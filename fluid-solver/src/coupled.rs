@@ -14,7 +14,7 @@ use crate::ibm::Ibm;
 use crate::output::VtkSeries;
 use crate::rk3::Snapshot;
 use anyhow::{Context, Result};
-use coupler_proto::case::Case;
+use coupler_proto::case::FluidCase;
 use coupler_proto::case::ibm::IbmSection;
 use coupler_proto::checkpoint;
 use coupler_proto::coupling::Coupling;
@@ -25,11 +25,24 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::time::Duration;
 
+/// `fluid-solver check CASE_DIR --facts`: the case's `[fluid]` section checked by its schema
+/// (the launcher checks `[coupling]` and `[run]`, the solid program `[solid]`) and what the
+/// launcher checks across sections with.
+pub fn check_facts(case_dir: &Path) -> Result<coupler_proto::facts::Facts> {
+    let (case, path) = FluidCase::load_unvalidated(case_dir)?;
+    let f = case
+        .fluid
+        .as_ref()
+        .context("the case has no [fluid] table")?;
+    coupler_proto::case::validate_section(f, "fluid", &path)?;
+    Ok(coupler_proto::facts::fluid_facts(f))
+}
+
 /// Runs the fluid's end of the coupled run `run_id` of the case in `case_dir` until the
 /// launcher says STOP, first restoring the checkpoint folder `restore` when given.
 pub fn run_coupled(case_dir: &Path, run_id: &str, restore: Option<&Path>) -> Result<()> {
     let run = RunId::parse(run_id).map_err(anyhow::Error::msg)?;
-    let case = Case::load(case_dir)?;
+    let case = FluidCase::load(case_dir)?;
     let cpl = case
         .coupling
         .clone()
@@ -58,7 +71,7 @@ pub fn run_coupled(case_dir: &Path, run_id: &str, restore: Option<&Path>) -> Res
 /// The immersed boundary of a coupled run: no bodies of its own (the markers come from the
 /// solid each step), the forcing and probe rules of `[fluid.ibm]` and the gravity of
 /// `[coupling]`.
-pub fn coupled_ibm(case: &Case, grid: &crate::grid::Grid) -> Ibm {
+pub fn coupled_ibm(case: &FluidCase, grid: &crate::grid::Grid) -> Ibm {
     let (section, nu) = match &case.fluid {
         Some(f) => (
             f.ibm.clone().unwrap_or_else(IbmSection::default),
@@ -101,7 +114,7 @@ struct FluidCheckpoint {
 
 impl CoupledFluid {
     /// The fluid of `case` at t = 0, writing its outputs into `out`.
-    pub fn new(case: &Case, out: &Path) -> Result<CoupledFluid> {
+    pub fn new(case: &FluidCase, out: &Path) -> Result<CoupledFluid> {
         let solver = solver_from_case(case)?;
         let ibm = coupled_ibm(case, solver.grid());
         let series = VtkSeries::new(out, "fluid")

@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
-use coupler_proto::case::Case;
+use coupler_proto::case::FluidCase;
 use fluid_solver::forcing::NoForcing;
 use fluid_solver::output::VtkSeries;
 use fluid_solver::{bench, case, validate};
@@ -45,6 +45,9 @@ enum Cmd {
     Check {
         /// The case directory (or case file).
         case: PathBuf,
+        /// Print the facts the launcher checks a coupled case with (docs/coupling.md), as TOML.
+        #[arg(long)]
+        facts: bool,
     },
     /// Prints the case with every default filled in.
     PrintConfig {
@@ -70,8 +73,8 @@ enum Cmd {
     },
 }
 
-fn load(dir: &PathBuf) -> Result<Case> {
-    let case = Case::load(dir)?;
+fn load(dir: &PathBuf) -> Result<FluidCase> {
+    let case = FluidCase::load(dir)?;
     if case.fluid.is_none() {
         bail!("{}: the case has no [fluid] table", dir.display());
     }
@@ -200,7 +203,11 @@ fn main() -> Result<()> {
             run_id,
             restore,
         } => fluid_solver::coupled::run_coupled(&case, &run_id, restore.as_deref()),
-        Cmd::Check { case } => {
+        Cmd::Check { case, facts: true } => {
+            print!("{}", fluid_solver::coupled::check_facts(&case)?.to_toml());
+            Ok(())
+        }
+        Cmd::Check { case, facts: false } => {
             load(&case)?;
             println!("{}: ok", case.display());
             Ok(())

@@ -1,7 +1,7 @@
 //! Each bad case file in configs/tests/fluid-*.toml is refused with the message it must
 //! produce (key, value, expectation), and the binary exits non-zero on it.
 
-use coupler_proto::case::Case;
+use coupler_proto::case::FluidCase;
 use std::path::PathBuf;
 
 fn dir() -> PathBuf {
@@ -48,7 +48,9 @@ const CASES: &[(&str, &str)] = &[
 #[test]
 fn every_bad_file_gives_its_message() {
     for (file, expected) in CASES {
-        let err = Case::load(dir().join(file)).expect_err(file).to_string();
+        let err = FluidCase::load(dir().join(file))
+            .expect_err(file)
+            .to_string();
         assert!(
             err.contains(expected),
             "{file}: got\n{err}\nexpected to contain\n{expected}"
@@ -75,7 +77,7 @@ fn the_shipped_cases_are_valid() {
         let d = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
             .join("../configs")
             .join(c);
-        Case::load(&d).unwrap_or_else(|e| panic!("{c}: {e}"));
+        FluidCase::load(&d).unwrap_or_else(|e| panic!("{c}: {e}"));
     }
 }
 

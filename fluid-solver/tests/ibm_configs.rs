@@ -2,7 +2,7 @@
 //! configs/tests/ibm-*.toml is refused with the message it must produce; the `ibm-channel`
 //! config runs to the Poiseuille profile between its IBM planes.
 
-use coupler_proto::case::Case;
+use coupler_proto::case::FluidCase;
 use fluid_solver::case::{grid_of, solver_from_case};
 use fluid_solver::grid::Location;
 use fluid_solver::ibm::Ibm;
@@ -35,7 +35,7 @@ const BAD: &[(&str, &str)] = &[
 #[test]
 fn bad_ibm_cases_are_refused_with_their_message() {
     for (file, msg) in BAD {
-        let e = Case::load(root().join("configs/tests").join(file))
+        let e = FluidCase::load(root().join("configs/tests").join(file))
             .expect_err(file)
             .to_string();
         assert!(
@@ -49,7 +49,7 @@ fn bad_ibm_cases_are_refused_with_their_message() {
 fn ibm_configs_load_and_build_their_bodies() {
     for (name, bodies) in [("sphere-drag", 1), ("ibm-channel", 2)] {
         let dir = root().join("configs").join(name);
-        let case = Case::load(&dir).unwrap();
+        let case = FluidCase::load(&dir).unwrap();
         let f = case.fluid.as_ref().unwrap();
         let grid = grid_of(f);
         let ibm = Ibm::from_section(f.ibm.as_ref().unwrap(), &grid, f.viscosity(), &dir)
@@ -77,7 +77,7 @@ fn no_bodies_means_no_ibm() {
 #[test]
 fn ibm_channel_config_gives_poiseuille() {
     let dir = root().join("configs/ibm-channel");
-    let case = Case::load(&dir).unwrap();
+    let case = FluidCase::load(&dir).unwrap();
     let f = case.fluid.as_ref().unwrap();
     let mut solver = solver_from_case(&case).unwrap();
     let grid = solver.grid().clone();

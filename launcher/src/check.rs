@@ -1,22 +1,31 @@
-//! Whole-case validation before any process starts: the case's own checks, the programs, and
-//! /dev/shm. Every problem is listed at once.
+//! Whole-case validation before any process starts: the launcher's own sections, each
+//! program's check of its own section (`PROGRAM check CASE_DIR --facts`), the checks across
+//! sections from the facts the programs print, and /dev/shm. Every problem is listed at once.
 
-use coupler_proto::case::{Case, CaseError, Problems, Validate};
+use coupler_proto::case::{CaseError, Problems, RawCase, Validate};
+use coupler_proto::facts::{Facts, check_across};
+use coupler_proto::messages::PROTOCOL_VERSION;
 use coupler_proto::transport;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
-/// A case that passed every check, with its programs resolved.
+/// A case that passed every check, with its programs resolved and their facts.
 pub struct Checked {
     /// The case directory.
     pub case_dir: PathBuf,
     /// Its case.toml.
     pub case_path: PathBuf,
-    /// The case.
-    pub case: Case,
+    /// The case: `[coupling]` and `[run]` by the launcher's schema, `[fluid]` and `[solid]` as
+    /// written (their programs check them).
+    pub case: RawCase,
     /// The solid executable.
     pub solid_program: PathBuf,
     /// The fluid executable.
     pub fluid_program: PathBuf,
+    /// What the solid program's check reported.
+    pub solid: Facts,
+    /// What the fluid program's check reported.
+    pub fluid: Facts,
 }
 
 fn is_executable(p: &Path) -> bool {
@@ -86,15 +95,14 @@ pub fn check(case_dir: &Path) -> Result<Checked, String> {
     if !case_dir.is_dir() {
         return Err(format!("{}: no such case directory", case_dir.display()));
     }
-    let (case, case_path) = Case::load_unvalidated(case_dir).map_err(|e| e.to_string())?;
+    let (case, case_path) = RawCase::load_unvalidated(case_dir).map_err(|e| e.to_string())?;
     let case_dir = case_path
         .parent()
         .map(Path::to_path_buf)
         .unwrap_or_else(|| PathBuf::from("."));
     let mut p = Problems::default();
     case.validate("", &mut p);
-    let mut solid_program = PathBuf::new();
-    let mut fluid_program = PathBuf::new();
+    let mut programs: [Option<PathBuf>; 2] = [None, None];
     match &case.coupling {
         None => p.push(
             "coupling",
@@ -103,7 +111,7 @@ pub fn check(case_dir: &Path) -> Result<Checked, String> {
         ),
         Some(c) => {
             match resolve_program(&c.solid_program, &case_dir) {
-                Ok(path) => solid_program = path,
+                Ok(path) => programs[0] = Some(path),
                 Err(why) => p.push(
                     "coupling.solid_program",
                     format!("{:?}", c.solid_program),
@@ -115,7 +123,7 @@ pub fn check(case_dir: &Path) -> Result<Checked, String> {
             }
             let fluid = c.fluid_program.as_deref().unwrap_or("fluid-solver");
             match resolve_program(fluid, &case_dir) {
-                Ok(path) => fluid_program = path,
+                Ok(path) => programs[1] = Some(path),
                 Err(why) => p.push(
                     "coupling.fluid_program",
                     format!("{fluid:?}"),
@@ -124,11 +132,45 @@ pub fn check(case_dir: &Path) -> Result<Checked, String> {
             }
         }
     }
+    // Each program checks its own section; the two checks run side by side.
+    let deadline = Duration::from_secs_f64(
+        case.coupling
+            .as_ref()
+            .map_or(120.0, |c| c.startup_deadline_s)
+            .clamp(1.0, 600.0),
+    );
+    let facts: Vec<Option<Facts>> = std::thread::scope(|scope| {
+        let jobs: Vec<_> = [("solid", &programs[0]), ("fluid", &programs[1])]
+            .into_iter()
+            .map(|(role, prog)| {
+                let dir = &case_dir;
+                scope.spawn(move || {
+                    prog.as_ref()
+                        .map(|prog| program_facts(prog, dir, role, deadline))
+                })
+            })
+            .collect();
+        jobs.into_iter()
+            .zip(["solid", "fluid"])
+            .map(|(j, role)| match j.join().expect("a check thread") {
+                None => None,
+                Some(Ok(f)) => Some(f),
+                Some(Err(why)) => {
+                    p.push(role, why.0, why.1);
+                    None
+                }
+            })
+            .collect()
+    });
+    let (solid, fluid) = (facts[0].clone(), facts[1].clone());
+    if let (Some(c), Some(f), Some(s)) = (&case.coupling, &fluid, &solid) {
+        check_across(c, f, s, &mut p);
+        check_memory(f, s, &mut p);
+        warn_threads(&[f, s]);
+    }
     if let Err(why) = transport::check_shm(transport::shm_estimate(1 << 16)) {
         p.push("/dev/shm", "too small", why);
     }
-    check_memory(&case, &mut p);
-    warn_threads(&case);
     if !p.is_empty() {
         return Err(CaseError::Invalid {
             path: case_path,
@@ -136,13 +178,102 @@ pub fn check(case_dir: &Path) -> Result<Checked, String> {
         }
         .to_string());
     }
+    let [Some(solid_program), Some(fluid_program)] = programs else {
+        unreachable!("no problem, so both programs resolved")
+    };
     Ok(Checked {
         case_dir,
         case_path,
         case,
         solid_program,
         fluid_program,
+        solid: solid.expect("no problem, so the solid's facts"),
+        fluid: fluid.expect("no problem, so the fluid's facts"),
     })
+}
+
+/// Runs `PROGRAM check CASE_DIR --facts` and reads the facts it prints. A refusal (any exit
+/// status but 0) is `(value, expected)` of a problem under the role's key, with the program's
+/// message; so are facts that do not parse, of another role or protocol, and a check that
+/// takes longer than `deadline`.
+fn program_facts(
+    prog: &Path,
+    case_dir: &Path,
+    role: &str,
+    deadline: Duration,
+) -> Result<Facts, (String, String)> {
+    use std::process::{Command, Stdio};
+    let what = format!("`{} check {} --facts`", prog.display(), case_dir.display());
+    let child = Command::new(prog)
+        .arg("check")
+        .arg(case_dir)
+        .arg("--facts")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|e| {
+            (
+                format!("{what} did not start"),
+                format!("a program that runs: {e}"),
+            )
+        })?;
+    let pid = child.id() as i32;
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(child.wait_with_output());
+    });
+    let out = match rx.recv_timeout(deadline) {
+        Ok(out) => out,
+        Err(_) => {
+            // SAFETY: kill(2) on the child this function started (not yet reaped: its waiter
+            // still holds it).
+            unsafe { libc::kill(pid, libc::SIGKILL) };
+            let _ = rx.recv();
+            return Err((
+                format!("{what} still running after {:.0} s", deadline.as_secs_f64()),
+                "a check that finishes within coupling.startup_deadline_s".into(),
+            ));
+        }
+    }
+    .map_err(|e| (format!("{what} failed"), e.to_string()))?;
+    let text = String::from_utf8_lossy(&out.stderr);
+    let stderr = crate::drive::telling_lines(&text).join("\n");
+    if !out.status.success() {
+        return Err((
+            format!("refused by {what} ({})", out.status),
+            format!(
+                "a [{role}] table its program accepts; it said:\n{}",
+                indent(stderr.trim_end())
+            ),
+        ));
+    }
+    let facts = Facts::from_toml(&String::from_utf8_lossy(&out.stdout)).map_err(|e| {
+        (
+            format!("{what} printed no facts"),
+            format!(
+                "the facts of docs/coupling.md (\"Swapping in another solid solver\") on stdout: {}",
+                e.trim_end()
+            ),
+        )
+    })?;
+    if facts.role != role || facts.protocol != PROTOCOL_VERSION {
+        return Err((
+            format!(
+                "{what} reports role {:?}, protocol {}",
+                facts.role, facts.protocol
+            ),
+            format!("role \"{role}\", protocol {PROTOCOL_VERSION}"),
+        ));
+    }
+    Ok(facts)
+}
+
+fn indent(text: &str) -> String {
+    text.lines()
+        .map(|l| format!("      {l}"))
+        .collect::<Vec<_>>()
+        .join("\n")
 }
 
 /// The memory this machine has available (`MemAvailable` of /proc/meminfo), in bytes.
@@ -157,32 +288,25 @@ fn gib(b: f64) -> String {
     format!("{:.3} GiB", b / (1u64 << 30) as f64)
 }
 
-/// Refuses a case whose fluid grid or solid (estimated from the case, before anything is
-/// allocated) would not fit in the memory this machine has available.
-fn check_memory(case: &Case, p: &mut Problems) {
-    use coupler_proto::case::coupling::{fluid_bytes, solid_bytes};
+/// Refuses a case whose fluid grid or solid (as their programs estimate them, before anything
+/// is allocated) would not fit in the memory this machine has available.
+fn check_memory(fluid: &Facts, solid: &Facts, p: &mut Problems) {
     let Some(avail) = available_memory() else {
         return;
     };
-    let fluid = case.fluid.as_ref().map(fluid_bytes).unwrap_or(0.0);
-    let solid = solid_bytes(case).unwrap_or(0.0);
-    if fluid + solid > avail {
-        let (key, value) = if fluid >= solid {
-            let n = case.fluid.as_ref().map(|f| f.grid.n).unwrap_or_default();
-            ("fluid.grid.n", format!("{n:?}"))
-        } else {
-            let m = case.solid.as_ref().map(|s| s.horizon).unwrap_or(0.0);
-            ("solid", format!("horizon {m}"))
-        };
+    let (f, s) = (fluid.memory_bytes, solid.memory_bytes);
+    if f + s > avail {
+        let big = if f >= s { fluid } else { solid };
+        let (key, value) = big.key_of("memory_bytes", || format!("{} bytes", big.memory_bytes));
         p.push(
             key,
             value,
             format!(
                 "a case that fits in memory: the fluid needs about {} and the solid at most {} \
                  ({} in all), this machine has {} available",
-                gib(fluid),
-                gib(solid),
-                gib(fluid + solid),
+                gib(f),
+                gib(s),
+                gib(f + s),
                 gib(avail)
             ),
         );
@@ -191,20 +315,15 @@ fn check_memory(case: &Case, p: &mut Problems) {
 
 /// Warns (it does not refuse) about thread counts above this machine's cores. (The two
 /// solvers take turns, each waiting while the other computes, so each may use every core.)
-fn warn_threads(case: &Case) {
+fn warn_threads(facts: &[&Facts]) {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let mut asked = Vec::new();
-    if let Some(f) = &case.fluid {
-        asked.push(("fluid.threads", f.threads));
-    }
-    if let Some(s) = &case.solid {
-        asked.push(("solid.threads", s.threads));
-    }
-    for (key, t) in asked {
-        if t > cores {
+    for f in facts {
+        if f.threads > cores {
+            let (key, _) = f.key_of("threads", String::new);
             eprintln!(
-                "launcher: warning: {key} = {t} is more than the {cores} cores of this machine \
-                 (each extra thread only adds switching)"
+                "launcher: warning: {key} = {} is more than the {cores} cores of this machine \
+                 (each extra thread only adds switching)",
+                f.threads
             );
         }
     }

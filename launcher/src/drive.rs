@@ -98,7 +98,7 @@ impl Solver {
 /// `stack backtrace:` header on, its numbered frames (`  12: path::to::fn`) and their
 /// `at file:line` lines are left out (a numbered `Caused by:` chain stays), and so are the
 /// `note: run with RUST_BACKTRACE` hints.
-fn telling_lines(text: &str) -> Vec<&str> {
+pub(crate) fn telling_lines(text: &str) -> Vec<&str> {
     let is_frame = |l: &str| {
         let t = l.trim_start();
         let numbered = t
@@ -412,18 +412,17 @@ fn added_mass_hint(c: &Checked, step: u64) -> String {
     if step < cpl.fixed_steps {
         return String::new();
     }
-    let facts = coupler_proto::case::coupling::facts_of(&c.case);
-    let ratio = facts
-        .density_ratio
+    let density = c.solid.density;
+    let ratio = density
         .map(|r| format!(" (rho_s/rho_f = {r})"))
         .unwrap_or_default();
-    let forcing = c.case.load_rule() == coupler_proto::case::ibm::LoadRule::Forcing;
+    let forcing = c.fluid.load.as_deref() == Some("forcing");
     let limit = if forcing {
         coupler_proto::case::coupling::FORCING_RATIO_WARN
     } else {
         coupler_proto::case::coupling::ADDED_MASS_RATIO_WARN
     };
-    let near = facts.density_ratio.is_none_or(|r| r < limit);
+    let near = density.is_none_or(|r| r < limit);
     if !near {
         return String::new();
     }

@@ -81,33 +81,8 @@ fn main() -> ExitCode {
                     c.solid_program.display(),
                     c.fluid_program.display()
                 );
-                if let Some(s) = &c.case.solid {
-                    let m = &s.material;
-                    let rule = match (m.s0, m.g0) {
-                        (Some(s0), _) => format!("the critical stretch s0 = {s0} (given)"),
-                        (None, Some(g0)) => format!(
-                            "G0 = {g0} (the solid derives s0 from it, SPEC §2, and logs it)"
-                        ),
-                        (None, None) => "no fracture criterion".into(),
-                    };
-                    let when = if !m.fracture {
-                        "never (solid.material.fracture = false)".to_string()
-                    } else {
-                        let from = c.case.coupling.as_ref().map_or(0, |k| k.fracture_from);
-                        format!("from step {from}")
-                    };
-                    println!("  bonds break by {rule}, {when}");
-                    println!(
-                        "  contact {} ({})",
-                        if s.contact_on() { "on" } else { "off" },
-                        if s.contact.enabled.is_some() {
-                            "[solid.contact] enabled"
-                        } else if m.fracture {
-                            "the default where bonds may break"
-                        } else {
-                            "the default where no bond breaks"
-                        }
-                    );
+                for note in c.solid.notes.iter().chain(&c.fluid.notes) {
+                    println!("  {note}");
                 }
                 ExitCode::SUCCESS
             }

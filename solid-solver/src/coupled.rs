@@ -48,7 +48,7 @@ pub fn coupled_solid(case: &Case, base: &Path) -> Result<Solid> {
     if let Some(f) = &case.fluid
         && sec.interface.fluid_spacing == 0.0
     {
-        sec.interface.fluid_spacing = coupler_proto::case::coupling::fluid_spacing(f);
+        sec.interface.fluid_spacing = coupler_proto::facts::fluid_spacing(f);
     }
     let mut solid = Solid::with_base(&sec, base)?;
     solid.track_step_means();
@@ -57,6 +57,20 @@ pub fn coupled_solid(case: &Case, base: &Path) -> Result<Solid> {
         solid.set_fluid_inertia(1.0);
     }
     Ok(solid)
+}
+
+/// `solid-solver check CASE_DIR --facts`: the case's `[solid]` section checked by its schema
+/// (the launcher checks `[coupling]` and `[run]`, the fluid program `[fluid]`) and what the
+/// launcher checks across sections with.
+pub fn check_facts(case_dir: &Path) -> Result<coupler_proto::facts::Facts> {
+    let (case, path) = coupler_proto::case::SolidCase::load_unvalidated(case_dir)?;
+    let sec = case
+        .solid
+        .as_ref()
+        .context("the case has no [solid] table")?;
+    coupler_proto::case::validate_section(sec, "solid", &path)?;
+    let from = case.coupling.as_ref().map_or(0, |c| c.fracture_from);
+    Ok(coupler_proto::facts::solid_facts(sec, from))
 }
 
 /// Runs the solid's end of the coupled run `run_id` of the case in `case_dir` until the

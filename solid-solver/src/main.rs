@@ -43,6 +43,10 @@ enum Cmd {
     Check {
         /// Case folder or file.
         case: PathBuf,
+        /// Check only the `[solid]` section and print the facts the launcher checks a coupled
+        /// case with (docs/coupling.md), as TOML; no particle is placed.
+        #[arg(long)]
+        facts: bool,
     },
     /// Prints the case with every default filled in.
     PrintConfig {
@@ -119,7 +123,10 @@ fn main() -> anyhow::Result<()> {
                 s.output_dir.display()
             );
         }
-        Cmd::Check { case } => {
+        Cmd::Check { case, facts: true } => {
+            print!("{}", solid_solver::coupled::check_facts(&case)?.to_toml());
+        }
+        Cmd::Check { case, facts: false } => {
             let c = load(&case)?;
             let Some(sec) = &c.solid else {
                 bail!("{}: no [solid] table", case.display())

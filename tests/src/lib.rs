@@ -373,11 +373,39 @@ pub fn bin_dir() -> PathBuf {
         .to_path_buf()
 }
 
+/// A solver's `check CASE_DIR --facts`.
+pub type CheckFacts = fn(&Path) -> anyhow::Result<coupler_proto::facts::Facts>;
+
+/// `NAME check CASE_DIR --facts` for a test program: prints `check`'s facts, or the error
+/// with exit status 2. `None` when `args` ask for something else.
+pub fn check_main(
+    name: &str,
+    args: &[String],
+    check: CheckFacts,
+) -> Option<std::process::ExitCode> {
+    let a: Vec<&str> = args.iter().map(String::as_str).collect();
+    let ["check", dir, "--facts"] = a.as_slice() else {
+        return None;
+    };
+    Some(match check(Path::new(dir)) {
+        Ok(f) => {
+            print!("{}", f.to_toml());
+            std::process::ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("{name}: {e:#}");
+            std::process::ExitCode::from(2)
+        }
+    })
+}
+
 /// The `main` of a program that runs one solver's coupled end with the CLI of the real
-/// binaries' `coupled` subcommand: `NAME coupled CASE_DIR --run-id ID [--restore DIR]`.
+/// binaries' `coupled` subcommand: `NAME coupled CASE_DIR --run-id ID [--restore DIR]`, and
+/// their `check CASE_DIR --facts`.
 pub fn coupled_main(
     name: &str,
     run_coupled: fn(&Path, &str, Option<&Path>) -> anyhow::Result<()>,
+    check: CheckFacts,
 ) -> std::process::ExitCode {
     use std::process::ExitCode;
     tracing_subscriber::fmt()
@@ -389,6 +417,9 @@ pub fn coupled_main(
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let args: Vec<String> = std::env::args().skip(1).collect();
+    if let Some(code) = check_main(name, &args, check) {
+        return code;
+    }
     let a: Vec<&str> = args.iter().map(String::as_str).collect();
     let (dir, id, restore) = match a.as_slice() {
         ["coupled", dir, "--run-id", id] => (dir, id, None),

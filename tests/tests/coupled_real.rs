@@ -71,7 +71,7 @@ fn pvd_times(path: &Path) -> Vec<String> {
 fn run_in_process(dir: &Path, from: Option<&Path>) {
     let case = Case::load(dir).unwrap();
     let out = dir.join(&case.run.output_dir);
-    let mut fluid = fluid_solver::coupled::CoupledFluid::new(&case, &out).unwrap();
+    let mut fluid = fluid_solver::coupled::CoupledFluid::new(&case.solid_unread(), &out).unwrap();
     let mut solid = solid_solver::coupled::CoupledSolid::new(&case, dir, &out).unwrap();
     let plan = coupler_proto::plan::Plan::of(&case).unwrap();
     coupler_proto::participant::run_in_process(&plan, &mut solid, &mut fluid, &out, from).unwrap();
@@ -823,14 +823,17 @@ fn the_default_case_validates() {
     let case = Case::load(&dir).unwrap_or_else(|e| panic!("{e}"));
     let c = case.coupling.as_ref().unwrap();
     assert!(c.fixed_steps < c.fracture_from && c.fracture_from < case.run.steps);
-    let facts = coupler_proto::case::coupling::facts_of(&case);
-    assert!(
-        facts
-            .fluid_box
-            .unwrap()
-            .contains(&facts.solid_bounds.unwrap())
-    );
-    assert_eq!(facts.density_ratio, Some(800.0));
+    // The checks across sections, from the facts each program reports.
+    let fluid = coupler_proto::facts::fluid_facts(case.fluid.as_ref().unwrap());
+    let solid = coupler_proto::facts::solid_facts(case.solid.as_ref().unwrap(), c.fracture_from);
+    let mut p = coupler_proto::case::Problems::default();
+    coupler_proto::facts::check_across(c, &fluid, &solid, &mut p);
+    assert!(p.is_empty(), "{:?}", p.0);
+    assert!(coupler_proto::facts::contains(
+        &fluid.bounds.unwrap(),
+        &solid.bounds.unwrap()
+    ));
+    assert_eq!(solid.density, Some(800.0));
 }
 
 #[test]

@@ -828,7 +828,7 @@ fn a_hung_solver_behind_a_wrapper_script_is_stopped_with_its_children() {
     case.solid_script(
         "solid-wrapper.sh",
         &format!(
-            "#!/bin/sh\n# runs the solver as a child, not with exec\n{:?} \"$@\"\necho done\n",
+            "#!/bin/sh\n# runs the solver as a child, not with exec\n{:?} \"$@\"\necho done >&2\n",
             env!("CARGO_BIN_EXE_fake-solid")
         ),
     );
@@ -981,6 +981,85 @@ cp -r "$M/case/output" "$R/output"
     assert!(run_files(run_id(&out)).is_empty());
 }
 
+/// A solid program of another code, here a short script that implements only `check
+/// --facts`, with its own `[solid]` schema: `launcher check` shows its refusal of a bad key
+/// (and none of our schema's objections) before anything starts; a case it accepts passes,
+/// with its notes, and the launcher's checks across sections use its facts and name its keys.
+#[test]
+fn a_solid_of_another_code_is_checked_by_its_own_check() {
+    let case = Case::new("other-solid", 5, &[], &[], "");
+    case.solid_script(
+        "other-solid.sh",
+        &format!(
+            r#"#!/bin/sh
+# A solid solver of another code: only `check CASE_DIR --facts`.
+[ "$1" = check ] && [ "$3" = --facts ] || {{ echo "other-solid: only check" >&2; exit 3; }}
+if grep -q '^lattice = "hexagonal"' "$2/case.toml"; then
+  echo 'solid.lattice = "hexagonal": expected "cubic" (the only lattice this code builds)' >&2
+  exit 2
+fi
+h=$(sed -n 's/^h = //p' "$2/case.toml")
+cat <<END
+role = "solid"
+protocol = {protocol}
+spacing = $h
+bounds = [[0.25, 0.25, 0.25], [0.5, 0.5, 0.5]]
+dt_stable = 1e-4
+memory_bytes = 1e6
+density = 800.0
+notes = ["a solid of another code"]
+[keys]
+spacing = ["solid.h", "$h"]
+END
+"#,
+            protocol = coupler_proto::messages::PROTOCOL_VERSION
+        ),
+    );
+    let original = std::fs::read_to_string(case.dir.join("case.toml")).unwrap();
+    let (head, rest) = original.split_once("[solid]").unwrap();
+    let tail = &rest[rest.find("[coupling]").unwrap()..];
+    let with = |solid: &str| format!("{head}[solid]\n{solid}\n{tail}");
+    let check = |solid: &str| {
+        std::fs::write(case.dir.join("case.toml"), with(solid)).unwrap();
+        let o = case.launch("check", &[]);
+        let (out, err) = text(&o);
+        (o.status.code(), out, err)
+    };
+    let (code, _, err) = check("lattice = \"hexagonal\"\nh = 0.1");
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("solid = refused by `")
+            && err.contains(
+                "solid.lattice = \"hexagonal\": expected \"cubic\" (the only lattice this code builds)"
+            ),
+        "{err}"
+    );
+    assert!(
+        !err.contains("unknown field") && !err.contains("solid.material"),
+        "our schema has no say in [solid]: {err}"
+    );
+    assert!(!case.dir.join("output").exists(), "nothing started");
+    let (code, out, err) = check("lattice = \"cubic\"\nh = 0.1");
+    assert_eq!(code, Some(0), "{out}{err}");
+    assert!(
+        out.contains(": ok (") && out.contains("  a solid of another code"),
+        "{out}"
+    );
+    // Its facts feed the checks across sections, under its own key names.
+    let (code, _, err) = check("lattice = \"cubic\"\nh = 5");
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("solid.h = 5: expected a lattice spacing between 0.25 and 2 fluid cells"),
+        "{err}"
+    );
+    // Facts that do not parse are refused by name.
+    edit(&case, "h = 5", "h = \"oops\"");
+    let o = case.launch("check", &[]);
+    let (_, err) = text(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("printed no facts"), "{err}");
+}
+
 /// Sizes are checked before any process starts: a grid that cannot fit in memory, a horizon
 /// out of range, a fluid grid far coarser than the solid's lattice, a Δf typed twice and
 /// differently; too many threads are warned about.
@@ -1038,11 +1117,15 @@ fn a_solver_dying_at_start_up_is_named_by_its_error_and_the_other_stopped_at_onc
     let case = Case::new("startup-death", 20, &[], &["--startup-ms", "30000"], "");
     case.solid_script(
         "broken-solid.sh",
-        "#!/bin/sh\necho 'Error: cannot read the image stack fibres/'\necho\n\
+        &format!(
+            "#!/bin/sh\n[ \"$1\" = check ] && exec {:?} \"$@\"\n\
+             echo 'Error: cannot read the image stack fibres/'\necho\n\
          echo 'Caused by:'\necho '    No such file or directory (os error 2)'\necho\n\
          echo 'Stack backtrace:'\necho '   0: anyhow::error::msg'\n\
          echo '             at /rustc/abc/library/core/src/error.rs:83:36'\n\
          echo '   1: solid_solver::main'\nexit 1\n",
+            env!("CARGO_BIN_EXE_fake-solid")
+        ),
     );
     let (code, took, out, err) = case.timed_run();
     assert_eq!(code, Some(1), "{out}{err}");

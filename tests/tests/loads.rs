@@ -222,8 +222,9 @@ fn a_block_at_rest_feels_its_weight_less_its_buoyancy() {
          [solid.interface]\nfluid_spacing = {dx}\n\
          [coupling]\ngravity = [0.5, 0.0, -2.0]\n"
     ));
-    let mut fluid = fluid_solver::case::solver_from_case(&c).unwrap();
-    let mut ibm = fluid_solver::coupled::coupled_ibm(&c, fluid.grid());
+    let fc = c.solid_unread();
+    let mut fluid = fluid_solver::case::solver_from_case(&fc).unwrap();
+    let mut ibm = fluid_solver::coupled::coupled_ibm(&fc, fluid.grid());
     let mut solid = solid_solver::coupled::coupled_solid(&c, ".".as_ref()).unwrap();
     // Held at rest (the coupled run's fixed phase): its markers do not accelerate.
     solid.set_fixed(true);

@@ -119,6 +119,39 @@ impl Problems {
 pub trait Validate {
     /// Appends every problem of this section to `problems`.
     fn validate(&self, prefix: &str, problems: &mut Problems);
+
+    /// Writes out, before `print-config` prints the section, a value that is left out to mean
+    /// a default that depends on other keys (the solid's contact switch). Nothing by default.
+    fn fill_printed(&mut self) {}
+}
+
+/// A section another program owns, read as the TOML table it is: its program checks it
+/// (`PROGRAM check CASE_DIR`), so here it has nothing to check.
+impl Validate for toml::Table {
+    fn validate(&self, _prefix: &str, _problems: &mut Problems) {}
+}
+
+/// A case read by this crate's schemas for both `[fluid]` and `[solid]`.
+pub type Case = CaseOf<fluid::FluidSection, solid::SolidSection>;
+
+/// The case as the launcher reads it: `[coupling]` and `[run]` by their schema, `[fluid]` and
+/// `[solid]` as the tables their programs check.
+pub type RawCase = CaseOf<toml::Table, toml::Table>;
+
+/// A case with the fluid's schema and the solid's section as written (what the fluid reads).
+pub type FluidCase = CaseOf<fluid::FluidSection, toml::Table>;
+
+/// A case with the solid's schema and the fluid's section as written (what the solid checks).
+pub type SolidCase = CaseOf<toml::Table, solid::SolidSection>;
+
+/// The `[fluid]` and `[solid]` tables as written, whatever schema a program reads them with:
+/// the case hash covers these, so that every program of a run computes the same hash.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Written {
+    /// `[fluid]` as written.
+    pub fluid: Option<toml::Value>,
+    /// `[solid]` as written.
+    pub solid: Option<toml::Value>,
 }
 
 /// Why a case could not be loaded.
@@ -151,10 +184,19 @@ pub enum CaseError {
     },
 }
 
-/// A whole case file. Each program reads the sections it needs.
+/// A whole case file. Each program reads the sections it needs with its own schema (`F` for
+/// `[fluid]`, `S` for `[solid]`); a section it does not own it reads as a `toml::Table` and
+/// leaves to its program ([`RawCase`], [`FluidCase`]). [`Case`] reads both sections by this
+/// crate's schemas.
 #[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Case {
+#[serde(
+    deny_unknown_fields,
+    bound(
+        serialize = "F: Serialize, S: Serialize",
+        deserialize = "F: Deserialize<'de>, S: Deserialize<'de>"
+    )
+)]
+pub struct CaseOf<F, S> {
     /// Schema version; must be [`SCHEMA_VERSION`].
     pub version: u32,
     /// A one-line description shown in logs.
@@ -162,71 +204,74 @@ pub struct Case {
     pub description: String,
     /// The flow, if the case has one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub fluid: Option<fluid::FluidSection>,
+    pub fluid: Option<F>,
     /// The peridynamic solid, if the case has one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub solid: Option<solid::SolidSection>,
+    pub solid: Option<S>,
     /// How the two are coupled (only in coupled cases).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub coupling: Option<coupling::CouplingSection>,
     /// Run length, output cadence and checks common to all programs.
     #[serde(default)]
     pub run: run::RunSection,
+    /// The `[fluid]` and `[solid]` tables as written (for the case hash).
+    #[serde(skip)]
+    pub written: Written,
 }
 
-impl Case {
+fn case_path(dir: &Path) -> PathBuf {
+    if dir.is_dir() {
+        dir.join(CASE_FILE)
+    } else {
+        dir.to_path_buf()
+    }
+}
+
+impl<F, S> CaseOf<F, S>
+where
+    F: serde::de::DeserializeOwned + Validate,
+    S: serde::de::DeserializeOwned + Validate,
+{
     /// Reads `dir/case.toml` (or `dir` itself if it is a file), parses and validates it.
-    pub fn load(dir: impl AsRef<Path>) -> Result<Case, CaseError> {
-        let dir = dir.as_ref();
-        let path = if dir.is_dir() {
-            dir.join(CASE_FILE)
-        } else {
-            dir.to_path_buf()
-        };
+    pub fn load(dir: impl AsRef<Path>) -> Result<Self, CaseError> {
+        let path = case_path(dir.as_ref());
         let text = std::fs::read_to_string(&path).map_err(|source| CaseError::Io {
             path: path.clone(),
             source,
         })?;
-        Case::from_toml_str(&text, &path)
+        Self::from_toml_str(&text, &path)
     }
 
     /// Reads and parses `dir/case.toml` (or `dir` itself if it is a file) without validating
     /// it, so that a caller (the launcher) can add its own problems to [`Validate::validate`]'s
     /// and list them all at once. Returns the case and the file's path.
-    pub fn load_unvalidated(dir: impl AsRef<Path>) -> Result<(Case, PathBuf), CaseError> {
-        let dir = dir.as_ref();
-        let path = if dir.is_dir() {
-            dir.join(CASE_FILE)
-        } else {
-            dir.to_path_buf()
-        };
+    pub fn load_unvalidated(dir: impl AsRef<Path>) -> Result<(Self, PathBuf), CaseError> {
+        let path = case_path(dir.as_ref());
         let text = std::fs::read_to_string(&path).map_err(|source| CaseError::Io {
             path: path.clone(),
             source,
         })?;
-        let case = toml::from_str(&text).map_err(|e| CaseError::Parse {
-            path: path.clone(),
-            message: e.to_string(),
-        })?;
+        let case = Self::parse(&text, &path)?;
         Ok((case, path))
     }
 
-    /// What the fluid returns to a coupled solid: `[fluid.ibm] load`, its default when the
-    /// case leaves it out.
-    pub fn load_rule(&self) -> ibm::LoadRule {
-        self.fluid
-            .as_ref()
-            .and_then(|f| f.ibm.as_ref())
-            .map(|i| i.load)
-            .unwrap_or_default()
+    fn parse(text: &str, path: &Path) -> Result<Self, CaseError> {
+        let bad = |e: toml::de::Error| CaseError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        };
+        let mut case: Self = toml::from_str(text).map_err(bad)?;
+        let table: toml::Table = toml::from_str(text).map_err(bad)?;
+        case.written = Written {
+            fluid: table.get("fluid").cloned(),
+            solid: table.get("solid").cloned(),
+        };
+        Ok(case)
     }
 
     /// Parses and validates a case from TOML text; `path` is only used in messages.
-    pub fn from_toml_str(text: &str, path: &Path) -> Result<Case, CaseError> {
-        let case: Case = toml::from_str(text).map_err(|e| CaseError::Parse {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, CaseError> {
+        let case = Self::parse(text, path)?;
         let mut problems = Problems::default();
         case.validate("", &mut problems);
         if problems.is_empty() {
@@ -238,19 +283,63 @@ impl Case {
             })
         }
     }
+}
 
-    /// The case as TOML, defaults filled in (for `print-config`): a contact switch left out
-    /// is written as the value it takes (see `SolidSection::contact_on`).
+impl<F, S> CaseOf<F, S>
+where
+    F: Serialize + Validate + Clone,
+    S: Serialize + Validate + Clone,
+{
+    /// The case as TOML, defaults filled in (for `print-config`): a value left out to mean a
+    /// default that depends on other keys is written as the value it takes
+    /// ([`Validate::fill_printed`]).
     pub fn to_toml_string(&self) -> String {
         let mut case = self.clone();
+        if let Some(f) = case.fluid.as_mut() {
+            f.fill_printed();
+        }
         if let Some(s) = case.solid.as_mut() {
-            s.contact.enabled = Some(s.contact_on());
+            s.fill_printed();
         }
         toml::to_string_pretty(&case).expect("a Case always serialises")
     }
 }
 
-impl Validate for Case {
+impl<F: Clone, S> CaseOf<F, S> {
+    /// The same case with its `[solid]` table as written, unread (what the fluid program
+    /// reads): for a driver that holds both solvers in one process.
+    pub fn solid_unread(&self) -> CaseOf<F, toml::Table> {
+        CaseOf {
+            version: self.version,
+            description: self.description.clone(),
+            fluid: self.fluid.clone(),
+            solid: self
+                .written
+                .solid
+                .as_ref()
+                .and_then(|v| v.as_table().cloned()),
+            coupling: self.coupling.clone(),
+            run: self.run.clone(),
+            written: self.written.clone(),
+        }
+    }
+}
+
+impl<S> CaseOf<fluid::FluidSection, S> {
+    /// What the fluid returns to a coupled solid: `[fluid.ibm] load`, its default when the
+    /// case leaves it out.
+    pub fn load_rule(&self) -> ibm::LoadRule {
+        self.fluid
+            .as_ref()
+            .and_then(|f| f.ibm.as_ref())
+            .map(|i| i.load)
+            .unwrap_or_default()
+    }
+}
+
+/// The case's own checks and each section's that this program reads by schema. The checks
+/// across sections are the launcher's, from each program's facts (`crate::facts`).
+impl<F: Validate, S: Validate> Validate for CaseOf<F, S> {
     fn validate(&self, _prefix: &str, problems: &mut Problems) {
         problems.check(
             self.version == SCHEMA_VERSION,
@@ -279,12 +368,24 @@ impl Validate for Case {
                     "present",
                     "both [fluid] and [solid] tables in a coupled case",
                 );
-            } else {
-                coupling::check_facts(c, &coupling::facts_of(self), problems);
-                coupling::check_sections(self, problems);
             }
         }
         self.run.validate("run", problems);
+    }
+}
+
+/// Checks one section alone (a program's `check --facts`: the launcher checks the rest):
+/// `Err` lists every problem of it.
+pub fn validate_section<T: Validate>(t: &T, prefix: &str, path: &Path) -> Result<(), CaseError> {
+    let mut p = Problems::default();
+    t.validate(prefix, &mut p);
+    if p.is_empty() {
+        Ok(())
+    } else {
+        Err(CaseError::Invalid {
+            path: path.to_path_buf(),
+            problems: p.0,
+        })
     }
 }
 

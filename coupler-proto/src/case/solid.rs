@@ -524,6 +524,11 @@ fn check_box(p: &mut Problems, k: &str, min: [f64; 3], max: [f64; 3]) {
 }
 
 impl Validate for SolidSection {
+    /// A contact switch left out is written as the value it takes ([`SolidSection::contact_on`]).
+    fn fill_printed(&mut self) {
+        self.contact.enabled = Some(self.contact_on());
+    }
+
     fn validate(&self, prefix: &str, p: &mut Problems) {
         p.positive(key(prefix, "spacing"), self.spacing);
         p.check(
