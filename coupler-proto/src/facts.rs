@@ -30,6 +30,11 @@ use crate::case::{Problems, fluid::FluidSection, solid::SolidSection};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
+/// The environment variable by which the launcher gives the solid program the path of the
+/// fluid's facts (`OUTPUT_DIR/fluid-facts.toml`): what a solid needs of the fluid (its dx, what
+/// it returns) without reading `[fluid]`. A solid that needs nothing of it ignores it.
+pub const FLUID_FACTS_ENV: &str = "FSI_FLUID_FACTS";
+
 /// What a program reports about its section of a case (see the module docs for the form).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -374,10 +374,12 @@ fn spawn(
     run: RunId,
     restore: Option<&Path>,
     log: &Path,
+    env: &[(&str, &Path)],
 ) -> std::io::Result<Child> {
     let out = std::fs::File::create(log)?;
     let err = out.try_clone()?;
     let mut cmd = Command::new(program);
+    cmd.envs(env.iter().copied());
     cmd.arg("coupled")
         .arg(case_dir)
         .arg("--run-id")
@@ -689,6 +691,12 @@ pub fn start(c: Checked, opts: StartOptions) -> Result<(), RunFailure> {
             out_dir.display()
         ),
     }
+    // What the solid needs of the fluid (its dx, what it returns), from the fluid's check.
+    let fluid_facts = out_dir.join("fluid-facts.toml");
+    write_atomic(&fluid_facts, c.fluid.to_toml().as_bytes()).map_err(|e| RunFailure {
+        message: format!("cannot write {}: {e}", fluid_facts.display()),
+        code: 1,
+    })?;
     let mut solvers = Vec::new();
     for (r, program, args) in [
         (role::SOLID, &c.solid_program, &cpl.solid_args),
@@ -696,7 +704,12 @@ pub fn start(c: Checked, opts: StartOptions) -> Result<(), RunFailure> {
     ] {
         let log = out_dir.join(format!("{}.log", role_name(r)));
         let restore = origin.as_ref().map(|o| o.dir.as_path());
-        match spawn(program, args, &c.case_dir, run, restore, &log) {
+        let env: &[(&str, &Path)] = if r == role::SOLID {
+            &[(coupler_proto::facts::FLUID_FACTS_ENV, fluid_facts.as_path())]
+        } else {
+            &[]
+        };
+        match spawn(program, args, &c.case_dir, run, restore, &log, env) {
             Ok(child) => {
                 println!(
                     "launcher: started the {} {} (pid {}), log {}",

@@ -15,11 +15,11 @@ use crate::snapshot::Snapshot;
 use crate::solid::Solid;
 use crate::stress::von_mises;
 use anyhow::{Context, Result, bail};
-use coupler_proto::case::Case;
-use coupler_proto::case::ibm::LoadRule;
+use coupler_proto::case::SolidCase;
 use coupler_proto::case::solid::SolidSection;
 use coupler_proto::checkpoint;
 use coupler_proto::coupling::Coupling;
+use coupler_proto::facts::{FLUID_FACTS_ENV, Facts};
 use coupler_proto::messages::{Marker, Status, Traction, control_flags, role};
 use coupler_proto::participant::{Command, Participant, serve};
 use coupler_proto::transport::{Endpoint, EndpointOptions, RunId};
@@ -30,10 +30,12 @@ use std::time::Duration;
 
 /// The solid of a coupled run: the case's `[solid]`, with the body force rho_s g of
 /// `[coupling] gravity` added to any prescribed one, and Δf (`interface.fluid_spacing`) the
-/// fluid grid's dx unless the case gives it. When the fluid returns its forcing (the default
-/// `[fluid.ibm] load`), the solid adds the inertia of the fluid it holds, rho_f = 1. Its
-/// markers report their particles' mean velocity and acceleration over the last step.
-pub fn coupled_solid(case: &Case, base: &Path) -> Result<Solid> {
+/// fluid grid's dx from the fluid's facts unless the case gives it. When the fluid returns its
+/// forcing (the fluid's facts say `load = "forcing"`, the default), the solid adds the inertia
+/// of the fluid it holds, rho_f = 1. Its markers report their particles' mean velocity and
+/// acceleration over the last step. The solid reads nothing of `[fluid]`: what it needs of
+/// the fluid comes from `fluid`, the facts the fluid's check printed.
+pub fn coupled_solid(case: &SolidCase, base: &Path, fluid: &Facts) -> Result<Solid> {
     let sec = case
         .solid
         .as_ref()
@@ -45,18 +47,32 @@ pub fn coupled_solid(case: &Case, base: &Path) -> Result<Solid> {
         }
     }
     // Δf of the spreading volume and the gap rule: the fluid's own dx (not typed twice).
-    if let Some(f) = &case.fluid
-        && sec.interface.fluid_spacing == 0.0
-    {
-        sec.interface.fluid_spacing = coupler_proto::facts::fluid_spacing(f);
+    if sec.interface.fluid_spacing == 0.0 {
+        sec.interface.fluid_spacing = fluid.spacing;
     }
     let mut solid = Solid::with_base(&sec, base)?;
     solid.track_step_means();
     // The fluid's forcing rule (the default) leaves the inner fluid's inertia to the solid.
-    if case.load_rule() == LoadRule::Forcing {
+    if fluid.load.as_deref() == Some("forcing") {
         solid.set_fluid_inertia(1.0);
     }
     Ok(solid)
+}
+
+/// The fluid's facts a coupled solid started by the launcher reads: the file that
+/// [`FLUID_FACTS_ENV`] names.
+pub fn fluid_facts_from_env() -> Result<Facts> {
+    let path = std::env::var_os(FLUID_FACTS_ENV).with_context(|| {
+        format!(
+            "{FLUID_FACTS_ENV} is not set: the launcher names the fluid's facts file there \
+             (docs/coupling.md)"
+        )
+    })?;
+    let path = PathBuf::from(path);
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read the fluid's facts {}", path.display()))?;
+    Facts::from_toml(&text)
+        .map_err(|e| anyhow::anyhow!("the fluid's facts {}: {e}", path.display()))
 }
 
 /// `solid-solver check CASE_DIR --facts`: the case's `[solid]` section checked by its schema
@@ -77,14 +93,15 @@ pub fn check_facts(case_dir: &Path) -> Result<coupler_proto::facts::Facts> {
 /// launcher says STOP, first restoring the checkpoint folder `restore` when given.
 pub fn run_coupled(case_dir: &Path, run_id: &str, restore: Option<&Path>) -> Result<()> {
     let run = RunId::parse(run_id).map_err(anyhow::Error::msg)?;
-    let case = Case::load(case_dir)?;
+    let case = SolidCase::load(case_dir)?;
     let cpl = case
         .coupling
         .clone()
         .context("the case has no [coupling] table")?;
     // Set up first: the marker count sizes the shared-memory slices.
     let out = case_dir.join(&case.run.output_dir);
-    let mut solid = CoupledSolid::new(&case, case_dir, &out)?;
+    let fluid = fluid_facts_from_env()?;
+    let mut solid = CoupledSolid::new(&case, case_dir, &out, &fluid)?;
     let mut ep = Endpoint::connect(EndpointOptions {
         run,
         role: role::SOLID,
@@ -124,9 +141,10 @@ struct SolidCheckpoint {
 }
 
 impl CoupledSolid {
-    /// The solid of `case` (image folders relative to `base`) at t = 0, writing into `out`.
-    pub fn new(case: &Case, base: &Path, out: &Path) -> Result<CoupledSolid> {
-        let solid = coupled_solid(case, base)?;
+    /// The solid of `case` (image folders relative to `base`) at t = 0, writing into `out`,
+    /// coupled to the fluid of the facts `fluid`.
+    pub fn new(case: &SolidCase, base: &Path, out: &Path, fluid: &Facts) -> Result<CoupledSolid> {
+        let solid = coupled_solid(case, base, fluid)?;
         let sec = case
             .solid
             .clone()

@@ -2,7 +2,7 @@
 
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
-use coupler_proto::case::Case;
+use coupler_proto::case::SolidCase;
 use coupler_proto::case::solid::Model;
 use solid_solver::{Solid, bench, standalone, validate};
 use std::path::{Path, PathBuf};
@@ -79,8 +79,8 @@ enum Cmd {
     },
 }
 
-fn load(case: &Path) -> anyhow::Result<Case> {
-    Ok(Case::load(case)?)
+fn load(case: &Path) -> anyhow::Result<SolidCase> {
+    Ok(SolidCase::load(case)?)
 }
 
 fn main() -> anyhow::Result<()> {

@@ -9,7 +9,7 @@ use crate::error::{SetupError, StepError};
 use crate::output::{histogram::Histogram, vtk::Series, write_atomic};
 use crate::solid::Solid;
 use crate::stress::von_mises;
-use coupler_proto::case::Case;
+use coupler_proto::case::SolidCase;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -64,7 +64,7 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunError + '_ {
 }
 
 /// Runs the case in `dir` standalone.
-pub fn run(dir: &Path, case: &Case) -> Result<Summary, RunError> {
+pub fn run(dir: &Path, case: &SolidCase) -> Result<Summary, RunError> {
     let sec = case.solid.as_ref().ok_or(RunError::NoSolid)?;
     let base = if dir.is_dir() {
         dir.to_path_buf()

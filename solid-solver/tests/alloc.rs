@@ -1,6 +1,6 @@
 //! A time step allocates nothing: all scratch is built at set-up (STYLE §1).
 
-use coupler_proto::case::Case;
+use coupler_proto::case::SolidCase;
 use solid_solver::Solid;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -28,7 +28,7 @@ fn advance_allocates_nothing() {
         let text = format!(
             "version = 1\n[solid]\nspacing = 1.0\nthreads = 2\n[[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [9.0, 6.0, 5.0]\n[solid.material]\nmodel = \"{model}\"\nE = 1.0\nnu = {nu}\nrho = 1.0\ns0 = 0.001\n[solid.damping]\npair = 0.1\n[solid.contact]\nenabled = true\n[solid.time]\nintegrator = \"{integrator}\"\n[solid.loads]\ninitial_velocity = [0.0, 0.0, 0.01]\n"
         );
-        let case = Case::from_toml_str(&text, "alloc.toml".as_ref()).unwrap();
+        let case = SolidCase::from_toml_str(&text, "alloc.toml".as_ref()).unwrap();
         let mut s = Solid::new(case.solid.as_ref().unwrap()).unwrap();
         for c in 0..s.len() {
             let x = s.reference_position(c);

@@ -1,7 +1,7 @@
 //! The case files: the four solid cases build, every bad `configs/tests/solid-*.toml` is refused
 //! with the message written on its first line (`# expect: ...`).
 
-use coupler_proto::case::Case;
+use coupler_proto::case::SolidCase;
 use solid_solver::Solid;
 use std::path::{Path, PathBuf};
 
@@ -13,7 +13,7 @@ fn root() -> PathBuf {
 
 /// Loads and sets up a case; the error text of whichever stage fails.
 fn setup(path: &Path) -> Result<Solid, String> {
-    let case = Case::load(path).map_err(|e| e.to_string())?;
+    let case = SolidCase::load(path).map_err(|e| e.to_string())?;
     let sec = case.solid.as_ref().ok_or("no [solid]")?;
     let base = if path.is_dir() {
         path.to_path_buf()
@@ -75,7 +75,7 @@ fn contact_is_on_where_bonds_may_break_unless_turned_off() {
              min = [0.0, 0.0, 0.0]\nmax = [6.0, 5.0, 4.0]\n[solid.material]\nE = 1.0\n\
              rho = 1.0\ns0 = 0.01\n{material}\n{contact}"
         );
-        let case = Case::from_toml_str(&text, "contact.toml".as_ref()).unwrap();
+        let case = SolidCase::from_toml_str(&text, "contact.toml".as_ref()).unwrap();
         Solid::new(case.solid.as_ref().unwrap()).unwrap()
     };
     assert!(sec("fracture = true", "").contact_enabled());
@@ -88,7 +88,7 @@ fn contact_is_on_where_bonds_may_break_unless_turned_off() {
         root().join("channel-fibres"),
         root().join("tests").join("coupled-tiny.toml"),
     ] {
-        let case = Case::load(&path).unwrap();
+        let case = SolidCase::load(&path).unwrap();
         let s = case.solid.as_ref().unwrap();
         assert!(
             !s.material.fracture || s.contact_on(),
@@ -99,7 +99,7 @@ fn contact_is_on_where_bonds_may_break_unless_turned_off() {
         let text = case.to_toml_string();
         let want = format!("[solid.contact]\nenabled = {}\n", s.contact_on());
         assert!(text.contains(&want), "{}: {text}", path.display());
-        let back = Case::from_toml_str(&text, "printed.toml".as_ref()).unwrap();
+        let back = SolidCase::from_toml_str(&text, "printed.toml".as_ref()).unwrap();
         assert_eq!(back.solid.unwrap().contact_on(), s.contact_on());
     }
 }

@@ -1,6 +1,6 @@
 //! Invariants and validations of the peridynamic solid (issue 3's default-suite tests).
 
-use coupler_proto::case::Case;
+use coupler_proto::case::SolidCase;
 use coupler_proto::case::solid::{Model, SolidSection};
 use coupler_proto::messages::{MARKER_CRACK_SURFACE, MARKER_FORCED, Marker};
 use solid_solver::{Solid, validate};
@@ -8,7 +8,7 @@ use solid_solver::{Solid, validate};
 /// A `[solid]` section from TOML (the table's body, without the header).
 fn section(body: &str) -> SolidSection {
     let text = format!("version = 1\n[solid]\n{body}");
-    Case::from_toml_str(&text, "test.toml".as_ref())
+    SolidCase::from_toml_str(&text, "test.toml".as_ref())
         .unwrap()
         .solid
         .unwrap()

@@ -72,7 +72,9 @@ fn run_in_process(dir: &Path, from: Option<&Path>) {
     let case = Case::load(dir).unwrap();
     let out = dir.join(&case.run.output_dir);
     let mut fluid = fluid_solver::coupled::CoupledFluid::new(&case.solid_unread(), &out).unwrap();
-    let mut solid = solid_solver::coupled::CoupledSolid::new(&case, dir, &out).unwrap();
+    let facts = coupler_proto::facts::fluid_facts(case.fluid.as_ref().unwrap());
+    let mut solid =
+        solid_solver::coupled::CoupledSolid::new(&case.fluid_unread(), dir, &out, &facts).unwrap();
     let plan = coupler_proto::plan::Plan::of(&case).unwrap();
     coupler_proto::participant::run_in_process(&plan, &mut solid, &mut fluid, &out, from).unwrap();
 }
@@ -927,7 +929,9 @@ fn the_solid_takes_the_fluid_spacing_from_the_fluid_grid() {
     );
     let case = Case::load(&dir).unwrap();
     assert_eq!(case.solid.as_ref().unwrap().interface.fluid_spacing, 0.0);
-    let mut solid = solid_solver::coupled::coupled_solid(&case, &dir).unwrap();
+    let facts = coupler_proto::facts::fluid_facts(case.fluid.as_ref().unwrap());
+    let mut solid =
+        solid_solver::coupled::coupled_solid(&case.fluid_unread(), &dir, &facts).unwrap();
     let mut markers = Vec::new();
     solid.interface_markers(&mut markers);
     assert!(!markers.is_empty());

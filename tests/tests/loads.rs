@@ -225,7 +225,9 @@ fn a_block_at_rest_feels_its_weight_less_its_buoyancy() {
     let fc = c.solid_unread();
     let mut fluid = fluid_solver::case::solver_from_case(&fc).unwrap();
     let mut ibm = fluid_solver::coupled::coupled_ibm(&fc, fluid.grid());
-    let mut solid = solid_solver::coupled::coupled_solid(&c, ".".as_ref()).unwrap();
+    let facts = coupler_proto::facts::fluid_facts(c.fluid.as_ref().unwrap());
+    let mut solid =
+        solid_solver::coupled::coupled_solid(&c.fluid_unread(), ".".as_ref(), &facts).unwrap();
     // Held at rest (the coupled run's fixed phase): its markers do not accelerate.
     solid.set_fixed(true);
     let mut markers = Vec::new();

@@ -325,6 +325,26 @@ impl<F: Clone, S> CaseOf<F, S> {
     }
 }
 
+impl<F, S: Clone> CaseOf<F, S> {
+    /// The same case with its `[fluid]` table as written, unread (what the solid program
+    /// reads): for a driver that holds both solvers in one process.
+    pub fn fluid_unread(&self) -> CaseOf<toml::Table, S> {
+        CaseOf {
+            version: self.version,
+            description: self.description.clone(),
+            fluid: self
+                .written
+                .fluid
+                .as_ref()
+                .and_then(|v| v.as_table().cloned()),
+            solid: self.solid.clone(),
+            coupling: self.coupling.clone(),
+            run: self.run.clone(),
+            written: self.written.clone(),
+        }
+    }
+}
+
 impl<S> CaseOf<fluid::FluidSection, S> {
     /// What the fluid returns to a coupled solid: `[fluid.ibm] load`, its default when the
     /// case leaves it out.
