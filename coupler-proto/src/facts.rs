@@ -25,8 +25,8 @@
 //! spacing = ["solid.spacing", "0.1"]   # fact = [key, value as written]
 //! ```
 
+use crate::case::Problems;
 use crate::case::coupling::{CouplingSection, MAX_SPACING_RATIO, MIN_SPACING_RATIO};
-use crate::case::{Problems, fluid::FluidSection, solid::SolidSection};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -99,178 +99,11 @@ impl Facts {
         }
     }
 
-    fn with_key(mut self, fact: &str, key: &str, value: String) -> Facts {
+    /// These facts with `fact` standing for the case's `key = value`.
+    pub fn with_key(mut self, fact: &str, key: &str, value: String) -> Facts {
         self.keys.insert(fact.into(), [key.into(), value]);
         self
     }
-}
-
-/// About how many bytes the fluid solver needs for its grid: [`FLUID_BYTES_PER_CELL`] per
-/// cell, ghost layers included.
-pub fn fluid_bytes(f: &FluidSection) -> f64 {
-    let cells: f64 = f.grid.n.iter().map(|&n| (n + 2) as f64).product();
-    cells * FLUID_BYTES_PER_CELL
-}
-
-/// Bytes per fluid cell: 11 f64 fields (u, p, u*, the RK3 right-hand side, phi) and the
-/// Poisson solver's transforms, about 3 more.
-pub const FLUID_BYTES_PER_CELL: f64 = 14.0 * 8.0;
-
-/// Bytes per particle of the solid: about 30 f64 (reference position, u, v, a, forces, padded
-/// mirrors, RK3 scratch).
-pub const SOLID_BYTES_PER_PARTICLE: f64 = 30.0 * 8.0;
-/// Bytes per directed bond: its state (u8), stiffness and effective stiffness (f32 each).
-pub const SOLID_BYTES_PER_BOND: f64 = 9.0;
-
-/// The fluid's cell size dx (the smallest over the axes) of a `[fluid]` section.
-pub fn fluid_spacing(f: &FluidSection) -> f64 {
-    (0..3)
-        .map(|d| f.grid.l[d] / f.grid.n[d].max(1) as f64)
-        .fold(f64::INFINITY, f64::min)
-}
-
-/// The facts of a (validated) `[fluid]` section: the box `[0, fluid.grid.l]`, dx, its largest
-/// step (`fluid.time.dt` when fixed, else the CFL estimate `cfl * dx / fluid.checks.u_ref`
-/// capped by `dt_max`), the grid's memory.
-pub fn fluid_facts(f: &FluidSection) -> Facts {
-    let dx = fluid_spacing(f);
-    Facts {
-        role: "fluid".into(),
-        protocol: crate::messages::PROTOCOL_VERSION,
-        spacing: dx,
-        bounds: Some([[0.0; 3], f.grid.l]),
-        dt_stable: Some(match f.time.dt {
-            Some(dt) => dt,
-            None => (f.time.cfl * dx / f.checks.u_ref).min(f.time.dt_max),
-        }),
-        memory_bytes: fluid_bytes(f),
-        threads: f.threads,
-        dt_fixed: f.time.dt,
-        dt_every: Some(f.time.dt_every),
-        load: Some(
-            match f.ibm.as_ref().map(|i| i.load).unwrap_or_default() {
-                crate::case::ibm::LoadRule::Forcing => "forcing",
-                crate::case::ibm::LoadRule::Probes => "probes",
-            }
-            .into(),
-        ),
-        density: None,
-        fluid_spacing: None,
-        notes: Vec::new(),
-        keys: BTreeMap::new(),
-    }
-    .with_key("memory_bytes", "fluid.grid.n", format!("{:?}", f.grid.n))
-    .with_key("threads", "fluid.threads", f.threads.to_string())
-    .with_key("dt_fixed", "fluid.time.dt", format!("{:?}", f.time.dt))
-    .with_key(
-        "dt_every",
-        "fluid.time.dt_every",
-        f.time.dt_every.to_string(),
-    )
-}
-
-/// The bounding box of a solid section's added shapes (unknown with an image stack).
-fn solid_bounds(s: &SolidSection) -> Option<[[f64; 3]; 2]> {
-    use crate::case::solid::{Shape, ShapeOp};
-    let mut lo = [f64::INFINITY; 3];
-    let mut hi = [f64::NEG_INFINITY; 3];
-    if s.geometry.is_empty() {
-        return None;
-    }
-    for shape in &s.geometry {
-        let (a, b) = match shape {
-            Shape::Box { op, .. } | Shape::Sphere { op, .. } | Shape::Cylinder { op, .. }
-                if *op == ShapeOp::Subtract =>
-            {
-                continue;
-            }
-            Shape::Box { min, max, .. } | Shape::Fibres { min, max, .. } => (*min, *max),
-            Shape::Sphere { centre, radius, .. } => {
-                (centre.map(|c| c - radius), centre.map(|c| c + radius))
-            }
-            Shape::Cylinder {
-                start, end, radius, ..
-            } => (
-                std::array::from_fn(|d| start[d].min(end[d]) - radius),
-                std::array::from_fn(|d| start[d].max(end[d]) + radius),
-            ),
-            Shape::Image { .. } => return None,
-        };
-        for d in 0..3 {
-            lo[d] = lo[d].min(a[d]);
-            hi[d] = hi[d].max(b[d]);
-        }
-    }
-    lo.iter()
-        .chain(&hi)
-        .all(|x| x.is_finite())
-        .then_some([lo, hi])
-}
-
-/// The facts of a (validated) `[solid]` section, before any particle is placed: the bounding
-/// box of its shapes, dt_s = `solid.time.cfl * solid.spacing / sqrt(E / rho)`, an upper bound of
-/// its memory (the particles of that box, each with a full family), its density, and the
-/// fracture rule and contact setting as notes (`fracture_from` is `[coupling]`'s).
-pub fn solid_facts(s: &SolidSection, fracture_from: u64) -> Facts {
-    let m = &s.material;
-    let bounds = solid_bounds(s);
-    let memory = bounds.map_or(0.0, |[lo, hi]| {
-        let particles: f64 = (0..3)
-            .map(|d| ((hi[d] - lo[d]) / s.spacing).ceil().max(1.0))
-            .product();
-        particles
-            * (SOLID_BYTES_PER_PARTICLE
-                + SOLID_BYTES_PER_BOND * crate::case::solid::family_size(s.horizon))
-    });
-    let rule = match (m.s0, m.g0) {
-        (Some(s0), _) => format!("the critical stretch s0 = {s0} (given)"),
-        (None, Some(g0)) => {
-            format!("G0 = {g0} (the solid derives s0 from it, SPEC §2, and logs it)")
-        }
-        (None, None) => "no fracture criterion".into(),
-    };
-    let when = if m.fracture {
-        format!("from step {fracture_from}")
-    } else {
-        "never (solid.material.fracture = false)".to_string()
-    };
-    let contact = format!(
-        "contact {} ({})",
-        if s.contact_on() { "on" } else { "off" },
-        if s.contact.enabled.is_some() {
-            "[solid.contact] enabled"
-        } else if m.fracture {
-            "the default where bonds may break"
-        } else {
-            "the default where no bond breaks"
-        }
-    );
-    let dt_s = (m.e > 0.0 && m.rho > 0.0 && s.spacing > 0.0)
-        .then(|| s.time.cfl * s.spacing / (m.e / m.rho).sqrt());
-    Facts {
-        role: "solid".into(),
-        protocol: crate::messages::PROTOCOL_VERSION,
-        spacing: s.spacing,
-        bounds,
-        dt_stable: dt_s,
-        memory_bytes: memory,
-        threads: s.threads,
-        dt_fixed: None,
-        dt_every: None,
-        load: None,
-        density: Some(m.rho),
-        fluid_spacing: (s.interface.fluid_spacing != 0.0).then_some(s.interface.fluid_spacing),
-        notes: vec![format!("bonds break by {rule}, {when}"), contact],
-        keys: BTreeMap::new(),
-    }
-    .with_key("spacing", "solid.spacing", s.spacing.to_string())
-    .with_key("memory_bytes", "solid", format!("horizon {}", s.horizon))
-    .with_key("threads", "solid.threads", s.threads.to_string())
-    .with_key(
-        "fluid_spacing",
-        "solid.interface.fluid_spacing",
-        s.interface.fluid_spacing.to_string(),
-    )
 }
 
 /// True when box `inner` lies inside `outer` (boundaries included, with a relative slack of

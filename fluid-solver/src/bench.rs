@@ -4,7 +4,7 @@
 use crate::boundary::FaceBc;
 use crate::case::solver_from_section;
 use crate::forcing::NoForcing;
-use coupler_proto::case::fluid::{
+use crate::schema::fluid::{
     AxisName, BcSpec, DriveSpec, FluidSection, GridSpec, InitSpec, TimeSpec,
 };
 use std::time::Instant;

@@ -6,7 +6,7 @@
 //! (index `-1` at the lower face, `n - 1` at the upper face, CaNS's convention): a Dirichlet
 //! value is written there, a zero-gradient (outflow) condition copies the neighbour.
 
-pub use coupler_proto::case::fluid::FaceBcSpec as FaceBc;
+pub use crate::schema::fluid::FaceBcSpec as FaceBc;
 
 use crate::field::{Field, Velocity};
 use crate::grid::{Axis, Grid, Location};

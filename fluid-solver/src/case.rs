@@ -6,8 +6,8 @@ use crate::field::{Field, Velocity};
 use crate::grid::{Grid, Location};
 use crate::rk3::{Drive, Params, SetupError, Solver};
 use crate::rng::SplitMix64;
-use coupler_proto::case::FluidCase;
-use coupler_proto::case::fluid::{DriveSpec, FluidSection, InitSpec};
+use crate::schema::FluidCase;
+use crate::schema::fluid::{DriveSpec, FluidSection, InitSpec};
 use std::f64::consts::PI;
 
 /// The grid of a (validated) section.

@@ -13,9 +13,9 @@ use crate::case::solver_from_case;
 use crate::ibm::Ibm;
 use crate::output::VtkSeries;
 use crate::rk3::Snapshot;
+use crate::schema::FluidCase;
+use crate::schema::ibm::IbmSection;
 use anyhow::{Context, Result};
-use coupler_proto::case::FluidCase;
-use coupler_proto::case::ibm::IbmSection;
 use coupler_proto::checkpoint;
 use coupler_proto::coupling::Coupling;
 use coupler_proto::messages::{Marker, Status, role};
@@ -35,7 +35,7 @@ pub fn check_facts(case_dir: &Path) -> Result<coupler_proto::facts::Facts> {
         .as_ref()
         .context("the case has no [fluid] table")?;
     coupler_proto::case::validate_section(f, "fluid", &path)?;
-    Ok(coupler_proto::facts::fluid_facts(f))
+    Ok(crate::schema::fluid_facts(f))
 }
 
 /// Runs the fluid's end of the coupled run `run_id` of the case in `case_dir` until the

@@ -3,7 +3,7 @@
 //! Drive it step by step:
 //!
 //! ```
-//! use coupler_proto::case::fluid::FluidSection;
+//! use fluid_solver::schema::fluid::FluidSection;
 //! use fluid_solver::{case, forcing::NoForcing};
 //! let section = FluidSection::default(); // a periodic 16^3 box at rest
 //! let mut solver = case::solver_from_section(&section, 1).unwrap();
@@ -28,6 +28,7 @@ pub mod poisson;
 pub mod probe;
 pub mod rk3;
 pub mod rng;
+pub mod schema;
 pub mod validate;
 
 pub use rk3::{Solver, StepError, StepReport};

@@ -2,9 +2,9 @@
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
-use coupler_proto::case::FluidCase;
 use fluid_solver::forcing::NoForcing;
 use fluid_solver::output::VtkSeries;
+use fluid_solver::schema::FluidCase;
 use fluid_solver::{bench, case, validate};
 use std::path::PathBuf;
 use tracing::info;

@@ -6,7 +6,7 @@ use crate::case::{self, solver_from_section};
 use crate::forcing::NoForcing;
 use crate::grid::Location;
 use crate::rk3::Solver;
-use coupler_proto::case::fluid::{
+use crate::schema::fluid::{
     AxisName, BcSpec, DriveSpec, FluidSection, GridSpec, InitSpec, TimeSpec,
 };
 use std::f64::consts::PI;

@@ -1,7 +1,7 @@
 //! Each bad case file in configs/tests/fluid-*.toml is refused with the message it must
 //! produce (key, value, expectation), and the binary exits non-zero on it.
 
-use coupler_proto::case::FluidCase;
+use fluid_solver::schema::FluidCase;
 use std::path::PathBuf;
 
 fn dir() -> PathBuf {

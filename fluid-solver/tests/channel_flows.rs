@@ -1,9 +1,9 @@
 //! Poiseuille and Couette flows reach the exact discrete steady state of the scheme.
 
-use coupler_proto::case::fluid::InitSpec;
 use fluid_solver::boundary::FaceBc;
 use fluid_solver::case::solver_from_section;
 use fluid_solver::forcing::NoForcing;
+use fluid_solver::schema::fluid::InitSpec;
 use fluid_solver::validate::{
     poiseuille_discrete, poiseuille_run, poiseuille_section, profile_error,
 };

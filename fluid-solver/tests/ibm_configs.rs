@@ -2,10 +2,10 @@
 //! configs/tests/ibm-*.toml is refused with the message it must produce; the `ibm-channel`
 //! config runs to the Poiseuille profile between its IBM planes.
 
-use coupler_proto::case::FluidCase;
 use fluid_solver::case::{grid_of, solver_from_case};
 use fluid_solver::grid::Location;
 use fluid_solver::ibm::Ibm;
+use fluid_solver::schema::FluidCase;
 use std::path::PathBuf;
 
 fn root() -> PathBuf {
@@ -62,7 +62,7 @@ fn ibm_configs_load_and_build_their_bodies() {
 
 #[test]
 fn no_bodies_means_no_ibm() {
-    let s = coupler_proto::case::ibm::IbmSection::default();
+    let s = fluid_solver::schema::ibm::IbmSection::default();
     let g = fluid_solver::grid::Grid::new([4; 3], [1.0; 3], [true; 3]);
     assert!(
         Ibm::from_section(&s, &g, 0.1, std::path::Path::new("."))

@@ -1,10 +1,10 @@
 //! Inflow on one face, outflow on the opposite one (either way round, any axis), free-slip or
 //! periodic sides: a uniform stream stays uniform and divergence-free.
 
-use coupler_proto::case::fluid::{BcSpec, FluidSection, GridSpec, InitSpec};
 use fluid_solver::boundary::FaceBc;
 use fluid_solver::case::solver_from_section;
 use fluid_solver::forcing::NoForcing;
+use fluid_solver::schema::fluid::{BcSpec, FluidSection, GridSpec, InitSpec};
 
 fn stream(axis: usize, sign: f64) -> FluidSection {
     let mut vel = [0.0; 3];

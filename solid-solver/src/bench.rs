@@ -2,8 +2,8 @@
 //! |ξ| ≤ 3.0001 Δs (the `lammps` convention), velocity Verlet, fracture checks on (no bond
 //! reaches s0), no contact, no output.
 
+use crate::schema::*;
 use crate::solid::Solid;
-use coupler_proto::case::solid::*;
 use std::time::Instant;
 
 /// The bench's `[solid]` section.

@@ -216,7 +216,7 @@ mod tests {
 
     #[test]
     fn the_offset_table_finds_what_a_scan_of_the_stencil_finds() {
-        use coupler_proto::case::solid::FamilyConvention;
+        use crate::schema::FamilyConvention;
         for (m, family) in [
             (3.0, FamilyConvention::PartialVolume),
             (4.5, FamilyConvention::Lammps),

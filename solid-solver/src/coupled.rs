@@ -11,12 +11,12 @@
 //! state, the log, the histograms being filled and the output series.
 
 use crate::output::{histogram::Histogram, vtk::Series, write_atomic};
+use crate::schema::SolidCase;
+use crate::schema::SolidSection;
 use crate::snapshot::Snapshot;
 use crate::solid::Solid;
 use crate::stress::von_mises;
 use anyhow::{Context, Result, bail};
-use coupler_proto::case::SolidCase;
-use coupler_proto::case::solid::SolidSection;
 use coupler_proto::checkpoint;
 use coupler_proto::coupling::Coupling;
 use coupler_proto::facts::{FLUID_FACTS_ENV, Facts};
@@ -79,14 +79,14 @@ pub fn fluid_facts_from_env() -> Result<Facts> {
 /// (the launcher checks `[coupling]` and `[run]`, the fluid program `[fluid]`) and what the
 /// launcher checks across sections with.
 pub fn check_facts(case_dir: &Path) -> Result<coupler_proto::facts::Facts> {
-    let (case, path) = coupler_proto::case::SolidCase::load_unvalidated(case_dir)?;
+    let (case, path) = crate::schema::SolidCase::load_unvalidated(case_dir)?;
     let sec = case
         .solid
         .as_ref()
         .context("the case has no [solid] table")?;
     coupler_proto::case::validate_section(sec, "solid", &path)?;
     let from = case.coupling.as_ref().map_or(0, |c| c.fracture_from);
-    Ok(coupler_proto::facts::solid_facts(sec, from))
+    Ok(crate::schema::solid_facts(sec, from))
 }
 
 /// Runs the solid's end of the coupled run `run_id` of the case in `case_dir` until the

@@ -4,7 +4,7 @@
 //! every particle, and Γ_hl depends on `d` only. A particle near a surface simply misses some
 //! of them (its bond state is 0 there).
 
-use coupler_proto::case::solid::FamilyConvention;
+use crate::schema::FamilyConvention;
 
 /// One bond direction of the stencil.
 #[derive(Debug, Clone, Copy, PartialEq)]

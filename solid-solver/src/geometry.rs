@@ -2,7 +2,7 @@
 
 use crate::error::SetupError;
 use crate::image;
-use coupler_proto::case::solid::{Shape, ShapeOp, SolidSection};
+use crate::schema::{Shape, ShapeOp, SolidSection};
 use std::path::Path;
 
 /// The occupancy mask of a bounding box of sites.

@@ -26,8 +26,8 @@
 //! occupancy along the normal (Δs / 2 on a flat face and on crack faces;
 //! `Marker::surface_offset`).
 
+use crate::schema::AreaRule;
 use crate::solid::Solid;
-use coupler_proto::case::solid::AreaRule;
 use coupler_proto::messages::{MARKER_CRACK_SURFACE, MARKER_FORCED, Marker};
 
 /// The 26 directions, in (z, y, x) order.

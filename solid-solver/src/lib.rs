@@ -7,8 +7,8 @@
 //! [`Solid::interface_markers`] → (fluid) → [`Solid::set_external_forces`] → [`Solid::advance`].
 //!
 //! ```
-//! use coupler_proto::case::Case;
-//! let case = Case::from_toml_str(r#"
+//! use solid_solver::schema::SolidCase;
+//! let case = SolidCase::from_toml_str(r#"
 //! version = 1
 //! [solid]
 //! spacing = 1.0
@@ -45,6 +45,7 @@ pub mod lattice;
 pub mod material;
 pub mod output;
 pub mod rk3;
+pub mod schema;
 pub mod snapshot;
 pub mod solid;
 pub mod standalone;

@@ -2,8 +2,8 @@
 
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
-use coupler_proto::case::SolidCase;
-use coupler_proto::case::solid::Model;
+use solid_solver::schema::Model;
+use solid_solver::schema::SolidCase;
 use solid_solver::{Solid, bench, standalone, validate};
 use std::path::{Path, PathBuf};
 use std::time::Instant;

@@ -7,7 +7,7 @@ use crate::family::{self, Offset};
 use crate::geometry;
 use crate::lattice::Lattice;
 use crate::material::{Constants, lps, pmb, pmb_half};
-use coupler_proto::case::solid::{Integrator, Model, NoFail, SolidSection};
+use crate::schema::{Integrator, Model, NoFail, SolidSection};
 use coupler_proto::messages::Traction;
 use rayon::prelude::*;
 use std::path::Path;

@@ -7,9 +7,9 @@
 
 use crate::error::{SetupError, StepError};
 use crate::output::{histogram::Histogram, vtk::Series, write_atomic};
+use crate::schema::SolidCase;
 use crate::solid::Solid;
 use crate::stress::von_mises;
-use coupler_proto::case::SolidCase;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;

@@ -3,8 +3,8 @@
 //! σ_h = ½ Σ_l f_hl ⊗ ζ_hl Γ dV,  f_hl = c0 g λ s ζ/|ζ| (PMB) or (t_hl + t_lh) ζ/|ζ| (LPS),
 //! σ_v = sqrt(½((σ11−σ22)² + (σ22−σ33)² + (σ33−σ11)²) + 3(σ12² + σ23² + σ31²)).
 
+use crate::schema::Model;
 use crate::solid::Solid;
-use coupler_proto::case::solid::Model;
 
 /// Symmetric tensor as (xx, yy, zz, xy, yz, xz).
 pub type Sym = [f64; 6];

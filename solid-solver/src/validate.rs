@@ -3,8 +3,8 @@
 //! (one small resolution each).
 
 use crate::bench;
+use crate::schema::*;
 use crate::solid::Solid;
-use coupler_proto::case::solid::*;
 
 /// A box [0, n Δs] with E = ρ = 1 and no fracture.
 pub fn block_section(n: [usize; 3], m: f64, model: Model, nu: f64) -> SolidSection {

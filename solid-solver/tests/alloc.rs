@@ -1,7 +1,7 @@
 //! A time step allocates nothing: all scratch is built at set-up (STYLE §1).
 
-use coupler_proto::case::SolidCase;
 use solid_solver::Solid;
+use solid_solver::schema::SolidCase;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 

@@ -1,8 +1,8 @@
 //! The case files: the four solid cases build, every bad `configs/tests/solid-*.toml` is refused
 //! with the message written on its first line (`# expect: ...`).
 
-use coupler_proto::case::SolidCase;
 use solid_solver::Solid;
+use solid_solver::schema::SolidCase;
 use std::path::{Path, PathBuf};
 
 fn root() -> PathBuf {

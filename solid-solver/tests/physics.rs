@@ -1,8 +1,8 @@
 //! Invariants and validations of the peridynamic solid (issue 3's default-suite tests).
 
-use coupler_proto::case::SolidCase;
-use coupler_proto::case::solid::{Model, SolidSection};
 use coupler_proto::messages::{MARKER_CRACK_SURFACE, MARKER_FORCED, Marker};
+use solid_solver::schema::SolidCase;
+use solid_solver::schema::{Model, SolidSection};
 use solid_solver::{Solid, validate};
 
 /// A `[solid]` section from TOML (the table's body, without the header).

@@ -16,7 +16,7 @@
 //! `OUTPUT_DIR/fake-<role>-NNNN.txt` on OUTPUT and `OUTPUT_DIR/fake-<role>.pid` at start.
 #![warn(missing_docs)]
 
-use coupler_proto::case::Case;
+use coupler_proto::case::{CaseOf, RawCase};
 use coupler_proto::checkpoint;
 use coupler_proto::coupling::Coupling;
 use coupler_proto::messages::{Marker, PROTOCOL_VERSION, Status, Traction, control_flags, role};
@@ -24,6 +24,10 @@ use coupler_proto::participant::{Command, Participant, serve};
 use coupler_proto::transport::{Endpoint, EndpointOptions, RunId};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
+
+/// A case read by both solvers' schemas (for drivers that hold both in one process).
+pub type Case =
+    CaseOf<fluid_solver::schema::fluid::FluidSection, solid_solver::schema::SolidSection>;
 
 /// The knobs of a fake solver.
 #[derive(Debug, Clone)]
@@ -123,7 +127,8 @@ pub fn fake_force(m: &Marker) -> [f64; 3] {
 /// Runs a fake solver of `role_` until STOP, through the same command loop as the real
 /// solvers ([`serve`]). Errors are reported to the launcher (FAILED) and returned.
 pub fn run_fake(role_: u32, a: &FakeArgs) -> Result<(), String> {
-    let case = Case::load(&a.case_dir).map_err(|e| e.to_string())?;
+    // The fakes read no section by schema: the case hash covers the tables as written.
+    let case = RawCase::load(&a.case_dir).map_err(|e| e.to_string())?;
     let cpl = case.coupling.clone().unwrap_or_default();
     let out = a.case_dir.join(&case.run.output_dir);
     std::fs::create_dir_all(&out).map_err(|e| e.to_string())?;

@@ -2,8 +2,8 @@
 //! through the launcher and two processes, and in one process (the libraries called directly
 //! over `coupling::InProcess`), which must give the same bytes.
 
-use coupler_proto::case::Case;
 use coupler_proto::transport::{RunId, run_files};
+use e2e_tests::Case;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -72,7 +72,7 @@ fn run_in_process(dir: &Path, from: Option<&Path>) {
     let case = Case::load(dir).unwrap();
     let out = dir.join(&case.run.output_dir);
     let mut fluid = fluid_solver::coupled::CoupledFluid::new(&case.solid_unread(), &out).unwrap();
-    let facts = coupler_proto::facts::fluid_facts(case.fluid.as_ref().unwrap());
+    let facts = fluid_solver::schema::fluid_facts(case.fluid.as_ref().unwrap());
     let mut solid =
         solid_solver::coupled::CoupledSolid::new(&case.fluid_unread(), dir, &out, &facts).unwrap();
     let plan = coupler_proto::plan::Plan::of(&case).unwrap();
@@ -826,8 +826,8 @@ fn the_default_case_validates() {
     let c = case.coupling.as_ref().unwrap();
     assert!(c.fixed_steps < c.fracture_from && c.fracture_from < case.run.steps);
     // The checks across sections, from the facts each program reports.
-    let fluid = coupler_proto::facts::fluid_facts(case.fluid.as_ref().unwrap());
-    let solid = coupler_proto::facts::solid_facts(case.solid.as_ref().unwrap(), c.fracture_from);
+    let fluid = fluid_solver::schema::fluid_facts(case.fluid.as_ref().unwrap());
+    let solid = solid_solver::schema::solid_facts(case.solid.as_ref().unwrap(), c.fracture_from);
     let mut p = coupler_proto::case::Problems::default();
     coupler_proto::facts::check_across(c, &fluid, &solid, &mut p);
     assert!(p.is_empty(), "{:?}", p.0);
@@ -929,7 +929,7 @@ fn the_solid_takes_the_fluid_spacing_from_the_fluid_grid() {
     );
     let case = Case::load(&dir).unwrap();
     assert_eq!(case.solid.as_ref().unwrap().interface.fluid_spacing, 0.0);
-    let facts = coupler_proto::facts::fluid_facts(case.fluid.as_ref().unwrap());
+    let facts = fluid_solver::schema::fluid_facts(case.fluid.as_ref().unwrap());
     let mut solid =
         solid_solver::coupled::coupled_solid(&case.fluid_unread(), &dir, &facts).unwrap();
     let mut markers = Vec::new();

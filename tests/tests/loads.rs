@@ -2,9 +2,8 @@
 //! default settings (issue 9): the peridynamic solid's own markers (areas, volumes, frames,
 //! surface offset) forced and probed by the fluid's immersed boundary.
 
-use coupler_proto::case::Case;
-use coupler_proto::case::ibm::{IbmSection, LoadRule};
 use coupler_proto::messages::{Marker, Traction};
+use e2e_tests::Case;
 use fluid_solver::boundary::{Boundary, FaceBc};
 use fluid_solver::field::{Field, Velocity};
 use fluid_solver::grid::{Grid, Location};
@@ -12,6 +11,7 @@ use fluid_solver::ibm::{Ibm, sphere_drag};
 use fluid_solver::probe;
 use fluid_solver::probe::{WallGradient, WallPressure};
 use fluid_solver::rk3::{Drive, Params, Solver};
+use fluid_solver::schema::ibm::{IbmSection, LoadRule};
 use solid_solver::Solid;
 
 fn case(text: &str) -> Case {
@@ -225,7 +225,7 @@ fn a_block_at_rest_feels_its_weight_less_its_buoyancy() {
     let fc = c.solid_unread();
     let mut fluid = fluid_solver::case::solver_from_case(&fc).unwrap();
     let mut ibm = fluid_solver::coupled::coupled_ibm(&fc, fluid.grid());
-    let facts = coupler_proto::facts::fluid_facts(c.fluid.as_ref().unwrap());
+    let facts = fluid_solver::schema::fluid_facts(c.fluid.as_ref().unwrap());
     let mut solid =
         solid_solver::coupled::coupled_solid(&c.fluid_unread(), ".".as_ref(), &facts).unwrap();
     // Held at rest (the coupled run's fixed phase): its markers do not accelerate.

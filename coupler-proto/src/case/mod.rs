@@ -4,15 +4,12 @@
 //! `[fluid]`, `[solid]`, `[coupling]`, `[run]`. A fluid-only case has no `[solid]` table; a
 //! solid-only case has no `[fluid]` table. Unknown keys are errors (`deny_unknown_fields`).
 //!
-//! Loading is two stages: [`Case::load`] parses (serde and TOML report the line and the key) and
+//! Loading is two stages: [`CaseOf::load`] parses (serde and TOML report the line and the key) and
 //! then calls [`Validate::validate`] on every section, which collects *all* problems into one
 //! [`CaseError::Invalid`] so a user fixes a case in one pass.
 
 pub mod coupling;
-pub mod fluid;
-pub mod ibm;
 pub mod run;
-pub mod solid;
 
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -131,18 +128,9 @@ impl Validate for toml::Table {
     fn validate(&self, _prefix: &str, _problems: &mut Problems) {}
 }
 
-/// A case read by this crate's schemas for both `[fluid]` and `[solid]`.
-pub type Case = CaseOf<fluid::FluidSection, solid::SolidSection>;
-
 /// The case as the launcher reads it: `[coupling]` and `[run]` by their schema, `[fluid]` and
 /// `[solid]` as the tables their programs check.
 pub type RawCase = CaseOf<toml::Table, toml::Table>;
-
-/// A case with the fluid's schema and the solid's section as written (what the fluid reads).
-pub type FluidCase = CaseOf<fluid::FluidSection, toml::Table>;
-
-/// A case with the solid's schema and the fluid's section as written (what the solid checks).
-pub type SolidCase = CaseOf<toml::Table, solid::SolidSection>;
 
 /// The `[fluid]` and `[solid]` tables as written, whatever schema a program reads them with:
 /// the case hash covers these, so that every program of a run computes the same hash.
@@ -342,18 +330,6 @@ impl<F, S: Clone> CaseOf<F, S> {
             run: self.run.clone(),
             written: self.written.clone(),
         }
-    }
-}
-
-impl<S> CaseOf<fluid::FluidSection, S> {
-    /// What the fluid returns to a coupled solid: `[fluid.ibm] load`, its default when the
-    /// case leaves it out.
-    pub fn load_rule(&self) -> ibm::LoadRule {
-        self.fluid
-            .as_ref()
-            .and_then(|f| f.ibm.as_ref())
-            .map(|i| i.load)
-            .unwrap_or_default()
     }
 }
 

@@ -5,7 +5,7 @@
 //! their markers come from.
 
 use crate::grid::Grid;
-use coupler_proto::case::ibm::{BodyKind, BodySection, MotionKind};
+use crate::schema::ibm::{BodyKind, BodySection, MotionKind};
 use coupler_proto::messages::{MARKER_FORCED, Marker};
 use std::path::Path;
 

@@ -4,7 +4,7 @@ pub mod lps;
 pub mod pmb;
 pub mod pmb_half;
 
-use coupler_proto::case::solid::Model;
+use crate::schema::Model;
 use std::f64::consts::PI;
 
 /// Material constants derived once at set-up.

@@ -191,7 +191,7 @@ mod tests {
 
     #[test]
     fn binary_vtp_reads_back_every_field() {
-        let case = coupler_proto::case::SolidCase::from_toml_str(
+        let case = crate::schema::SolidCase::from_toml_str(
             "version = 1\n[solid]\nspacing = 1.0\n\
              [[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [5.0, 4.0, 4.0]\n\
              [solid.material]\nE = 1.0\nrho = 1.0\ns0 = 0.01\n",

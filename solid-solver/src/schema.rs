@@ -20,8 +20,10 @@
 //!
 //! Every key is documented on its field below; `solid-solver print-config` shows the defaults.
 
-use super::{Problems, Validate, key};
+use coupler_proto::case::{CaseOf, Problems, Validate, key};
+use coupler_proto::facts::Facts;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 
 /// The `[solid]` table of a case.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -789,4 +791,113 @@ impl Validate for SolidSection {
             );
         }
     }
+}
+/// A case as the solid reads it: `[solid]` by its schema, `[fluid]` as written.
+pub type SolidCase = CaseOf<toml::Table, SolidSection>;
+
+/// Bytes per particle of the solid: about 30 f64 (reference position, u, v, a, forces, padded
+/// mirrors, RK3 scratch).
+pub const SOLID_BYTES_PER_PARTICLE: f64 = 30.0 * 8.0;
+/// Bytes per directed bond: its state (u8), stiffness and effective stiffness (f32 each).
+pub const SOLID_BYTES_PER_BOND: f64 = 9.0;
+
+/// The bounding box of a solid section's added shapes (unknown with an image stack).
+fn solid_bounds(s: &SolidSection) -> Option<[[f64; 3]; 2]> {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    if s.geometry.is_empty() {
+        return None;
+    }
+    for shape in &s.geometry {
+        let (a, b) = match shape {
+            Shape::Box { op, .. } | Shape::Sphere { op, .. } | Shape::Cylinder { op, .. }
+                if *op == ShapeOp::Subtract =>
+            {
+                continue;
+            }
+            Shape::Box { min, max, .. } | Shape::Fibres { min, max, .. } => (*min, *max),
+            Shape::Sphere { centre, radius, .. } => {
+                (centre.map(|c| c - radius), centre.map(|c| c + radius))
+            }
+            Shape::Cylinder {
+                start, end, radius, ..
+            } => (
+                std::array::from_fn(|d| start[d].min(end[d]) - radius),
+                std::array::from_fn(|d| start[d].max(end[d]) + radius),
+            ),
+            Shape::Image { .. } => return None,
+        };
+        for d in 0..3 {
+            lo[d] = lo[d].min(a[d]);
+            hi[d] = hi[d].max(b[d]);
+        }
+    }
+    lo.iter()
+        .chain(&hi)
+        .all(|x| x.is_finite())
+        .then_some([lo, hi])
+}
+
+/// The facts of a (validated) `[solid]` section, before any particle is placed: the bounding
+/// box of its shapes, dt_s = `solid.time.cfl * solid.spacing / sqrt(E / rho)`, an upper bound of
+/// its memory (the particles of that box, each with a full family), its density, and the
+/// fracture rule and contact setting as notes (`fracture_from` is `[coupling]`'s).
+pub fn solid_facts(s: &SolidSection, fracture_from: u64) -> Facts {
+    let m = &s.material;
+    let bounds = solid_bounds(s);
+    let memory = bounds.map_or(0.0, |[lo, hi]| {
+        let particles: f64 = (0..3)
+            .map(|d| ((hi[d] - lo[d]) / s.spacing).ceil().max(1.0))
+            .product();
+        particles * (SOLID_BYTES_PER_PARTICLE + SOLID_BYTES_PER_BOND * family_size(s.horizon))
+    });
+    let rule = match (m.s0, m.g0) {
+        (Some(s0), _) => format!("the critical stretch s0 = {s0} (given)"),
+        (None, Some(g0)) => {
+            format!("G0 = {g0} (the solid derives s0 from it, SPEC §2, and logs it)")
+        }
+        (None, None) => "no fracture criterion".into(),
+    };
+    let when = if m.fracture {
+        format!("from step {fracture_from}")
+    } else {
+        "never (solid.material.fracture = false)".to_string()
+    };
+    let contact = format!(
+        "contact {} ({})",
+        if s.contact_on() { "on" } else { "off" },
+        if s.contact.enabled.is_some() {
+            "[solid.contact] enabled"
+        } else if m.fracture {
+            "the default where bonds may break"
+        } else {
+            "the default where no bond breaks"
+        }
+    );
+    let dt_s = (m.e > 0.0 && m.rho > 0.0 && s.spacing > 0.0)
+        .then(|| s.time.cfl * s.spacing / (m.e / m.rho).sqrt());
+    Facts {
+        role: "solid".into(),
+        protocol: coupler_proto::messages::PROTOCOL_VERSION,
+        spacing: s.spacing,
+        bounds,
+        dt_stable: dt_s,
+        memory_bytes: memory,
+        threads: s.threads,
+        dt_fixed: None,
+        dt_every: None,
+        load: None,
+        density: Some(m.rho),
+        fluid_spacing: (s.interface.fluid_spacing != 0.0).then_some(s.interface.fluid_spacing),
+        notes: vec![format!("bonds break by {rule}, {when}"), contact],
+        keys: BTreeMap::new(),
+    }
+    .with_key("spacing", "solid.spacing", s.spacing.to_string())
+    .with_key("memory_bytes", "solid", format!("horizon {}", s.horizon))
+    .with_key("threads", "solid.threads", s.threads.to_string())
+    .with_key(
+        "fluid_spacing",
+        "solid.interface.fluid_spacing",
+        s.interface.fluid_spacing.to_string(),
+    )
 }

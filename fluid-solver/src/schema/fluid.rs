@@ -29,7 +29,7 @@
 //! div_tol = 1e-10                 # max|div u| dx / u_ref above this stops the run
 //! ```
 
-use super::{Problems, Validate, key};
+use coupler_proto::case::{Problems, Validate, key};
 use serde::{Deserialize, Serialize};
 
 /// The `[fluid]` table of a case.

@@ -18,7 +18,7 @@
 //!
 //! A case without `[fluid.ibm]` or with an empty `bodies` list does no IBM work.
 
-use super::{Problems, Validate, key};
+use coupler_proto::case::{Problems, Validate, key};
 use serde::{Deserialize, Serialize};
 
 /// The `[fluid.ibm]` table.
