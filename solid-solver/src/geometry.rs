@@ -104,19 +104,7 @@ pub fn build_mask(sec: &SolidSection, base: &Path) -> Result<Mask, SetupError> {
     let mut lo = [i64::MAX; 3];
     let mut hi = [i64::MIN; 3];
     for s in &sec.geometry {
-        let add = !matches!(
-            s,
-            Shape::Box {
-                op: ShapeOp::Subtract,
-                ..
-            } | Shape::Sphere {
-                op: ShapeOp::Subtract,
-                ..
-            } | Shape::Cylinder {
-                op: ShapeOp::Subtract,
-                ..
-            }
-        );
+        let add = !s.subtracts();
         if let (true, Some((a, b))) = (add, bounds(s)) {
             for d in 0..3 {
                 let (r0, r1) = range(sec, d, a[d], b[d]);

@@ -206,6 +206,25 @@ pub enum Shape {
     },
 }
 
+impl Shape {
+    /// True for a shape that removes material (`op = "subtract"`: a notch, a hole).
+    pub fn subtracts(&self) -> bool {
+        matches!(
+            self,
+            Shape::Box {
+                op: ShapeOp::Subtract,
+                ..
+            } | Shape::Sphere {
+                op: ShapeOp::Subtract,
+                ..
+            } | Shape::Cylinder {
+                op: ShapeOp::Subtract,
+                ..
+            }
+        )
+    }
+}
+
 fn default_spread() -> f64 {
     10.0
 }
@@ -551,19 +570,7 @@ impl Validate for SolidSection {
         );
         p.check(
             self.geometry.iter().any(|s| {
-                !matches!(
-                    s,
-                    Shape::Box {
-                        op: ShapeOp::Subtract,
-                        ..
-                    } | Shape::Sphere {
-                        op: ShapeOp::Subtract,
-                        ..
-                    } | Shape::Cylinder {
-                        op: ShapeOp::Subtract,
-                        ..
-                    }
-                )
+                !s.subtracts()
             }),
             key(prefix, "geometry"),
             self.geometry.len(),
@@ -809,12 +816,10 @@ fn solid_bounds(s: &SolidSection) -> Option<[[f64; 3]; 2]> {
         return None;
     }
     for shape in &s.geometry {
+        if shape.subtracts() {
+            continue;
+        }
         let (a, b) = match shape {
-            Shape::Box { op, .. } | Shape::Sphere { op, .. } | Shape::Cylinder { op, .. }
-                if *op == ShapeOp::Subtract =>
-            {
-                continue;
-            }
             Shape::Box { min, max, .. } | Shape::Fibres { min, max, .. } => (*min, *max),
             Shape::Sphere { centre, radius, .. } => {
                 (centre.map(|c| c - radius), centre.map(|c| c + radius))
