@@ -16,6 +16,7 @@
 
 #![warn(missing_docs)]
 
+pub mod alloc_count;
 pub mod case;
 pub mod checkpoint;
 pub mod coupling;
@@ -25,4 +26,5 @@ pub mod messages;
 pub mod participant;
 pub mod plan;
 pub mod reference;
+pub mod rng;
 pub mod transport;

@@ -87,12 +87,8 @@ impl RunId {
             .duration_since(std::time::UNIX_EPOCH)
             .map(|d| d.as_nanos() as u64)
             .unwrap_or(0);
-        // splitmix64 of time and pid, so that ids of runs started together differ.
-        let mut z = t ^ ((std::process::id() as u64) << 40);
-        z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        RunId(z ^ (z >> 31))
+        // Time and pid mixed, so that ids of runs started together differ.
+        RunId(crate::rng::SplitMix64::new(t ^ ((std::process::id() as u64) << 40)).next_u64())
     }
 
     /// Parses the 16 hex digit form.

@@ -6,24 +6,9 @@ use fluid_solver::forcing::{Forcing, StepEnd, SubstepInfo};
 use fluid_solver::grid::{Grid, Location};
 use fluid_solver::ibm::Ibm;
 use fluid_solver::ibm::body::{Motion, RigidBody, Shape};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: coupler_proto::alloc_count::Counting = coupler_proto::alloc_count::Counting;
 
 #[test]
 fn a_forced_step_allocates_nothing() {
@@ -75,11 +60,11 @@ fn a_forced_step_allocates_nothing() {
         ibm.end_of_step(&g, vel, &p, &end);
     };
     step(&mut ibm, &mut vel, 0);
-    let before = ALLOCS.load(Ordering::Relaxed);
+    let before = coupler_proto::alloc_count::allocations();
     for n in 1..4 {
         step(&mut ibm, &mut vel, n);
     }
-    let after = ALLOCS.load(Ordering::Relaxed);
+    let after = coupler_proto::alloc_count::allocations();
     assert_eq!(after - before, 0, "allocations during three forced steps");
     assert!(ibm.loads[0].force_forcing[0].is_finite());
 }

@@ -58,29 +58,8 @@ fn in_cylinder(x: [f64; 3], a: [f64; 3], b: [f64; 3], r: f64) -> bool {
     r2 <= r * r
 }
 
-/// A small deterministic generator (SplitMix64) for the synthetic fibres.
-pub struct SplitMix64(pub u64);
-
-impl SplitMix64 {
-    /// Next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in [0, 1).
-    pub fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    /// Standard normal (Box-Muller).
-    pub fn normal(&mut self) -> f64 {
-        let u1 = self.uniform().max(1e-300);
-        let u2 = self.uniform();
-        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-    }
-}
+/// The synthetic fibres' generator.
+pub use coupler_proto::rng::SplitMix64;
 
 /// Builds the occupancy of all shapes, in order; image folders are relative to `base`.
 pub fn build_mask(sec: &SolidSection, base: &Path) -> Result<Mask, SetupError> {

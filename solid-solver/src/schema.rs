@@ -569,9 +569,7 @@ impl Validate for SolidSection {
             "finite coordinates",
         );
         p.check(
-            self.geometry.iter().any(|s| {
-                !s.subtracts()
-            }),
+            self.geometry.iter().any(|s| !s.subtracts()),
             key(prefix, "geometry"),
             self.geometry.len(),
             "at least one shape that adds material",

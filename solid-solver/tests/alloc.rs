@@ -2,24 +2,9 @@
 
 use solid_solver::Solid;
 use solid_solver::schema::SolidCase;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-}
 
 #[global_allocator]
-static A: Counting = Counting;
+static A: coupler_proto::alloc_count::Counting = coupler_proto::alloc_count::Counting;
 
 #[test]
 fn advance_allocates_nothing() {
@@ -39,11 +24,11 @@ fn advance_allocates_nothing() {
         for _ in 0..5 {
             s.advance(2.5 * dt).unwrap();
         }
-        let before = ALLOCS.load(Ordering::Relaxed);
+        let before = coupler_proto::alloc_count::allocations();
         for _ in 0..20 {
             s.advance(2.5 * dt).unwrap();
         }
-        let n = ALLOCS.load(Ordering::Relaxed) - before;
+        let n = coupler_proto::alloc_count::allocations() - before;
         assert!(s.broken_total() > 0, "{model}: the test should break bonds");
         // rayon's injector (crossbeam) allocates one block per 63 entries into the pool from
         // outside; `advance` enters it once, so 20 advances may see at most one such block.
