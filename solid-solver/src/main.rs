@@ -205,40 +205,41 @@ fn main() -> anyhow::Result<()> {
             }
             "block-tension" => {
                 let goal = 0.03;
-                let mut err: f64 = 0.0;
-                let mut lat_ok = true;
+                let (mut err, mut lat_err): (f64, f64) = (0.0, 0.0);
                 println!(
                     "uniaxial tension, block 2L x L x L, strain over sigma/E and -eps_lat/eps_x:"
                 );
-                for (n, m, model, nu) in [
-                    (12, 3.0, Model::Pmb, 0.25),
-                    (16, 3.0, Model::Pmb, 0.25),
-                    (16, 2.0, Model::Pmb, 0.25),
-                    (12, 3.0, Model::Lps, 0.3),
-                    (16, 3.0, Model::Lps, 0.3),
-                    (16, 2.0, Model::Lps, 0.3),
+                for (n, m, model, nu, corrected) in [
+                    (12, 3.0, Model::Pmb, 0.25, true),
+                    (16, 3.0, Model::Pmb, 0.25, true),
+                    (20, 3.0, Model::Pmb, 0.25, true),
+                    (16, 2.0, Model::Pmb, 0.25, true),
+                    (12, 3.0, Model::Lps, 0.3, true),
+                    (16, 3.0, Model::Lps, 0.3, true),
+                    (20, 3.0, Model::Lps, 0.3, true),
+                    (16, 2.0, Model::Lps, 0.3, true),
+                    (16, 3.0, Model::Lps, 0.3, false),
                 ] {
                     let t = Instant::now();
-                    let r = validate::block_tension([2 * n, n, n], m, model, nu);
+                    let r = validate::block_tension([2 * n, n, n], m, model, nu, corrected);
                     let e = (r.axial_ratio - 1.0).abs();
                     let pe = (r.poisson - nu).abs() / nu;
                     println!(
-                        "  {model:?} n={}x{n}x{n} m={m} nu={nu} axial={:.4} error={e:.4} poisson={:.4} (error {pe:.4}) wall={:.2}s",
+                        "  {model:?} n={}x{n}x{n} m={m} nu={nu} surface_correction={corrected} axial={:.4} error={e:.4} poisson={:.4} (error {pe:.4}) wall={:.2}s",
                         2 * n,
                         r.axial_ratio,
                         r.poisson,
                         t.elapsed().as_secs_f64()
                     );
-                    if n == 16 && m == 3.0 {
-                        match model {
-                            Model::Pmb => err = e,
-                            Model::Lps => lat_ok = pe <= 0.05,
-                        }
+                    // The verdict: both models, corrected, at the finest block (L = 20, m = 3).
+                    if n == 20 && corrected {
+                        err = err.max(e);
+                        lat_err = lat_err.max(pe);
                     }
                 }
-                let pass = err <= goal && lat_ok;
+                let pass = err <= goal && lat_err <= 0.05;
                 println!(
-                    "block-tension: error={err:.4} goal={goal} {}",
+                    "block-tension: error={err:.4} goal={goal} (lateral {lat_err:.4}, goal 0.05) {}",
                     if pass { "pass" } else { "fail" }
                 );
             }

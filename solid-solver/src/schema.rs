@@ -285,8 +285,9 @@ pub struct Material {
     /// Outer step from which fracture is enabled in standalone runs.
     #[serde(default)]
     pub fracture_from_step: u64,
-    /// Surface correction (PMB): stiffen near-surface bonds so the dilatational energy density
-    /// matches the continuum one.
+    /// Surface correction: PMB stiffens near-surface bonds so the energy density under
+    /// uniaxial stress matches the continuum's; LPS corrects its dilatation weights and its
+    /// deviatoric energy per direction (docs/solid.md).
     #[serde(default = "yes")]
     pub surface_correction: bool,
     /// Which bonds near a `[[solid.boundary]]` region (a clamp or grip) never break.

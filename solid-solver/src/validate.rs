@@ -86,8 +86,15 @@ pub struct Tension {
 
 /// Uniaxial tension σ = 1e-4 E of an `n` block by tractions on its two x-end layers, relaxed to
 /// rest with critical global damping; strains are measured in the middle half.
-pub fn block_tension(n: [usize; 3], m: f64, model: Model, nu: f64) -> Tension {
+pub fn block_tension(
+    n: [usize; 3],
+    m: f64,
+    model: Model,
+    nu: f64,
+    surface_correction: bool,
+) -> Tension {
     let mut sec = block_section(n, m, model, nu);
+    sec.material.surface_correction = surface_correction;
     let l = n[0] as f64;
     let sigma = 1e-4;
     let big = 1e3;

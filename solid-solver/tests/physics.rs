@@ -510,19 +510,34 @@ fn one_and_two_threads_give_identical_bits() {
     );
 }
 
+/// LPS (nu = 0.3) with its surface correction meets linear elasticity in block tension:
+/// axial strain within 3 %, lateral contraction within 5 % (40 x 20 x 20, m = 3: 1.8 % and
+/// 3.9 %); without the correction the near-surface layer makes the block 9 % too stiff
+/// (32 x 16 x 16: 0.907).
 #[test]
-fn lps_uniaxial_tension_lateral_contraction() {
-    let r = validate::block_tension([24, 12, 12], 3.0, Model::Lps, 0.3);
+fn lps_block_tension_meets_linear_elasticity_with_the_surface_correction() {
+    let r = validate::block_tension([40, 20, 20], 3.0, Model::Lps, 0.3, true);
+    assert!(
+        (r.axial_ratio - 1.0).abs() < 0.03,
+        "axial strain / (σ/E) = {}",
+        r.axial_ratio
+    );
     assert!(
         (r.poisson - 0.3).abs() / 0.3 < 0.05,
         "nu_measured {}",
         r.poisson
     );
+    let bare = validate::block_tension([32, 16, 16], 3.0, Model::Lps, 0.3, false);
+    assert!(
+        bare.axial_ratio < 0.93,
+        "the uncorrected block is too stiff: {}",
+        bare.axial_ratio
+    );
 }
 
 #[test]
 fn pmb_uniaxial_tension_matches_linear_elasticity() {
-    let r = validate::block_tension([28, 14, 14], 3.0, Model::Pmb, 0.25);
+    let r = validate::block_tension([28, 14, 14], 3.0, Model::Pmb, 0.25, true);
     assert!(
         (r.axial_ratio - 1.0).abs() < 0.03,
         "axial strain / (σ/E) = {}",

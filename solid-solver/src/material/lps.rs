@@ -1,8 +1,11 @@
 //! Ordinary state-based LPS (Silling et al. 2007) with ω = 1 (SPEC §2).
 //!
 //! m_h = Σ_l ω |ξ|² Γ dV (reference, set-up),
-//! θ_h = (3/m_h) Σ_l ω |ξ| e_hl λ Γ dV,  e = |ζ| − |ξ|   (first pass: [`dilatation_chunk`]),
-//! t_hl = (3K θ_h/m_h) ω |ξ| + (15G/m_h) ω (e − θ_h |ξ|/3),
+//! θ_h = Σ_l ω |ξ| e_hl w_hl λ Γ dV,  e = |ζ| − |ξ|, w_hl = 3/m_h (the surface correction's
+//!       weight near free surfaces, `Solid::theta_b`)   (first pass: [`dilatation_chunk`]),
+//! t_hl = K θ_h w_hl ω |ξ| + (15G/m_h) ω (g_hl (e − θ_h |ξ|/3) − |ξ| w_hl Q_h / 3)
+//!        ([`force_state`]: the exact ∂W/∂e; g_hl the surface correction of the deviatoric
+//!        part, 1 in the bulk; Q_h = Σ_l g e^d |ξ| Γ dV, identically 0 without the correction),
 //! F_h = Σ_l λ (t_hl + t_lh) ζ/|ζ| Γ dV                    (second pass: [`force_chunk`]).
 
 use crate::bond::{BondConst, CHUNK, Piece};
@@ -15,6 +18,11 @@ pub struct LpsInput<'a> {
     pub inv_m: &'a [f64],
     /// Padded θ (second pass only).
     pub theta: &'a [f64],
+    /// Padded Q_h = Σ_l g_hl e^d_hl |ξ| Γ dV (second pass only; used with `theta_b`).
+    pub q: &'a [f64],
+    /// The surface correction's padded dilatation weights b (per axis), or `None`: then
+    /// w_hl = 3 / m_h.
+    pub theta_b: Option<[&'a [f64]; 3]>,
     /// Stencil constants.
     pub bonds: &'a [BondConst],
     /// K.
@@ -23,6 +31,17 @@ pub struct LpsInput<'a> {
     pub shear: f64,
     /// Whether bonds may break (first pass).
     pub fracture: bool,
+}
+
+/// The dilatation weight w of the bond `b` at padded particle `p`: ∂θ_p / ∂e = |ξ| w Γ dV.
+#[inline(always)]
+fn weight(inp: &LpsInput, b: &BondConst, p: usize) -> f64 {
+    match inp.theta_b {
+        None => 3.0 * inp.inv_m[p],
+        Some(tb) => (0..3)
+            .map(|k| tb[k][p] * (b.xi[k] * b.inv_len).powi(2))
+            .sum(),
+    }
 }
 
 #[inline(always)]
@@ -35,22 +54,29 @@ fn zeta(inp: &LpsInput, b: &BondConst, p: usize, q: usize) -> ([f64; 3], f64) {
     (z, z[0] * z[0] + z[1] * z[1] + z[2] * z[2])
 }
 
-/// First pass: θ of the chunk's particles (breaking bonds beyond s0); returns bonds broken.
+/// First pass: θ and Q of the chunk's particles (breaking bonds beyond s0); returns bonds
+/// broken. `dev` the chunk's deviatoric corrections (laid out like `intact`). Q_h =
+/// Σ_l g e^d |ξ| Γ dV = A − θ B / 3 with A = Σ g e |ξ| Γ dV, B = Σ g |ξ|² Γ dV: 0 for the
+/// uncorrected weights, where it is not used.
 pub fn dilatation_chunk(
     inp: &LpsInput,
     pieces: &[Piece],
     intact: &mut [u8],
+    dev: &[f32],
     theta: &mut [f64],
+    q_out: &mut [f64],
 ) -> u64 {
     theta.fill(0.0);
+    q_out.fill(0.0);
     let mut broken = 0;
     for pc in pieces {
         for i in 0..pc.len {
             let p = pc.pad + i;
-            let mut sum = 0.0;
+            let (mut sum, mut a, mut bb) = (0.0, 0.0, 0.0);
             for (o, b) in inp.bonds.iter().enumerate() {
                 let q = (p as isize + b.delta) as usize;
-                let st = &mut intact[o * CHUNK + pc.local + i];
+                let k = o * CHUNK + pc.local + i;
+                let st = &mut intact[k];
                 if *st == 0 {
                     continue;
                 }
@@ -60,35 +86,98 @@ pub fn dilatation_chunk(
                     broken += 1;
                     continue;
                 }
-                sum += b.len * (r2.sqrt() - b.len) * b.gamma_dv;
+                let e = r2.sqrt() - b.len;
+                sum += weight(inp, b, p) * b.len * e * b.gamma_dv;
+                if inp.theta_b.is_some() {
+                    let g = dev[k] as f64 * b.len * b.gamma_dv;
+                    a += g * e;
+                    bb += g * b.len;
+                }
             }
-            theta[pc.local + i] = 3.0 * inp.inv_m[p] * sum;
+            theta[pc.local + i] = sum;
+            q_out[pc.local + i] = a - sum * bb / 3.0;
         }
     }
     broken
 }
 
-/// Second pass: force density of the chunk's particles (`f` overwritten).
-pub fn force_chunk(inp: &LpsInput, pieces: &[Piece], intact: &[u8], f: [&mut [f64]; 3]) {
+/// The scalar force state t of a bond at a particle of dilatation `theta` and 1 / m_h
+/// `inv_m`, for a bond of reference length `len`, extension `e` and surface correction `g`:
+/// the one definition the force, the stress and (through its deviatoric part) the energy use.
+#[inline(always)]
+pub fn force_state(t: &LpsBond) -> f64 {
+    t.bulk * t.theta * t.w * t.len
+        + 15.0 * t.shear * t.inv_m * (t.g * (t.e - t.theta * t.len / 3.0) - t.len * t.w * t.q / 3.0)
+}
+
+/// What [`force_state`] takes: the moduli, the particle's θ and 1 / m_h, and the bond's
+/// reference length, extension, deviatoric correction g and dilatation weight w (3 / m_h
+/// uncorrected).
+pub struct LpsBond {
+    /// K.
+    pub bulk: f64,
+    /// G.
+    pub shear: f64,
+    /// θ of the particle.
+    pub theta: f64,
+    /// 1 / m_h of the particle.
+    pub inv_m: f64,
+    /// |ξ|.
+    pub len: f64,
+    /// e = |ζ| − |ξ|.
+    pub e: f64,
+    /// The deviatoric surface correction g_hl.
+    pub g: f64,
+    /// The dilatation weight w: ∂θ / ∂e = |ξ| w Γ dV.
+    pub w: f64,
+    /// Q of the particle, Σ_j g e^d |ξ| Γ dV (0 uncorrected): the deviatoric energy's
+    /// dependence on θ, which makes the force the energy's exact gradient.
+    pub q: f64,
+}
+
+/// The force state of bond `b` at padded particle `p` (θ and 1 / m from `inp`), extension
+/// `e`, deviatoric correction `g`.
+#[inline(always)]
+pub fn bond_state(inp: &LpsInput, b: &BondConst, p: usize, e: f64, g: f64) -> f64 {
+    force_state(&LpsBond {
+        bulk: inp.bulk,
+        shear: inp.shear,
+        theta: inp.theta[p],
+        inv_m: inp.inv_m[p],
+        len: b.len,
+        e,
+        g,
+        w: weight(inp, b, p),
+        q: if inp.theta_b.is_some() { inp.q[p] } else { 0.0 },
+    })
+}
+
+/// Second pass: force density of the chunk's particles (`f` overwritten); `dev` the chunk's
+/// surface corrections, laid out like `intact`.
+pub fn force_chunk(
+    inp: &LpsInput,
+    pieces: &[Piece],
+    intact: &[u8],
+    dev: &[f32],
+    f: [&mut [f64]; 3],
+) {
     let [fx, fy, fz] = f;
     for pc in pieces {
         for i in 0..pc.len {
             let p = pc.pad + i;
-            let (th_h, im_h) = (inp.theta[p], inp.inv_m[p]);
             let mut acc = [0.0; 3];
             for (o, b) in inp.bonds.iter().enumerate() {
-                if intact[o * CHUNK + pc.local + i] == 0 {
+                let k = o * CHUNK + pc.local + i;
+                if intact[k] == 0 {
                     continue;
                 }
                 let q = (p as isize + b.delta) as usize;
                 let (z, r2) = zeta(inp, b, p, q);
                 let r = r2.sqrt();
                 let e = r - b.len;
-                let (th_l, im_l) = (inp.theta[q], inp.inv_m[q]);
-                let t_hl = 3.0 * inp.bulk * th_h * im_h * b.len
-                    + 15.0 * inp.shear * im_h * (e - th_h * b.len / 3.0);
-                let t_lh = 3.0 * inp.bulk * th_l * im_l * b.len
-                    + 15.0 * inp.shear * im_l * (e - th_l * b.len / 3.0);
+                let g = dev[k] as f64;
+                let t_hl = bond_state(inp, b, p, e, g);
+                let t_lh = bond_state(inp, b, q, e, g);
                 let s = (t_hl + t_lh) * b.gamma_dv / r;
                 for d in 0..3 {
                     acc[d] += s * z[d];
@@ -101,24 +190,27 @@ pub fn force_chunk(inp: &LpsInput, pieces: &[Piece], intact: &[u8], f: [&mut [f6
     }
 }
 
-/// Strain energy density W_h = K θ²/2 + (15G/(2 m_h)) Σ_l ω (e − θ|ξ|/3)² λ Γ dV.
+/// Strain energy density W_h = K θ²/2 + (15G/(2 m_h)) Σ_l ω g_hl (e − θ|ξ|/3)² λ Γ dV, with
+/// `g` the surface corrections (laid out like `intact`).
 pub fn energy_density(
     inp: &LpsInput,
     p: usize,
     c: usize,
     intact: &[u8],
+    g: &[f32],
     state_index: impl Fn(usize, usize) -> usize,
 ) -> f64 {
     let th = inp.theta[p];
     let mut dev = 0.0;
     for (o, b) in inp.bonds.iter().enumerate() {
-        if intact[state_index(c, o)] == 0 {
+        let k = state_index(c, o);
+        if intact[k] == 0 {
             continue;
         }
         let q = (p as isize + b.delta) as usize;
         let (_, r2) = zeta(inp, b, p, q);
         let ed = r2.sqrt() - b.len - th * b.len / 3.0;
-        dev += ed * ed * b.gamma_dv;
+        dev += g[k] as f64 * ed * ed * b.gamma_dv;
     }
     0.5 * inp.bulk * th * th + 7.5 * inp.shear * inp.inv_m[p] * dev
 }
