@@ -29,7 +29,7 @@ use std::path::{Path, PathBuf};
 
 /// The version of the checkpoint format: the header above and the payloads of the programs
 /// of this workspace. A checkpoint of another version is refused.
-pub const FORMAT_VERSION: u32 = 2;
+pub const FORMAT_VERSION: u32 = 3;
 
 /// The first bytes of every checkpoint file.
 pub const MAGIC: [u8; 8] = *b"FSI-CKPT";

@@ -10,12 +10,11 @@
 //! sampled and written per window of `solid.output.histograms`. CHECKPOINT saves the solid's
 //! state, the log, the histograms being filled and the output series.
 
-use crate::output::{histogram::Histogram, vtk::Series, write_atomic};
+use crate::output::{histogram::Histograms, vtk::Series, write_atomic};
 use crate::schema::SolidCase;
 use crate::schema::SolidSection;
 use crate::snapshot::Snapshot;
 use crate::solid::Solid;
-use crate::stress::von_mises;
 use anyhow::{Context, Result, bail};
 use coupler_proto::checkpoint;
 use coupler_proto::coupling::Coupling;
@@ -121,8 +120,7 @@ pub struct CoupledSolid {
     markers: Vec<Marker>,
     tractions: Vec<Traction>,
     series: Series,
-    h_stretch: Histogram,
-    h_vm: Histogram,
+    histograms: Histograms,
     log: String,
     /// The phase applied so far (None before the first step).
     fixed: Option<bool>,
@@ -134,8 +132,7 @@ pub struct CoupledSolid {
 struct SolidCheckpoint {
     solid: Snapshot,
     log: String,
-    h_stretch: Histogram,
-    h_vm: Histogram,
+    histograms: Histograms,
     fixed: Option<bool>,
     series: Vec<(f64, String)>,
 }
@@ -152,8 +149,7 @@ impl CoupledSolid {
         std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
         let hs = &sec.output.histograms;
         let mut s = CoupledSolid {
-            h_stretch: Histogram::new(hs.stretch_bins, hs.stretch_max),
-            h_vm: Histogram::new(hs.von_mises_bins, hs.von_mises_max),
+            histograms: Histograms::new(hs, solid.constants().s0, sec.material.e),
             series: Series::new(out, "solid"),
             solid,
             sec,
@@ -203,19 +199,11 @@ impl CoupledSolid {
         }
         if step.is_multiple_of(hs.sample_every) {
             for p in 0..self.solid.len() {
-                let h = &mut self.h_stretch;
-                self.solid.for_each_stretch(p, |x| h.add(x));
-                self.h_vm.add(von_mises(&self.solid.stress(p)));
+                self.histograms.sample(&self.solid, p);
             }
         }
         if step.is_multiple_of(hs.window) {
-            let w = step / hs.window;
-            self.h_stretch
-                .write(&self.out, &format!("stretch_w{w:04}"), "bond stretch")?;
-            self.h_vm
-                .write(&self.out, &format!("von_mises_w{w:04}"), "von Mises stress")?;
-            self.h_stretch.clear();
-            self.h_vm.clear();
+            self.histograms.write_window(&self.out, step / hs.window)?;
         }
         Ok(())
     }
@@ -315,8 +303,7 @@ impl Participant for CoupledSolid {
         let state = SolidCheckpoint {
             solid: self.solid.snapshot(),
             log: self.log.clone(),
-            h_stretch: self.h_stretch.clone(),
-            h_vm: self.h_vm.clone(),
+            histograms: self.histograms.clone(),
             fixed: self.fixed,
             series: self.series.pvd.entries().to_vec(),
         };
@@ -335,8 +322,7 @@ impl Participant for CoupledSolid {
             .map_err(anyhow::Error::msg)
             .with_context(|| format!("restoring {}", file.display()))?;
         self.log = state.log;
-        self.h_stretch = state.h_stretch;
-        self.h_vm = state.h_vm;
+        self.histograms = state.histograms;
         self.fixed = state.fixed;
         self.series.pvd.set_entries(state.series);
         self.solid.interface_markers(&mut self.markers);

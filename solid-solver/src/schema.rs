@@ -515,10 +515,11 @@ pub struct Histograms {
     pub stretch_bins: usize,
     /// Upper end of the stretch range.
     pub stretch_max: f64,
-    /// Number of von Mises bins over [0, von_mises_max].
+    /// Number of von Mises bins over each range.
     pub von_mises_bins: usize,
-    /// Upper end of the von Mises range.
-    pub von_mises_max: f64,
+    /// The upper ends R of the von Mises ranges [0, R], one histogram each (SPEC §4: 200 and
+    /// 1000).
+    pub von_mises_ranges: Vec<f64>,
 }
 
 impl Default for Histograms {
@@ -530,7 +531,7 @@ impl Default for Histograms {
             stretch_bins: 1000,
             stretch_max: 0.03,
             von_mises_bins: 100,
-            von_mises_max: 200.0,
+            von_mises_ranges: vec![200.0, 1000.0],
         }
     }
 }
@@ -791,9 +792,12 @@ impl Validate for SolidSection {
                 "at least 1",
             );
             p.positive(key(prefix, "output.histograms.stretch_max"), h.stretch_max);
-            p.positive(
-                key(prefix, "output.histograms.von_mises_max"),
-                h.von_mises_max,
+            p.check(
+                !h.von_mises_ranges.is_empty()
+                    && h.von_mises_ranges.iter().all(|r| r.is_finite() && *r > 0.0),
+                key(prefix, "output.histograms.von_mises_ranges"),
+                &h.von_mises_ranges,
+                "one or more finite upper ends > 0",
             );
         }
     }

@@ -6,10 +6,9 @@
 //! `run.output_every` steps (and at the end) and the histogram windows.
 
 use crate::error::{SetupError, StepError};
-use crate::output::{histogram::Histogram, vtk::Series, write_atomic};
+use crate::output::{histogram::Histograms, vtk::Series, write_atomic};
 use crate::schema::SolidCase;
 use crate::solid::Solid;
-use crate::stress::von_mises;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -99,8 +98,7 @@ pub fn run(dir: &Path, case: &SolidCase) -> Result<Summary, RunError> {
         series.write(&mut solid, 0, 0.0).map_err(io(&out))?;
     }
     let hs = &sec.output.histograms;
-    let mut h_stretch = Histogram::new(hs.stretch_bins, hs.stretch_max);
-    let mut h_vm = Histogram::new(hs.von_mises_bins, hs.von_mises_max);
+    let mut histograms = Histograms::new(hs, solid.constants().s0, sec.material.e);
     let mut log = String::from("step,time,substeps,broken_total,max_damage,kinetic_energy\n");
     let _ = writeln!(log, "0,0,0,0,0,{:e}", solid.kinetic_energy());
     let mut last = Default::default();
@@ -144,19 +142,13 @@ pub fn run(dir: &Path, case: &SolidCase) -> Result<Summary, RunError> {
         if hs.enabled {
             if step % hs.sample_every == 0 {
                 for c in 0..solid.len() {
-                    solid.for_each_stretch(c, |s| h_stretch.add(s));
-                    h_vm.add(von_mises(&solid.stress(c)));
+                    histograms.sample(&solid, c);
                 }
             }
             if step % hs.window == 0 {
-                let w = step / hs.window;
-                h_stretch
-                    .write(&out, &format!("stretch_w{w:04}"), "bond stretch")
+                histograms
+                    .write_window(&out, step / hs.window)
                     .map_err(io(&out))?;
-                h_vm.write(&out, &format!("von_mises_w{w:04}"), "von Mises stress")
-                    .map_err(io(&out))?;
-                h_stretch.clear();
-                h_vm.clear();
             }
         }
     }
