@@ -245,12 +245,12 @@ impl Solid {
         }
         drop(g_pad);
         let dev_factor = if m.model == Model::Lps {
-            lps_surface_correction(&lat, &bonds, &layout, &intact, m.surface_correction, npad)
+            lps::surface_correction(&lat, &bonds, &layout, &intact, m.surface_correction, npad)
         } else {
             Vec::new()
         };
         let theta_b = if m.model == Model::Lps && m.surface_correction {
-            lps_dilatation_weights(&lat, &bonds, &layout, &intact, &inv_m_pad, mat.nu)
+            lps::dilatation_weights(&lat, &bonds, &layout, &intact, &inv_m_pad, mat.nu)
         } else {
             [Vec::new(), Vec::new(), Vec::new()]
         };
@@ -1209,137 +1209,6 @@ fn step_mean_acceleration(s: &Solid, c: usize, d: usize) -> f64 {
         Some(st) if st.dt > 0.0 => (s.v[d][c] - st.v[d][c]) / st.dt,
         _ => s.a[d][c],
     }
-}
-
-/// The LPS surface correction (energy method per direction, on the deviatoric part; the
-/// dilatation is normalised by each particle's own m_h already). Under the uniaxial stress
-/// deformation along d, a bond's deviatoric extension is e^d = eps (1 + nu) |xi| (n_d^2 - 1/3),
-/// so the deviatoric energy density (15 G / (2 m_h)) sum_l (e^d)^2 Gamma dV is proportional to
-/// D_d,h = sum_l |xi|^2 (n_d^2 - 1/3)^2 Gamma dV / m_h. S_d,h = D_d,bulk / D_d,h (D_d,bulk of
-/// the full stencil: exactly 1 inside), and a bond's factor is g_hl = (sum_d n_d^2 / G_d^2)^(-1/2)
-/// with G_d = (S_d,h + S_d,l) / 2, as the PMB correction combines them. All 1 when `on` is off.
-fn lps_surface_correction(
-    lat: &Lattice,
-    bonds: &[BondConst],
-    layout: &Layout,
-    intact: &[u8],
-    on: bool,
-    npad: usize,
-) -> Vec<f32> {
-    let mut g = vec![0f32; layout.state_len()];
-    let np = lat.len();
-    let dir2 = |b: &BondConst, d: usize| (b.xi[d] / b.len).powi(2);
-    let dev = |b: &BondConst, d: usize| b.len * b.len * (dir2(b, d) - 1.0 / 3.0).powi(2);
-    let bulk: [f64; 3] = std::array::from_fn(|d| {
-        let m: f64 = bonds.iter().map(|b| b.len * b.len * b.gamma_dv).sum();
-        bonds.iter().map(|b| dev(b, d) * b.gamma_dv).sum::<f64>() / m
-    });
-    let mut s_pad = [vec![1.0; npad], vec![1.0; npad], vec![1.0; npad]];
-    if on {
-        for c in 0..np {
-            let p = lat.pad_of[c];
-            let (mut m, mut w) = (0.0, [0.0; 3]);
-            for (o, b) in bonds.iter().enumerate() {
-                if intact[layout.state_index(c, o)] == 1 {
-                    m += b.len * b.len * b.gamma_dv;
-                    for d in 0..3 {
-                        w[d] += dev(b, d) * b.gamma_dv;
-                    }
-                }
-            }
-            for d in 0..3 {
-                if w[d] > 0.0 && m > 0.0 {
-                    s_pad[d][p] = bulk[d] / (w[d] / m);
-                }
-            }
-        }
-    }
-    for c in 0..np {
-        let p = lat.pad_of[c];
-        for (o, b) in bonds.iter().enumerate() {
-            let i = layout.state_index(c, o);
-            if intact[i] == 1 {
-                let q = (p as isize + b.delta) as usize;
-                let inv2: f64 = (0..3)
-                    .map(|d| dir2(b, d) / (0.5 * (s_pad[d][p] + s_pad[d][q])).powi(2))
-                    .sum();
-                g[i] = if on { (1.0 / inv2.sqrt()) as f32 } else { 1.0 };
-            }
-        }
-    }
-    g
-}
-
-/// The LPS dilatation weights of the surface correction. θ_h = Σ_l |ξ| e w_hl Γ dV with
-/// w_hl = Σ_k b_k,h n_k². Under the uniaxial stress deformation along d (strain 1 along d, −ν
-/// across) e = |ξ|² (n_d² (1 + ν) − ν), so θ_h = Σ_k C_dk b_k with
-/// C_dk = Σ_l |ξ|² (n_d² (1 + ν) − ν) n_k² Γ dV; b_h solves C_h b_h = θ_bulk, the bulk
-/// particle's θ for each d (its b is 3 / m, the uncorrected weight). Linear in the strain, so
-/// the three loads give pure dilatation exactly too. A particle with its whole family keeps
-/// b = 3 / m_h.
-fn lps_dilatation_weights(
-    lat: &Lattice,
-    bonds: &[BondConst],
-    layout: &Layout,
-    intact: &[u8],
-    inv_m_pad: &[f64],
-    nu: f64,
-) -> [Vec<f64>; 3] {
-    let n2 = |b: &BondConst, k: usize| (b.xi[k] * b.inv_len).powi(2);
-    let c_of = |sel: &dyn Fn(usize) -> bool| {
-        let mut c = [[0.0; 3]; 3];
-        for (o, b) in bonds.iter().enumerate() {
-            if sel(o) {
-                for (d, row) in c.iter_mut().enumerate() {
-                    let s = n2(b, d) * (1.0 + nu) - nu;
-                    for (k, x) in row.iter_mut().enumerate() {
-                        *x += b.len * b.len * s * n2(b, k) * b.gamma_dv;
-                    }
-                }
-            }
-        }
-        c
-    };
-    let full = c_of(&|_| true);
-    let m_full: f64 = bonds.iter().map(|b| b.len * b.len * b.gamma_dv).sum();
-    let target: [f64; 3] = std::array::from_fn(|d| full[d].iter().sum::<f64>() * 3.0 / m_full);
-    let npad = inv_m_pad.len();
-    let mut b = [vec![0.0; npad], vec![0.0; npad], vec![0.0; npad]];
-    for c in 0..lat.len() {
-        let p = lat.pad_of[c];
-        let whole = (0..bonds.len()).all(|o| intact[layout.state_index(c, o)] == 1);
-        let uncorrected = [3.0 * inv_m_pad[p]; 3];
-        let w = if whole {
-            uncorrected
-        } else {
-            solve3(c_of(&|o| intact[layout.state_index(c, o)] == 1), target).unwrap_or(uncorrected)
-        };
-        for k in 0..3 {
-            b[k][p] = w[k];
-        }
-    }
-    b
-}
-
-/// x with a x = r (Cramer's rule), or `None` when a is (nearly) singular.
-fn solve3(a: [[f64; 3]; 3], r: [f64; 3]) -> Option<[f64; 3]> {
-    let det = |m: &[[f64; 3]; 3]| {
-        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
-            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
-    };
-    let d = det(&a);
-    let scale: f64 = a.iter().flatten().map(|x| x.abs()).fold(0.0, f64::max);
-    if d.is_nan() || d.abs() <= 1e-12 * scale.powi(3) {
-        return None;
-    }
-    Some(std::array::from_fn(|k| {
-        let mut m = a;
-        for (row, rv) in m.iter_mut().zip(r) {
-            row[k] = rv;
-        }
-        det(&m) / d
-    }))
 }
 
 /// `theta_b` as slices, or `None` when empty (no correction).

@@ -788,10 +788,18 @@ fn channel_fibres_default_case() {
             "same times: {tf:?} vs {ts:?}"
         );
     }
+    // The histograms of the case's own ranges, each marked with σ_crit = s0 E.
     for w in ["w0004", "w0009"] {
-        for h in ["stretch", "von_mises"] {
-            assert!(o_dir.join(format!("{h}_{w}.csv")).exists(), "{h}_{w}");
+        for h in ["stretch", "von_mises_0-2", "von_mises_0-10"] {
+            for ext in ["csv", "png"] {
+                assert!(
+                    o_dir.join(format!("{h}_{w}.{ext}")).exists(),
+                    "{h}_{w}.{ext}"
+                );
+            }
         }
+        let csv = std::fs::read_to_string(o_dir.join(format!("von_mises_0-10_{w}.csv"))).unwrap();
+        assert!(csv.contains("# marked: σ_crit = s0 E = 1.0328e0"), "{csv}");
     }
     // The shipped checkpoint cadence (300): the newest two complete checkpoints are kept.
     let case = Case::load(&dir).unwrap();
