@@ -1064,6 +1064,22 @@ impl Solid {
         self.stiff[self.layout.state_index(c, o)] as f64
     }
 
+    /// The LPS inputs at the state of the last force evaluation (θ and Q included), for the
+    /// observers (stress, energy).
+    pub(crate) fn lps_input(&self) -> lps::LpsInput<'_> {
+        lps::LpsInput {
+            u: [&self.u_pad[0], &self.u_pad[1], &self.u_pad[2]],
+            inv_m: &self.inv_m_pad,
+            theta: &self.theta_pad,
+            q: &self.lps_q_pad,
+            theta_b: self.theta_weights(),
+            bonds: &self.bonds,
+            bulk: self.mat.bulk,
+            shear: self.mat.shear,
+            fracture: false,
+        }
+    }
+
     /// The dilatation weights b (LPS with the surface correction), or `None`.
     pub(crate) fn theta_weights(&self) -> Option<[&[f64]; 3]> {
         weights_of(&self.theta_b)
@@ -1161,17 +1177,7 @@ impl Solid {
                     }
                 }
                 Model::Lps => {
-                    let inp = lps::LpsInput {
-                        u: [&self.u_pad[0], &self.u_pad[1], &self.u_pad[2]],
-                        inv_m: &self.inv_m_pad,
-                        theta: &self.theta_pad,
-                        q: &self.lps_q_pad,
-                        theta_b: self.theta_weights(),
-                        bonds: &self.bonds,
-                        bulk: self.mat.bulk,
-                        shear: self.mat.shear,
-                        fracture: false,
-                    };
+                    let inp = self.lps_input();
                     e += lps::energy_density(&inp, p, c, &self.intact, &self.dev_factor, |c, o| {
                         self.layout.state_index(c, o)
                     });

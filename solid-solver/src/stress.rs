@@ -34,17 +34,7 @@ impl Solid {
             let m = match self.mat.model {
                 Model::Pmb => self.stiffness(c, o) / b.gamma_dv * (e * b.inv_len) / r,
                 Model::Lps => {
-                    let inp = crate::material::lps::LpsInput {
-                        u: [&self.u_pad[0], &self.u_pad[1], &self.u_pad[2]],
-                        inv_m: &self.inv_m_pad,
-                        theta: &self.theta_pad,
-                        q: &self.lps_q_pad,
-                        theta_b: self.theta_weights(),
-                        bonds: &self.bonds,
-                        bulk: self.mat.bulk,
-                        shear: self.mat.shear,
-                        fracture: false,
-                    };
+                    let inp = self.lps_input();
                     let g = self.dev_factor(c, o);
                     let t = |x: usize| crate::material::lps::bond_state(&inp, b, x, e, g);
                     (t(p) + t(q)) / r
