@@ -22,6 +22,7 @@ pub mod checkpoint;
 pub mod coupling;
 pub mod facts;
 pub mod files;
+pub mod logging;
 pub mod messages;
 pub mod participant;
 pub mod plan;

@@ -187,14 +187,7 @@ fn parse_grid(s: &str) -> Result<[usize; 3]> {
 }
 
 fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
+    coupler_proto::logging::init();
     let cli = Cli::parse();
     match cli.cmd {
         Cmd::Run { case, quiet } => run(case, quiet),

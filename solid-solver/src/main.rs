@@ -84,14 +84,7 @@ fn load(case: &Path) -> anyhow::Result<SolidCase> {
 }
 
 fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        .with_target(false)
-        // Plain text in a log file (the launcher's solid.log): colour only on a terminal.
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stdout()))
-        .init();
+    coupler_proto::logging::init();
     match Cli::parse().cmd {
         Cmd::Coupled {
             case,

@@ -413,14 +413,7 @@ pub fn coupled_main(
     check: CheckFacts,
 ) -> std::process::ExitCode {
     use std::process::ExitCode;
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
+    coupler_proto::logging::init();
     let args: Vec<String> = std::env::args().skip(1).collect();
     if let Some(code) = check_main(name, &args, check) {
         return code;
