@@ -69,6 +69,33 @@ enum Cmd {
     },
 }
 
+/// What a program's check reported, in a line: "fluid: spacing 1.04e-2, box ... , dt 9.4e-3,
+/// about 51.3 MiB".
+fn facts_line(f: &coupler_proto::facts::Facts) -> String {
+    let mut s = format!("{}: spacing {:.3e}", f.role, f.spacing);
+    if let Some([lo, hi]) = f.bounds {
+        let which = if f.role == "fluid" {
+            "box"
+        } else {
+            "particles in"
+        };
+        s.push_str(&format!(", {which} {lo:?}..{hi:?}"));
+    }
+    if let Some(dt) = f.dt_stable {
+        let which = if f.role == "solid" {
+            "dt_s"
+        } else {
+            "largest dt"
+        };
+        s.push_str(&format!(", {which} {dt:.3e}"));
+    }
+    s.push_str(&format!(
+        ", about {:.1} MiB",
+        f.memory_bytes / (1u64 << 20) as f64
+    ));
+    s
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.cmd {
@@ -81,6 +108,9 @@ fn main() -> ExitCode {
                     c.solid_program.display(),
                     c.fluid_program.display()
                 );
+                for f in [&c.fluid, &c.solid] {
+                    println!("  {}", facts_line(f));
+                }
                 for note in c.solid.notes.iter().chain(&c.fluid.notes) {
                     println!("  {note}");
                 }

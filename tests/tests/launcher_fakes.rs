@@ -1045,6 +1045,13 @@ END
         out.contains(": ok (") && out.contains("  a solid of another code"),
         "{out}"
     );
+    assert!(
+        out.contains(
+            "  solid: spacing 1.000e-1, particles in [0.25, 0.25, 0.25]..[0.5, 0.5, 0.5], \
+             dt_s 1.000e-4, about 1.0 MiB"
+        ) && out.contains("  fluid: spacing 1.250e-1, box [0.0, 0.0, 0.0]..[1.0, 1.0, 1.0]"),
+        "each program's facts in a line: {out}"
+    );
     // Its facts feed the checks across sections, under its own key names.
     let (code, _, err) = check("lattice = \"cubic\"\nh = 5");
     assert_eq!(code, Some(2), "{err}");
