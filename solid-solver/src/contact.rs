@@ -105,10 +105,10 @@ impl Solid {
             .contact
             .take()
             .expect("contact scratch exists when contact is on");
-        let rc = self.sec.contact.radius_factor * self.lat.spacing;
-        let kc = self.sec.contact.stiffness_factor * self.mat.c0;
-        let nc = self.sec.contact.exponent;
-        let with_bonded = self.sec.contact.bonded;
+        let rc = self.terms.contact_radius;
+        let kc = self.terms.contact_stiffness;
+        let nc = self.terms.contact_exponent;
+        let with_bonded = self.terms.contact_bonded;
         let mask = (cl.start.len() - 2) as u64;
         let inv = 1.0 / rc;
         let n = self.len();

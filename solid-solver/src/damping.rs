@@ -10,8 +10,7 @@ use rayon::prelude::*;
 impl Solid {
     /// Adds D_h to the force densities (needs the padded u and V synced).
     pub(crate) fn add_damping(&mut self) {
-        let eta = self.sec.damping.pair * self.mat.c0 * self.lat.spacing
-            / (self.mat.e / self.mat.rho).sqrt();
+        let eta = self.terms.pair_damping;
         let (u, v, bonds, layout) = (&self.u_pad, &self.v_pad, &self.bonds, &self.layout);
         let state_chunk = CHUNK * layout.n_off;
         let [fx, fy, fz] = &mut self.force;

@@ -208,7 +208,7 @@ impl InterfaceState {
                 refd[k] += s.bonds[o].len;
             }
         }
-        let r_thr = s.sec.interface.r_thr * s.lat.spacing;
+        let r_thr = s.terms.r_thr;
         let mut empty = 0u32;
         let mut gap = 0.0f64;
         for k in 0..26 {
@@ -244,7 +244,7 @@ impl InterfaceState {
             best = best.max(patch.count_ones());
             left &= !patch;
         }
-        (best as usize >= s.sec.interface.empty_sectors, gap)
+        (best as usize >= s.terms.empty_sectors, gap)
     }
 }
 
@@ -505,7 +505,7 @@ impl Solid {
             pressure_point: std::array::from_fn(|d| x[d] - offset * n_in[d]),
             offset,
         };
-        match &self.sec.interface.area {
+        match &self.terms.area {
             AreaRule::Total(a) if !crack && self.iface.n_initial > 0 => {
                 on_surface(a / self.iface.n_initial as f64)
             }
@@ -535,12 +535,12 @@ impl Solid {
         self.update_interface();
         out.clear();
         let dx = self.lat.spacing;
-        let df = if self.sec.interface.fluid_spacing > 0.0 {
-            self.sec.interface.fluid_spacing
+        let df = if self.terms.fluid_spacing > 0.0 {
+            self.terms.fluid_spacing
         } else {
             dx
         };
-        let gap_min = self.sec.interface.gap_factor * df;
+        let gap_min = self.terms.gap_factor * df;
         for c in 0..self.len() {
             if !self.iface.on[c] {
                 continue;

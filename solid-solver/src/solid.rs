@@ -56,7 +56,9 @@ pub struct Solid {
     pub(crate) bonds: Vec<BondConst>,
     pub(crate) layout: Layout,
     pub(crate) mat: Constants,
-    pub(crate) sec: SolidSection,
+    /// What the step needs of `[solid]` besides the material, derived once at set-up (the
+    /// solid keeps no section to read during a step).
+    pub(crate) terms: Terms,
     /// dV = Δs³.
     pub(crate) dv: f64,
     /// c0 g_hl Γ dV per bond (PMB), laid out like `intact`.
@@ -410,8 +412,8 @@ impl Solid {
             dt_limit: 0.0,
             fluid_inertia: 0.0,
             step_start: None,
+            terms: Terms::of(sec, &mat, dx),
             lat,
-            sec: sec.clone(),
         };
         // Stable step: CFL on sqrt(E/ρ), checked against sqrt(2ρ / max_h Σ_l c Γ dV / |ξ|).
         let cs = (mat.e / mat.rho).sqrt();
@@ -494,11 +496,6 @@ impl Solid {
     /// Material constants (c0, s0 and whether it came from G0, K, G).
     pub fn constants(&self) -> &Constants {
         &self.mat
-    }
-
-    /// The `[solid]` section the solid was built from.
-    pub fn section(&self) -> &SolidSection {
-        &self.sec
     }
 
     /// Simulated time.
@@ -720,7 +717,7 @@ impl Solid {
         let pool = self.pool.clone();
         pool.install(|| {
             for k in 0..r {
-                broken += match self.sec.time.integrator {
+                broken += match self.terms.integrator {
                     Integrator::Verlet => self.verlet_step(dt),
                     Integrator::Rk3 => self.rk3_step(dt),
                 };
@@ -831,7 +828,7 @@ impl Solid {
         for i in 0..self.ghosts.len() {
             let c = self.ghosts[i];
             if let Motion::Ghost(r) = self.motion[c] {
-                let b = &self.sec.boundary[r];
+                let b = &self.terms.boundary[r];
                 let (u, v) = match (b.displacement, b.velocity) {
                     (Some(d), _) => {
                         // Smooth ramp u = d (1 − cos(π t/T))/2 for t < T: starts at rest.
@@ -859,15 +856,15 @@ impl Solid {
     pub(crate) fn compute_forces(&mut self, may_break: bool) -> u64 {
         let fracture = may_break && self.fracture;
         let broken = self.internal_forces(fracture);
-        if self.sec.damping.pair > 0.0 {
+        if self.terms.pair_damping > 0.0 {
             self.add_damping();
         }
         if self.contact.is_some() {
             self.add_contact();
         }
         let t = self.time;
-        let b = self.sec.loads.body_force;
-        let gd = self.sec.damping.global * self.mat.rho;
+        let b = self.terms.body_force;
+        let gd = self.terms.global_damping;
         for d in 0..3 {
             let (f, e, v) = (&mut self.force[d], &self.ext[d], &self.v[d]);
             for c in 0..f.len() {
@@ -1220,4 +1217,53 @@ fn step_mean_acceleration(s: &Solid, c: usize, d: usize) -> f64 {
 /// `theta_b` as slices, or `None` when empty (no correction).
 fn weights_of(tb: &[Vec<f64>; 3]) -> Option<[&[f64]; 3]> {
     (!tb[0].is_empty()).then(|| [tb[0].as_slice(), tb[1].as_slice(), tb[2].as_slice()])
+}
+
+/// What the step needs of the case's `[solid]` besides the material constants, derived once:
+/// the integrator, the boundary regions, the body force, the damping coefficients, the contact
+/// law and the interface rule.
+#[derive(Debug, Clone)]
+pub(crate) struct Terms {
+    pub integrator: Integrator,
+    /// `[[solid.boundary]]`, in order (a ghost particle's region is an index into it).
+    pub boundary: Vec<crate::schema::BoundaryRegion>,
+    /// B_h, force per unit volume.
+    pub body_force: [f64; 3],
+    /// rho_s times `[solid.damping] global`.
+    pub global_damping: f64,
+    /// η of the pair damping, `pair` c0 Δs / sqrt(E / rho) (0: off).
+    pub pair_damping: f64,
+    /// The contact law: r_c, k_c, n_c, and whether it acts between bonded pairs.
+    pub contact_radius: f64,
+    pub contact_stiffness: f64,
+    pub contact_exponent: f64,
+    pub contact_bonded: bool,
+    /// `[solid.interface]`: r_thr (absolute), the empty sectors, the area rule, Δf (0: Δs) and
+    /// the gap factor.
+    pub r_thr: f64,
+    pub empty_sectors: usize,
+    pub area: crate::schema::AreaRule,
+    pub fluid_spacing: f64,
+    pub gap_factor: f64,
+}
+
+impl Terms {
+    fn of(sec: &SolidSection, mat: &Constants, dx: f64) -> Terms {
+        Terms {
+            integrator: sec.time.integrator,
+            boundary: sec.boundary.clone(),
+            body_force: sec.loads.body_force,
+            global_damping: sec.damping.global * mat.rho,
+            pair_damping: sec.damping.pair * mat.c0 * dx / (mat.e / mat.rho).sqrt(),
+            contact_radius: sec.contact.radius_factor * dx,
+            contact_stiffness: sec.contact.stiffness_factor * mat.c0,
+            contact_exponent: sec.contact.exponent,
+            contact_bonded: sec.contact.bonded,
+            r_thr: sec.interface.r_thr * dx,
+            empty_sectors: sec.interface.empty_sectors,
+            area: sec.interface.area.clone(),
+            fluid_spacing: sec.interface.fluid_spacing,
+            gap_factor: sec.interface.gap_factor,
+        }
+    }
 }
