@@ -27,6 +27,16 @@ pub struct BondConst {
     pub break_len2: f64,
 }
 
+/// The inverse (Σ_d n_d² / G_d²)^(1/2) of a bond's factor in the energy-method surface
+/// corrections, with G_d = (S_d,p + S_d,q) / 2 the mean of the per-direction factors `s`
+/// (padded) of the bond's two ends p and q (Madenci & Oterkus 2014, sec. 4.2).
+pub(crate) fn inverse_factor(b: &BondConst, s: &[Vec<f64>; 3], p: usize, q: usize) -> f64 {
+    (0..3)
+        .map(|d| (b.xi[d] / b.len).powi(2) / (0.5 * (s[d][p] + s[d][q])).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
 /// A run of consecutive particles inside one chunk.
 #[derive(Debug, Clone, Copy)]
 pub struct Piece {

@@ -1,7 +1,7 @@
 //! [`Solid`]: set-up (lattice, families, Γ, surface correction) and the step-by-step API that
 //! the standalone runner and the coupled loop drive.
 
-use crate::bond::{BondConst, CHUNK, Layout};
+use crate::bond::{BondConst, CHUNK, Layout, inverse_factor};
 use crate::error::{SetupError, StepError};
 use crate::family::{self, Offset};
 use crate::geometry;
@@ -236,12 +236,7 @@ impl Solid {
                 let i = layout.state_index(c, o);
                 if intact[i] == 1 {
                     let q = (p as isize + b.delta) as usize;
-                    let inv2: f64 = (0..3)
-                        .map(|d| {
-                            (b.xi[d] / b.len).powi(2) / (0.5 * (g_pad[d][p] + g_pad[d][q])).powi(2)
-                        })
-                        .sum();
-                    stiff[i] = (mat.c0 * b.gamma_dv / inv2.sqrt()) as f32;
+                    stiff[i] = (mat.c0 * b.gamma_dv / inverse_factor(b, &g_pad, p, q)) as f32;
                 }
             }
         }

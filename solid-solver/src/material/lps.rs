@@ -265,10 +265,11 @@ pub(crate) fn surface_correction(
             let i = layout.state_index(c, o);
             if intact[i] == 1 {
                 let q = (p as isize + b.delta) as usize;
-                let inv2: f64 = (0..3)
-                    .map(|d| dir2(b, d) / (0.5 * (s_pad[d][p] + s_pad[d][q])).powi(2))
-                    .sum();
-                g[i] = if on { (1.0 / inv2.sqrt()) as f32 } else { 1.0 };
+                g[i] = if on {
+                    (1.0 / crate::bond::inverse_factor(b, &s_pad, p, q)) as f32
+                } else {
+                    1.0
+                };
             }
         }
     }
