@@ -293,19 +293,14 @@ where
     }
 }
 
-impl<F: Clone, S> CaseOf<F, S> {
-    /// The same case with its `[solid]` table as written, unread (what the fluid program
-    /// reads): for a driver that holds both solvers in one process.
-    pub fn solid_unread(&self) -> CaseOf<F, toml::Table> {
+impl<F, S> CaseOf<F, S> {
+    /// The same case with other `[fluid]` and `[solid]` sections (the tables as written stay).
+    fn with_sections<F2, S2>(&self, fluid: Option<F2>, solid: Option<S2>) -> CaseOf<F2, S2> {
         CaseOf {
             version: self.version,
             description: self.description.clone(),
-            fluid: self.fluid.clone(),
-            solid: self
-                .written
-                .solid
-                .as_ref()
-                .and_then(|v| v.as_table().cloned()),
+            fluid,
+            solid,
             coupling: self.coupling.clone(),
             run: self.run.clone(),
             written: self.written.clone(),
@@ -313,23 +308,23 @@ impl<F: Clone, S> CaseOf<F, S> {
     }
 }
 
+fn unread(v: &Option<toml::Value>) -> Option<toml::Table> {
+    v.as_ref().and_then(|v| v.as_table().cloned())
+}
+
+impl<F: Clone, S> CaseOf<F, S> {
+    /// The same case with its `[solid]` table as written, unread (what the fluid program
+    /// reads): for a driver that holds both solvers in one process.
+    pub fn solid_unread(&self) -> CaseOf<F, toml::Table> {
+        self.with_sections(self.fluid.clone(), unread(&self.written.solid))
+    }
+}
+
 impl<F, S: Clone> CaseOf<F, S> {
     /// The same case with its `[fluid]` table as written, unread (what the solid program
     /// reads): for a driver that holds both solvers in one process.
     pub fn fluid_unread(&self) -> CaseOf<toml::Table, S> {
-        CaseOf {
-            version: self.version,
-            description: self.description.clone(),
-            fluid: self
-                .written
-                .fluid
-                .as_ref()
-                .and_then(|v| v.as_table().cloned()),
-            solid: self.solid.clone(),
-            coupling: self.coupling.clone(),
-            run: self.run.clone(),
-            written: self.written.clone(),
-        }
+        self.with_sections(unread(&self.written.fluid), self.solid.clone())
     }
 }
 
