@@ -661,6 +661,13 @@ pub fn start(c: Checked, opts: StartOptions) -> Result<(), RunFailure> {
     } else {
         None
     };
+    // What the solid needs of the fluid (its dx, what it returns), from the fluid's check:
+    // written before the run's shared memory exists, so that a failure leaves none behind.
+    let fluid_facts = out_dir.join("fluid-facts.toml");
+    write_atomic(&fluid_facts, c.fluid.to_toml().as_bytes()).map_err(|e| RunFailure {
+        message: format!("cannot write {}: {e}", fluid_facts.display()),
+        code: 1,
+    })?;
     for (stale, pid) in transport::remove_stale_runs() {
         println!(
             "launcher: removed the shared memory of run {stale}, left by a launcher (pid {pid}) \
@@ -691,12 +698,6 @@ pub fn start(c: Checked, opts: StartOptions) -> Result<(), RunFailure> {
             out_dir.display()
         ),
     }
-    // What the solid needs of the fluid (its dx, what it returns), from the fluid's check.
-    let fluid_facts = out_dir.join("fluid-facts.toml");
-    write_atomic(&fluid_facts, c.fluid.to_toml().as_bytes()).map_err(|e| RunFailure {
-        message: format!("cannot write {}: {e}", fluid_facts.display()),
-        code: 1,
-    })?;
     let mut solvers = Vec::new();
     for (r, program, args) in [
         (role::SOLID, &c.solid_program, &cpl.solid_args),
