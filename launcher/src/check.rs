@@ -7,7 +7,7 @@ use coupler_proto::facts::{Facts, check_across};
 use coupler_proto::messages::PROTOCOL_VERSION;
 use coupler_proto::transport;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// A case that passed every check, with its programs resolved and their facts.
 pub struct Checked {
@@ -139,30 +139,19 @@ pub fn check(case_dir: &Path) -> Result<Checked, String> {
             .map_or(120.0, |c| c.startup_deadline_s)
             .clamp(1.0, 600.0),
     );
-    let facts: Vec<Option<Facts>> = std::thread::scope(|scope| {
-        let jobs: Vec<_> = [("solid", &programs[0]), ("fluid", &programs[1])]
-            .into_iter()
-            .map(|(role, prog)| {
-                let dir = &case_dir;
-                scope.spawn(move || {
-                    prog.as_ref()
-                        .map(|prog| program_facts(prog, dir, role, deadline))
-                })
-            })
-            .collect();
-        jobs.into_iter()
-            .zip(["solid", "fluid"])
-            .map(|(j, role)| match j.join().expect("a check thread") {
-                None => None,
-                Some(Ok(f)) => Some(f),
-                Some(Err(why)) => {
-                    p.push(role, why.0, why.1);
+    let started = [("solid", &programs[0]), ("fluid", &programs[1])]
+        .map(|(role, prog)| (role, prog.as_ref().map(|p| start_check(p, &case_dir, role))));
+    let until = Instant::now() + deadline;
+    let [solid, fluid] =
+        started.map(
+            |(role, check)| match check?.and_then(|c| c.finish(until, deadline)) {
+                Ok(f) => Some(f),
+                Err((value, expected)) => {
+                    p.push(role, value, expected);
                     None
                 }
-            })
-            .collect()
-    });
-    let (solid, fluid) = (facts[0].clone(), facts[1].clone());
+            },
+        );
     if let (Some(c), Some(f), Some(s)) = (&case.coupling, &fluid, &solid) {
         check_across(c, f, s, &mut p);
         check_memory(f, s, &mut p);
@@ -192,16 +181,19 @@ pub fn check(case_dir: &Path) -> Result<Checked, String> {
     })
 }
 
-/// Runs `PROGRAM check CASE_DIR --facts` and reads the facts it prints. A refusal (any exit
-/// status but 0) is `(value, expected)` of a problem under the role's key, with the program's
-/// message; so are facts that do not parse, of another role or protocol, and a check that
-/// takes longer than `deadline`.
-fn program_facts(
-    prog: &Path,
-    case_dir: &Path,
-    role: &str,
-    deadline: Duration,
-) -> Result<Facts, (String, String)> {
+/// A problem's value and what was expected.
+type Refusal = (String, String);
+
+/// A program's `check CASE_DIR --facts` under way: its output is collected by a waiter thread.
+struct Check {
+    what: String,
+    role: &'static str,
+    pid: i32,
+    done: std::sync::mpsc::Receiver<std::io::Result<std::process::Output>>,
+}
+
+/// Starts `PROGRAM check CASE_DIR --facts`.
+fn start_check(prog: &Path, case_dir: &Path, role: &'static str) -> Result<Check, Refusal> {
     use std::process::{Command, Stdio};
     let what = format!("`{} check {} --facts`", prog.display(), case_dir.display());
     let child = Command::new(prog)
@@ -219,54 +211,73 @@ fn program_facts(
             )
         })?;
     let pid = child.id() as i32;
-    let (tx, rx) = std::sync::mpsc::channel();
+    let (tx, done) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
         let _ = tx.send(child.wait_with_output());
     });
-    let out = match rx.recv_timeout(deadline) {
-        Ok(out) => out,
-        Err(_) => {
-            // SAFETY: kill(2) on the child this function started (not yet reaped: its waiter
-            // still holds it).
-            unsafe { libc::kill(pid, libc::SIGKILL) };
-            let _ = rx.recv();
+    Ok(Check {
+        what,
+        role,
+        pid,
+        done,
+    })
+}
+
+impl Check {
+    /// Reads the facts the program printed by `until`. A refusal (any exit status but 0) is a
+    /// problem under the role's key, with the program's message; so are facts that do not
+    /// parse, of another role or protocol, and a check still running at `until` (`deadline`
+    /// after the start), which is killed.
+    fn finish(self, until: Instant, deadline: Duration) -> Result<Facts, Refusal> {
+        let (what, role) = (&self.what, self.role);
+        let out = match self
+            .done
+            .recv_timeout(until.saturating_duration_since(Instant::now()))
+        {
+            Ok(out) => out,
+            Err(_) => {
+                // SAFETY: kill(2) on the child `start_check` started (not yet reaped: its
+                // waiter still holds it).
+                unsafe { libc::kill(self.pid, libc::SIGKILL) };
+                let _ = self.done.recv();
+                return Err((
+                    format!("{what} still running after {:.0} s", deadline.as_secs_f64()),
+                    "a check that finishes within coupling.startup_deadline_s".into(),
+                ));
+            }
+        }
+        .map_err(|e| (format!("{what} failed"), e.to_string()))?;
+        let text = String::from_utf8_lossy(&out.stderr);
+        let stderr = crate::drive::telling_lines(&text).join("\n");
+        if !out.status.success() {
             return Err((
-                format!("{what} still running after {:.0} s", deadline.as_secs_f64()),
-                "a check that finishes within coupling.startup_deadline_s".into(),
+                format!("refused by {what} ({})", out.status),
+                format!(
+                    "a [{role}] table its program accepts; it said:\n{}",
+                    indent(stderr.trim_end())
+                ),
             ));
         }
+        let facts = Facts::from_toml(&String::from_utf8_lossy(&out.stdout)).map_err(|e| {
+            (
+                format!("{what} printed no facts"),
+                format!(
+                    "the facts of docs/coupling.md (\"Swapping in another solid solver\") on stdout: {}",
+                    e.trim_end()
+                ),
+            )
+        })?;
+        if facts.role != role || facts.protocol != PROTOCOL_VERSION {
+            return Err((
+                format!(
+                    "{what} reports role {:?}, protocol {}",
+                    facts.role, facts.protocol
+                ),
+                format!("role \"{role}\", protocol {PROTOCOL_VERSION}"),
+            ));
+        }
+        Ok(facts)
     }
-    .map_err(|e| (format!("{what} failed"), e.to_string()))?;
-    let text = String::from_utf8_lossy(&out.stderr);
-    let stderr = crate::drive::telling_lines(&text).join("\n");
-    if !out.status.success() {
-        return Err((
-            format!("refused by {what} ({})", out.status),
-            format!(
-                "a [{role}] table its program accepts; it said:\n{}",
-                indent(stderr.trim_end())
-            ),
-        ));
-    }
-    let facts = Facts::from_toml(&String::from_utf8_lossy(&out.stdout)).map_err(|e| {
-        (
-            format!("{what} printed no facts"),
-            format!(
-                "the facts of docs/coupling.md (\"Swapping in another solid solver\") on stdout: {}",
-                e.trim_end()
-            ),
-        )
-    })?;
-    if facts.role != role || facts.protocol != PROTOCOL_VERSION {
-        return Err((
-            format!(
-                "{what} reports role {:?}, protocol {}",
-                facts.role, facts.protocol
-            ),
-            format!("role \"{role}\", protocol {PROTOCOL_VERSION}"),
-        ));
-    }
-    Ok(facts)
 }
 
 fn indent(text: &str) -> String {
