@@ -25,6 +25,9 @@ pub struct BondConst {
     pub gamma_dv: f64,
     /// (|ξ| (1 + s0))², the squared length beyond which the bond breaks.
     pub break_len2: f64,
+    /// n_d² = (ξ_d / |ξ|)², the squared direction cosines (the surface corrections' and the
+    /// LPS dilatation weights' direction terms).
+    pub dir2: [f64; 3],
 }
 
 /// The inverse (Σ_d n_d² / G_d²)^(1/2) of a bond's factor in the energy-method surface
@@ -32,7 +35,7 @@ pub struct BondConst {
 /// (padded) of the bond's two ends p and q (Madenci & Oterkus 2014, sec. 4.2).
 pub(crate) fn inverse_factor(b: &BondConst, s: &[Vec<f64>; 3], p: usize, q: usize) -> f64 {
     (0..3)
-        .map(|d| (b.xi[d] / b.len).powi(2) / (0.5 * (s[d][p] + s[d][q])).powi(2))
+        .map(|d| b.dir2[d] / (0.5 * (s[d][p] + s[d][q])).powi(2))
         .sum::<f64>()
         .sqrt()
 }

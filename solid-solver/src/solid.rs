@@ -182,6 +182,7 @@ impl Solid {
                 inv_len: 1.0 / o.len,
                 gamma_dv: o.volume_fraction * dv,
                 break_len2: (o.len * (1.0 + mat.s0)).powi(2),
+                dir2: o.xi.map(|x| (x / o.len).powi(2)),
             })
             .collect();
         let layout = Layout::new(&lat, bonds.len());
@@ -213,8 +214,7 @@ impl Solid {
             for (o, b) in bonds.iter().enumerate() {
                 if intact[layout.state_index(c, o)] == 1 {
                     for d in 0..3 {
-                        let n2 = (b.xi[d] / b.len).powi(2);
-                        let stretch = n2 * (1.0 + mat.nu) - mat.nu;
+                        let stretch = b.dir2[d] * (1.0 + mat.nu) - mat.nu;
                         w[d] += mat.c0 * stretch * stretch * b.len * b.gamma_dv / 4.0;
                     }
                     mh += b.len * b.len * b.gamma_dv;

@@ -39,9 +39,7 @@ pub struct LpsInput<'a> {
 fn weight(inp: &LpsInput, b: &BondConst, p: usize) -> f64 {
     match inp.theta_b {
         None => 3.0 * inp.inv_m[p],
-        Some(tb) => (0..3)
-            .map(|k| tb[k][p] * (b.xi[k] * b.inv_len).powi(2))
-            .sum(),
+        Some(tb) => (0..3).map(|k| tb[k][p] * b.dir2[k]).sum(),
     }
 }
 
@@ -231,45 +229,39 @@ pub(crate) fn surface_correction(
     on: bool,
     npad: usize,
 ) -> Vec<f32> {
-    let mut g = vec![0f32; layout.state_len()];
-    let np = lat.len();
-    let dir2 = |b: &BondConst, d: usize| (b.xi[d] / b.len).powi(2);
-    let dev = |b: &BondConst, d: usize| b.len * b.len * (dir2(b, d) - 1.0 / 3.0).powi(2);
-    let bulk: [f64; 3] = std::array::from_fn(|d| {
-        let m: f64 = bonds.iter().map(|b| b.len * b.len * b.gamma_dv).sum();
-        bonds.iter().map(|b| dev(b, d) * b.gamma_dv).sum::<f64>() / m
-    });
+    if !on {
+        return vec![1.0; layout.state_len()];
+    }
+    let dev = |b: &BondConst, d: usize| b.len * b.len * (b.dir2[d] - 1.0 / 3.0).powi(2);
+    let m_bulk: f64 = bonds.iter().map(|b| b.len * b.len * b.gamma_dv).sum();
+    let bulk: [f64; 3] =
+        std::array::from_fn(|d| bonds.iter().map(|b| dev(b, d) * b.gamma_dv).sum::<f64>() / m_bulk);
     let mut s_pad = [vec![1.0; npad], vec![1.0; npad], vec![1.0; npad]];
-    if on {
-        for c in 0..np {
-            let p = lat.pad_of[c];
-            let (mut m, mut w) = (0.0, [0.0; 3]);
-            for (o, b) in bonds.iter().enumerate() {
-                if intact[layout.state_index(c, o)] == 1 {
-                    m += b.len * b.len * b.gamma_dv;
-                    for d in 0..3 {
-                        w[d] += dev(b, d) * b.gamma_dv;
-                    }
-                }
-            }
-            for d in 0..3 {
-                if w[d] > 0.0 && m > 0.0 {
-                    s_pad[d][p] = bulk[d] / (w[d] / m);
+    for c in 0..lat.len() {
+        let p = lat.pad_of[c];
+        let (mut m, mut w) = (0.0, [0.0; 3]);
+        for (o, b) in bonds.iter().enumerate() {
+            if intact[layout.state_index(c, o)] == 1 {
+                m += b.len * b.len * b.gamma_dv;
+                for d in 0..3 {
+                    w[d] += dev(b, d) * b.gamma_dv;
                 }
             }
         }
+        for d in 0..3 {
+            if w[d] > 0.0 && m > 0.0 {
+                s_pad[d][p] = bulk[d] / (w[d] / m);
+            }
+        }
     }
-    for c in 0..np {
+    let mut g = vec![0f32; layout.state_len()];
+    for c in 0..lat.len() {
         let p = lat.pad_of[c];
         for (o, b) in bonds.iter().enumerate() {
             let i = layout.state_index(c, o);
             if intact[i] == 1 {
                 let q = (p as isize + b.delta) as usize;
-                g[i] = if on {
-                    (1.0 / crate::bond::inverse_factor(b, &s_pad, p, q)) as f32
-                } else {
-                    1.0
-                };
+                g[i] = (1.0 / crate::bond::inverse_factor(b, &s_pad, p, q)) as f32;
             }
         }
     }
@@ -291,15 +283,14 @@ pub(crate) fn dilatation_weights(
     inv_m_pad: &[f64],
     nu: f64,
 ) -> [Vec<f64>; 3] {
-    let n2 = |b: &BondConst, k: usize| (b.xi[k] * b.inv_len).powi(2);
     let c_of = |sel: &dyn Fn(usize) -> bool| {
         let mut c = [[0.0; 3]; 3];
         for (o, b) in bonds.iter().enumerate() {
             if sel(o) {
                 for (d, row) in c.iter_mut().enumerate() {
-                    let s = n2(b, d) * (1.0 + nu) - nu;
+                    let s = b.dir2[d] * (1.0 + nu) - nu;
                     for (k, x) in row.iter_mut().enumerate() {
-                        *x += b.len * b.len * s * n2(b, k) * b.gamma_dv;
+                        *x += b.len * b.len * s * b.dir2[k] * b.gamma_dv;
                     }
                 }
             }
