@@ -28,23 +28,6 @@ fn range(sec: &SolidSection, d: usize, lo: f64, hi: f64) -> (i64, i64) {
     (a, b)
 }
 
-/// World-space bounding box of an added shape (images handled apart).
-fn bounds(s: &Shape) -> Option<([f64; 3], [f64; 3])> {
-    match s {
-        Shape::Box { min, max, .. } | Shape::Fibres { min, max, .. } => Some((*min, *max)),
-        Shape::Sphere { centre, radius, .. } => {
-            Some((centre.map(|c| c - radius), centre.map(|c| c + radius)))
-        }
-        Shape::Cylinder {
-            start, end, radius, ..
-        } => Some((
-            std::array::from_fn(|d| start[d].min(end[d]) - radius),
-            std::array::from_fn(|d| start[d].max(end[d]) + radius),
-        )),
-        Shape::Image { .. } => None,
-    }
-}
-
 /// Distance test for a capsule-free finite cylinder.
 fn in_cylinder(x: [f64; 3], a: [f64; 3], b: [f64; 3], r: f64) -> bool {
     let ab: [f64; 3] = std::array::from_fn(|d| b[d] - a[d]);
@@ -84,7 +67,7 @@ pub fn build_mask(sec: &SolidSection, base: &Path) -> Result<Mask, SetupError> {
     let mut hi = [i64::MIN; 3];
     for s in &sec.geometry {
         let add = !s.subtracts();
-        if let (true, Some((a, b))) = (add, bounds(s)) {
+        if let (true, Some((a, b))) = (add, s.bounds()) {
             for d in 0..3 {
                 let (r0, r1) = range(sec, d, a[d], b[d]);
                 lo[d] = lo[d].min(r0);
@@ -152,7 +135,7 @@ pub fn build_mask(sec: &SolidSection, base: &Path) -> Result<Mask, SetupError> {
                 op,
             } => {
                 let (c, r) = (*c, *radius);
-                let (a, b) = bounds(s).unwrap();
+                let (a, b) = s.bounds().unwrap();
                 paint(&mut cells, a, b, *op == ShapeOp::Add, &|x| {
                     (0..3).map(|d| (x[d] - c[d]).powi(2)).sum::<f64>() <= r * r
                 });
@@ -164,7 +147,7 @@ pub fn build_mask(sec: &SolidSection, base: &Path) -> Result<Mask, SetupError> {
                 op,
             } => {
                 let (p, q, r) = (*start, *end, *radius);
-                let (a, b) = bounds(s).unwrap();
+                let (a, b) = s.bounds().unwrap();
                 paint(&mut cells, a, b, *op == ShapeOp::Add, &|x| {
                     in_cylinder(x, p, q, r)
                 });

@@ -207,6 +207,24 @@ pub enum Shape {
 }
 
 impl Shape {
+    /// The world-space bounding box of the shape, `None` for an image stack (its extent is
+    /// known once it is read).
+    pub fn bounds(&self) -> Option<([f64; 3], [f64; 3])> {
+        match self {
+            Shape::Box { min, max, .. } | Shape::Fibres { min, max, .. } => Some((*min, *max)),
+            Shape::Sphere { centre, radius, .. } => {
+                Some((centre.map(|c| c - radius), centre.map(|c| c + radius)))
+            }
+            Shape::Cylinder {
+                start, end, radius, ..
+            } => Some((
+                std::array::from_fn(|d| start[d].min(end[d]) - radius),
+                std::array::from_fn(|d| start[d].max(end[d]) + radius),
+            )),
+            Shape::Image { .. } => None,
+        }
+    }
+
     /// True for a shape that removes material (`op = "subtract"`: a notch, a hole).
     pub fn subtracts(&self) -> bool {
         matches!(
@@ -822,19 +840,7 @@ fn solid_bounds(s: &SolidSection) -> Option<[[f64; 3]; 2]> {
         if shape.subtracts() {
             continue;
         }
-        let (a, b) = match shape {
-            Shape::Box { min, max, .. } | Shape::Fibres { min, max, .. } => (*min, *max),
-            Shape::Sphere { centre, radius, .. } => {
-                (centre.map(|c| c - radius), centre.map(|c| c + radius))
-            }
-            Shape::Cylinder {
-                start, end, radius, ..
-            } => (
-                std::array::from_fn(|d| start[d].min(end[d]) - radius),
-                std::array::from_fn(|d| start[d].max(end[d]) + radius),
-            ),
-            Shape::Image { .. } => return None,
-        };
+        let (a, b) = shape.bounds()?;
         for d in 0..3 {
             lo[d] = lo[d].min(a[d]);
             hi[d] = hi[d].max(b[d]);
