@@ -8,8 +8,8 @@
 //! A solid program written elsewhere implements `check --facts` and the protocol, nothing more
 //! (docs/coupling.md, "Swapping in another solid solver").
 //!
-//! The form on stdout is TOML (exit status 0; a refused case exits 2 with its problems on
-//! stderr):
+//! The form on stdout is TOML (exit status 0; a refused case exits non-zero with its problems
+//! on stderr):
 //!
 //! ```toml
 //! role = "solid"                       # "fluid" or "solid"
