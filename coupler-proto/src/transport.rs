@@ -700,11 +700,16 @@ impl Endpoint {
 
     /// Tells the launcher that this solver waits for `awaited` (once per wait).
     fn send_waiting(&mut self, awaited: &str) -> Result<(), CouplingError> {
+        self.send_message(report::WAITING, &format!("waiting for {awaited}"))
+    }
+
+    /// A status of `report` whose only content is `message`.
+    fn send_message(&mut self, report: u32, message: &str) -> Result<(), CouplingError> {
         let mut s = Status {
-            report: report::WAITING,
+            report,
             ..Default::default()
         };
-        s.set_message(&format!("waiting for {awaited}"));
+        s.set_message(message);
         self.send_status(s)
     }
 
@@ -779,12 +784,7 @@ impl Endpoint {
 
     /// Reports a failure (then the solver should exit non-zero).
     pub fn send_failed(&mut self, message: &str) -> Result<(), CouplingError> {
-        let mut s = Status {
-            report: report::FAILED,
-            ..Default::default()
-        };
-        s.set_message(message);
-        self.send_status(s)
+        self.send_message(report::FAILED, message)
     }
 
     fn wrong(&self, call: &'static str) -> CouplingError {
