@@ -5,7 +5,7 @@ use crate::boundary::FaceBc;
 use crate::case::solver_from_section;
 use crate::forcing::NoForcing;
 use crate::schema::fluid::{
-    AxisName, BcSpec, DriveSpec, FluidSection, GridSpec, InitSpec, TimeSpec,
+    AxisName, BcSpec, Diffusion, DriveSpec, FluidSection, GridSpec, InitSpec, TimeSpec,
 };
 use std::time::Instant;
 
@@ -81,12 +81,22 @@ pub struct BenchResult {
     pub step_seconds: Vec<f64>,
     /// CPU time per cell per step, summed over threads (ns).
     pub cpu_ns_per_cell_step: f64,
+    /// The dt of the last timed step (the solver's own rule: CFL 0.9, and the viscous limit
+    /// with explicit diffusion).
+    pub dt: f64,
 }
 
 /// Times `steps` steps (after one warm-up step) of the channel on `n` cells.
 pub fn run(n: [usize; 3], steps: u64, threads: usize) -> BenchResult {
+    run_with(n, steps, threads, Diffusion::Explicit)
+}
+
+/// [`run`] with the viscous term advanced by `diffusion`.
+pub fn run_with(n: [usize; 3], steps: u64, threads: usize, diffusion: Diffusion) -> BenchResult {
     let (rss0, _) = memory();
-    let mut s = solver_from_section(&channel_section(n, threads), 10).unwrap();
+    let mut f = channel_section(n, threads);
+    f.time.diffusion = diffusion;
+    let mut s = solver_from_section(&f, 10).unwrap();
     s.step(&mut NoForcing).unwrap();
     let mut times = Vec::with_capacity(steps as usize);
     let cpu0 = cpu_seconds();
@@ -107,5 +117,6 @@ pub fn run(n: [usize; 3], steps: u64, threads: usize) -> BenchResult {
         bytes_per_cell: peak.saturating_sub(rss0) as f64 / cells,
         step_seconds: times,
         cpu_ns_per_cell_step: cpu * 1e9 / cells / steps as f64,
+        dt: s.dt(),
     }
 }

@@ -56,6 +56,24 @@ pub enum Stage {
     Projected,
 }
 
+/// How a velocity component's ghost (or boundary face) follows its interior after the
+/// predictor, as implicit diffusion must build it into its operator (see `diffusion`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum VelocityEnd {
+    /// Periodic axis.
+    Periodic,
+    /// Stored half a cell inside: ghost = 2 v - interior.
+    CenterDirichlet(f64),
+    /// Stored half a cell inside: ghost = interior.
+    CenterNeumann,
+    /// The boundary face is stored and held at v (the normal component at a wall, a
+    /// free-slip face or an inflow).
+    FaceDirichlet(f64),
+    /// The boundary face (lower side) or the ghost beyond it (upper side) copies its interior
+    /// neighbour (the normal component at an outflow).
+    FaceNeumann,
+}
+
 impl Boundary {
     /// From the case's face conditions.
     pub fn new(faces: [[FaceBc; 2]; 3]) -> Boundary {
@@ -73,6 +91,19 @@ impl Boundary {
             FaceBc::Periodic => PressureBc::Periodic,
             FaceBc::Outflow => PressureBc::Dirichlet,
             _ => PressureBc::Neumann,
+        }
+    }
+
+    /// The condition component `comp` sees at face `side` (0 lower, 1 upper) of `axis` after
+    /// the predictor.
+    pub fn velocity_end(&self, comp: Axis, axis: Axis, side: usize) -> VelocityEnd {
+        match self.velocity_rule(comp, axis, side, Stage::Predicted) {
+            Rule::Periodic => VelocityEnd::Periodic,
+            Rule::CenterDirichlet(v) => VelocityEnd::CenterDirichlet(v),
+            Rule::CenterNeumann => VelocityEnd::CenterNeumann,
+            Rule::FaceDirichlet(v) => VelocityEnd::FaceDirichlet(v),
+            Rule::FaceNeumann => VelocityEnd::FaceNeumann,
+            Rule::Keep => unreachable!("no face is kept after the predictor"),
         }
     }
 

@@ -7,7 +7,7 @@ use crate::grid::{Grid, Location};
 use crate::rk3::{Drive, Params, SetupError, Solver};
 use crate::rng::SplitMix64;
 use crate::schema::FluidCase;
-use crate::schema::fluid::{DriveSpec, FluidSection, InitSpec};
+use crate::schema::fluid::{Diffusion, DriveSpec, FluidSection, InitSpec};
 use std::f64::consts::PI;
 
 /// The grid of a (validated) section.
@@ -37,6 +37,7 @@ pub fn params_of(f: &FluidSection, check_every: u64) -> Params {
         u_ref: f.checks.u_ref,
         check_every: check_every.max(1),
         threads: f.threads,
+        implicit: f.time.diffusion == Diffusion::Implicit,
     }
 }
 

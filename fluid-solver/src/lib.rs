@@ -17,6 +17,7 @@ pub mod boundary;
 pub mod case;
 pub mod coupled;
 pub mod diagnostics;
+pub mod diffusion;
 pub mod field;
 pub mod forcing;
 pub mod grid;

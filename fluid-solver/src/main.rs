@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 use fluid_solver::forcing::NoForcing;
 use fluid_solver::output::VtkSeries;
 use fluid_solver::schema::FluidCase;
+use fluid_solver::schema::fluid::Diffusion;
 use fluid_solver::{bench, case, validate};
 use std::path::PathBuf;
 use tracing::info;
@@ -56,7 +57,7 @@ enum Cmd {
     },
     /// Runs a resolution series against an analytic solution.
     Validate {
-        /// taylor-green or poiseuille.
+        /// taylor-green, poiseuille, sphere-drag or diffusion.
         which: String,
     },
     /// Times the channel configuration.
@@ -70,6 +71,9 @@ enum Cmd {
         /// Threads (0: one per core).
         #[arg(long, default_value_t = 1)]
         threads: usize,
+        /// explicit or implicit (Crank-Nicolson) viscous term.
+        #[arg(long, default_value = "explicit")]
+        diffusion: String,
     },
 }
 
@@ -215,8 +219,11 @@ fn main() -> Result<()> {
                 "taylor-green" => validate::validate_taylor_green(&mut print),
                 "poiseuille" => validate::validate_poiseuille(&mut print),
                 "sphere-drag" => fluid_solver::ibm::sphere_drag::validate_cli(&mut print),
+                "diffusion" => validate::validate_diffusion(&mut print),
                 other => {
-                    bail!("validate {other:?}: expected taylor-green, poiseuille or sphere-drag")
+                    bail!(
+                        "validate {other:?}: expected taylor-green, poiseuille, sphere-drag or diffusion"
+                    )
                 }
             };
             println!("{line}");
@@ -229,20 +236,33 @@ fn main() -> Result<()> {
             grid,
             steps,
             threads,
+            diffusion,
         } => {
             let n = parse_grid(&grid)?;
             if steps == 0 {
                 bail!("--steps = 0: expected at least 1");
             }
-            let r = bench::run(n, steps, threads);
+            let diffusion = match diffusion.as_str() {
+                "explicit" => Diffusion::Explicit,
+                "implicit" => Diffusion::Implicit,
+                other => bail!("--diffusion {other:?}: expected explicit or implicit"),
+            };
+            let r = bench::run_with(n, steps, threads, diffusion);
             println!(
-                "grid={}x{}x{} steps={} median_step_s={:.4e} cpu_ns_per_cell_step={:.1} (all threads)",
+                "grid={}x{}x{} steps={} median_step_s={:.4e} cpu_ns_per_cell_step={:.1} (all threads) diffusion={} dt={:.4e} ns_per_cell_per_unit_time={:.4e}",
                 n[0],
                 n[1],
                 n[2],
                 steps,
                 r.ns_per_cell_step * 1e-9 * (n[0] * n[1] * n[2]) as f64,
-                r.cpu_ns_per_cell_step
+                r.cpu_ns_per_cell_step,
+                if diffusion == Diffusion::Implicit {
+                    "implicit"
+                } else {
+                    "explicit"
+                },
+                r.dt,
+                r.ns_per_cell_step / r.dt
             );
             println!(
                 "ns_per_cell_step={:.1} threads={} bytes_per_cell={:.1}",

@@ -5,6 +5,9 @@
 //! u*     = u + dt (alpha_r RHS^{r-1} + beta_r RHS^{r-2}) - gamma_r dt grad p + gamma_r dt f_drive
 //! ```
 //!
+//! With implicit diffusion RHS is the convection alone and u* gets the explicit half of the
+//! Crank-Nicolson viscous term, `gamma_r dt / 2 nu lap u` (see `diffusion`).
+//!
 //! Convection in CaNS's divergence form with products of averaged velocities (`mom_xyz_ad`),
 //! energy-conserving on a uniform grid. Every face `0..n` of each component is computed (the
 //! boundary faces of Dirichlet components are overwritten by the ghost fill afterwards).
@@ -26,6 +29,9 @@ pub struct PredictCoefs {
     pub nu: f64,
     /// The constant driving force per unit volume (SPEC's f_drive from a pressure gradient).
     pub force: [f64; 3],
+    /// Implicit diffusion (`diffusion`): RHS is the convection alone, and u* gets
+    /// `gamma_r dt / 2 nu lap u` (the explicit half of Crank-Nicolson) instead.
+    pub implicit: bool,
 }
 
 /// Computes `u*` into `ustar` (interior) and stores the new RHS into `rhs` (which holds the
@@ -55,6 +61,8 @@ pub fn predict(
         visc: [vx, vy, vz],
         g: 0.0,
         f: 0.0,
+        ex: if c.implicit { 0.0 } else { 1.0 },
+        cn: if c.implicit { 0.5 * c.gamma_dt } else { 0.0 },
     };
     let (u, v, w) = (&vel.0[0].data[..], &vel.0[1].data[..], &vel.0[2].data[..]);
     let nz = grid.n[2];
@@ -206,6 +214,10 @@ struct RowCoefs {
     g: f64,
     /// gamma dt f_drive of the component.
     f: f64,
+    /// The viscous term's weight in RHS: 1 explicit, 0 implicit.
+    ex: f64,
+    /// The viscous term's weight in u* outside RHS: 0 explicit, gamma dt / 2 implicit.
+    cn: f64,
 }
 
 /// One row of one velocity component `a`, written in the component's own frame: `s` is the
@@ -253,11 +265,11 @@ fn row_impl(out: &mut [f64], rhs: &mut [f64], r: &[&[f64]; 17], k: &RowCoefs, q:
         let ft1m = (ss + c) * (bst1m[i] + bt1m[i]);
         let ft2p = (t + c) * (cs[i] + c0[i]);
         let ft2m = (bb + c) * (cst2m[i] + ct2m[i]);
-        let rr = -(fsp - fsm) * qs - (ft1p - ft1m) * qt1 - (ft2p - ft2m) * qt2
-            + (e - 2.0 * c + w) * vs
-            + (nn - 2.0 * c + ss) * vt1
-            + (t - 2.0 * c + bb) * vt2;
-        out[i] = c + k.dt_alpha * rr + k.dt_beta * rhs[i] - k.g * (ps[i] - p0[i]) + k.f;
+        let conv = -(fsp - fsm) * qs - (ft1p - ft1m) * qt1 - (ft2p - ft2m) * qt2;
+        let lap = (e - 2.0 * c + w) * vs + (nn - 2.0 * c + ss) * vt1 + (t - 2.0 * c + bb) * vt2;
+        let rr = conv + k.ex * lap;
+        out[i] =
+            c + k.dt_alpha * rr + k.dt_beta * rhs[i] + k.cn * lap - k.g * (ps[i] - p0[i]) + k.f;
         rhs[i] = rr;
     }
 }

@@ -185,3 +185,35 @@ pub fn laplacian_at(grid: &Grid, f: &Field, i: isize, j: isize, k: isize) -> f64
         + (f.at(grid, i, j + 1, k) - 2.0 * c + f.at(grid, i, j - 1, k)) * i2[1]
         + (f.at(grid, i, j, k + 1) - 2.0 * c + f.at(grid, i, j, k - 1)) * i2[2]
 }
+
+/// `p += coef lap phi` on the interior cells (`phi`'s ghosts filled): the pressure update of
+/// implicit diffusion, `p += phi - (gamma_r dt nu / 2) lap phi` (Brown, Cortez & Minion 2001;
+/// CaNS's `updatep`), of which [`correct`] did the first part.
+pub fn add_laplacian(grid: &Grid, p: &mut Field, phi: &Field, coef: f64) {
+    let [nx, ny, nz] = grid.n;
+    let st = grid.strides();
+    let (sy, sz) = (st[1], st[2]);
+    let i2 = grid.inv_d.map(|v| v * v * coef);
+    let ph = &phi.data[..];
+    p.data[sz..(nz + 1) * sz]
+        .par_chunks_mut(sz)
+        .enumerate()
+        .for_each(|(k, ps)| {
+            let k0 = (k + 1) * sz;
+            for j in 0..ny {
+                let l0 = grid.idx(0, j as isize, -1);
+                let m0 = k0 + l0;
+                let c = &ph[m0..][..nx];
+                let (w, e) = (&ph[m0 - 1..][..nx], &ph[m0 + 1..][..nx]);
+                let (s, n) = (&ph[m0 - sy..][..nx], &ph[m0 + sy..][..nx]);
+                let (b, t) = (&ph[m0 - sz..][..nx], &ph[m0 + sz..][..nx]);
+                let out = &mut ps[l0..][..nx];
+                for i in 0..nx {
+                    let c2 = 2.0 * c[i];
+                    out[i] += (e[i] - c2 + w[i]) * i2[0]
+                        + (n[i] - c2 + s[i]) * i2[1]
+                        + (t[i] - c2 + b[i]) * i2[2];
+                }
+            }
+        });
+}

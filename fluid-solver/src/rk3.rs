@@ -12,6 +12,7 @@
 
 use crate::boundary::{Boundary, FaceBc, Stage};
 use crate::diagnostics;
+use crate::diffusion::Diffusion;
 use crate::field::{Field, Velocity};
 use crate::forcing::{Forcing, SubstepInfo};
 use crate::grid::{Grid, Location};
@@ -70,6 +71,8 @@ pub struct Params {
     pub check_every: u64,
     /// Worker threads (0: one per core).
     pub threads: usize,
+    /// Viscous term by Crank-Nicolson in each substep (`diffusion`): no viscous dt limit.
+    pub implicit: bool,
 }
 
 /// What a step reports.
@@ -161,6 +164,9 @@ pub enum SetupError {
         /// rayon's message.
         message: String,
     },
+    /// Implicit diffusion cannot take the case's conditions.
+    #[error(transparent)]
+    Diffusion(#[from] crate::diffusion::DiffusionError),
 }
 
 /// The fluid solver: grid, boundary conditions, state and workspace. Build it with
@@ -176,6 +182,7 @@ pub struct Solver {
     rhs: Velocity,
     phi: Field,
     poisson: Poisson,
+    diffusion: Option<Diffusion>,
     pool: rayon::ThreadPool,
     time: f64,
     step: u64,
@@ -195,6 +202,11 @@ impl Solver {
             })?;
         let chunks = pool.current_num_threads();
         let poisson = Poisson::new(&grid, &bc, chunks);
+        let diffusion = if params.implicit {
+            Some(Diffusion::new(&grid, &bc, chunks)?)
+        } else {
+            None
+        };
         let mut s = Solver {
             vel: Velocity::zeros(&grid),
             p: Field::zeros(&grid, Location::Center),
@@ -202,6 +214,7 @@ impl Solver {
             rhs: Velocity::zeros(&grid),
             phi: Field::zeros(&grid, Location::Center),
             poisson,
+            diffusion,
             pool,
             grid,
             bc,
@@ -367,7 +380,11 @@ impl Solver {
             }
         });
         let s2: f64 = self.grid.inv_d.iter().map(|v| v * v).sum();
-        let visc = VISC_SAFETY / (4.0 * self.params.nu * s2);
+        let visc = if self.params.implicit {
+            f64::INFINITY
+        } else {
+            VISC_SAFETY / (4.0 * self.params.nu * s2)
+        };
         (rate, visc.min(self.params.dt_max))
     }
 
@@ -438,7 +455,9 @@ impl Solver {
                 gamma_dt,
                 nu: self.params.nu,
                 force,
+                implicit: self.params.implicit,
             };
+            let cn = 0.5 * gamma_dt * self.params.nu;
             {
                 let Solver {
                     grid,
@@ -448,10 +467,14 @@ impl Solver {
                     ustar,
                     rhs,
                     pool,
+                    diffusion,
                     ..
                 } = self;
                 pool.install(|| {
                     momentum::predict(grid, vel, &p.data, rhs, ustar, &coefs);
+                    if let Some(d) = diffusion {
+                        d.solve(grid, ustar, cn);
+                    }
                 });
                 bc.fill_velocity(grid, ustar, Stage::Predicted);
             }
@@ -505,6 +528,9 @@ impl Solver {
                     operators::correct(grid, ustar, p, phi, gamma_dt, shift);
                 } else {
                     operators::correct_sweep(grid, ustar, p, phi, gamma_dt, shift);
+                }
+                if self.params.implicit {
+                    operators::add_laplacian(grid, p, phi, -cn);
                 }
                 for a in 0..3 {
                     if bc.faces[a][0] == FaceBc::Outflow {

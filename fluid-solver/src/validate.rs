@@ -7,7 +7,7 @@ use crate::forcing::NoForcing;
 use crate::grid::Location;
 use crate::rk3::Solver;
 use crate::schema::fluid::{
-    AxisName, BcSpec, DriveSpec, FluidSection, GridSpec, InitSpec, TimeSpec,
+    AxisName, BcSpec, Diffusion, DriveSpec, FluidSection, GridSpec, InitSpec, TimeSpec,
 };
 use std::f64::consts::PI;
 use std::time::Instant;
@@ -323,6 +323,107 @@ pub fn validate_taylor_green(print: &mut dyn FnMut(String)) -> (String, bool) {
     (line, pass)
 }
 
+/// `fluid-solver validate diffusion`: implicit diffusion (Crank-Nicolson per substep) against
+/// the explicit scheme.
+///
+/// Order: the implicit velocity in time on 32 x 32 against 640-step runs of the same scheme,
+/// in the three [`TimeCase`] layouts (periodic and free-slip: 2 +- 0.1; walls in x, where the
+/// explicit convection's third-order error still dominates at 10-80 steps: [1.9, 2.8]).
+/// Speed against error: Taylor-Green on 128 x 128 to t = 2, each scheme at its own dt rule
+/// (CFL 0.9; the explicit one also under its viscous limit), error against the exact vortex.
+/// Pass: the orders; at both viscosities an error within 10 % of the explicit one's; and
+/// where the viscous limit cuts the explicit step to a third of the implicit one or less
+/// (nu = 0.05), the implicit run faster per unit of simulated time. Where it binds less
+/// (nu = 0.01: 1.4 times as many steps) the implicit step's extra cost (three Helmholtz
+/// solves) is not repaid, and the line says so.
+pub fn validate_diffusion(print: &mut dyn FnMut(String)) -> (String, bool) {
+    let mut ok = true;
+    let mut order_periodic = 0.0;
+    for case in [TimeCase::Periodic, TimeCase::FreeSlip, TimeCase::Walls] {
+        let rows = time_series_with(
+            case,
+            Diffusion::Implicit,
+            32,
+            0.05,
+            1.0,
+            &[10, 20, 40, 80],
+            640,
+        );
+        print(format!(
+            "# implicit, time, {case:?}: 32x32x1, nu = 0.05, t = 1, errors against 640-step runs"
+        ));
+        for r in &rows {
+            print(format!(
+                "grid=32x32x1 steps={} error_u={:.4e} error_p_level={:.4e} wall_s={:.3}",
+                r.steps, r.error_u, r.error_p_level, r.seconds
+            ));
+        }
+        let [ou, _, opl] = time_orders(&rows);
+        print(format!(
+            "diffusion-time-{case:?}: order_u={ou:.3} order_p_level={opl:.3} goal=2"
+        ));
+        let (lo, hi) = if case == TimeCase::Walls {
+            (1.9, 2.8)
+        } else {
+            (1.9, 2.1)
+        };
+        ok &= (lo..=hi).contains(&ou) && (1.9..=2.2).contains(&opl);
+        if case == TimeCase::Periodic {
+            order_periodic = ou;
+        }
+    }
+    print("# speed against error: taylor-green 128x128x1 to t = 2, cfl = 0.9, error against the exact vortex".into());
+    let mut worst_ratio = 0.0f64;
+    let mut speedup = f64::INFINITY;
+    for nu in [0.01, 0.05] {
+        let mut out = Vec::new();
+        for diffusion in [Diffusion::Explicit, Diffusion::Implicit] {
+            let mut f = taylor_green_section(128, nu, 1.0, 0);
+            f.time.dt = None;
+            f.time.diffusion = diffusion;
+            let mut s = solver_from_section(&f, 1).expect("setup");
+            let t0 = Instant::now();
+            let mut steps = 0u64;
+            let dt_first = s.stable_dt().0;
+            while s.time() < 2.0 - 1e-12 {
+                let (dt, _) = s.stable_dt();
+                let left = 2.0 - s.time();
+                let dt = if left < 1.5 * dt { left } else { dt };
+                s.step_dt(dt, &mut NoForcing)
+                    .expect("validation case must not fail");
+                steps += 1;
+            }
+            let wall = t0.elapsed().as_secs_f64();
+            let err = taylor_green_error(&s, nu);
+            print(format!(
+                "nu={nu} diffusion={diffusion:?} steps={steps} first_dt={dt_first:.4e} error={err:.4e} wall_s={wall:.3} wall_per_unit_time_s={:.3}",
+                wall / s.time()
+            ));
+            out.push((steps, err, wall));
+        }
+        let (se, ee, we) = out[0];
+        let (si, ei, wi) = out[1];
+        let cost = (wi / si as f64) / (we / se as f64);
+        print(format!(
+            "nu={nu}: steps explicit / implicit = {:.2}, speed-up per unit time = {:.2}, implicit step cost / explicit = {cost:.2} (the break-even step ratio), error implicit / explicit = {:.4}",
+            se as f64 / si as f64,
+            we / wi,
+            ei / ee
+        ));
+        worst_ratio = worst_ratio.max(ei / ee);
+        // Judged where the viscous limit cuts the explicit step well below the CFL one.
+        if se as f64 >= 3.0 * si as f64 {
+            speedup = speedup.min(we / wi);
+        }
+    }
+    let pass = ok && worst_ratio <= 1.1 && speedup > 1.0;
+    let line = format!(
+        "diffusion: order={order_periodic:.3} goal=2 error_ratio={worst_ratio:.4} goal<=1.1 speedup={speedup:.2} goal>1 {}",
+        if pass { "pass" } else { "fail" }
+    );
+    (line, pass)
+}
+
 /// `fluid-solver validate poiseuille`.
 pub fn validate_poiseuille(print: &mut dyn FnMut(String)) -> (String, bool) {
     let nu = 0.5;
@@ -384,7 +485,19 @@ pub enum TimeCase {
 
 /// A solver for one [`TimeCase`] on `n x n x 1` cells with a fixed `dt`.
 pub fn time_case_solver(case: TimeCase, n: usize, nu: f64, dt: f64) -> Solver {
+    time_case_solver_with(case, n, nu, dt, Diffusion::Explicit)
+}
+
+/// [`time_case_solver`] with the viscous term advanced by `diffusion`.
+pub fn time_case_solver_with(
+    case: TimeCase,
+    n: usize,
+    nu: f64,
+    dt: f64,
+    diffusion: Diffusion,
+) -> Solver {
     let mut sec = taylor_green_section(n, nu, dt, 1);
+    sec.time.diffusion = diffusion;
     match case {
         TimeCase::Periodic => {}
         TimeCase::FreeSlip => {
@@ -450,8 +563,21 @@ pub fn time_series(
     steps: &[u64],
     ref_steps: u64,
 ) -> Vec<TimeRow> {
+    time_series_with(case, Diffusion::Explicit, n, nu, t_end, steps, ref_steps)
+}
+
+/// [`time_series`] with the viscous term advanced by `diffusion` (the reference too).
+pub fn time_series_with(
+    case: TimeCase,
+    diffusion: Diffusion,
+    n: usize,
+    nu: f64,
+    t_end: f64,
+    steps: &[u64],
+    ref_steps: u64,
+) -> Vec<TimeRow> {
     let run_dt = |m: u64, dt: f64| {
-        let mut s = time_case_solver(case, n, nu, dt);
+        let mut s = time_case_solver_with(case, n, nu, dt, diffusion);
         run_steps(&mut s, m);
         s
     };

@@ -41,6 +41,10 @@ const CASES: &[(&str, &str)] = &[
         "fluid-unknown-bc-type.toml",
         "unknown variant `slip`, expected one of `periodic`",
     ),
+    (
+        "fluid-implicit-outflow-x.toml",
+        "fluid.time.diffusion = \"implicit\": expected \"explicit\" with an outflow on x_hi (implicit diffusion takes outflows on z only)",
+    ),
     ("fluid-unknown-key.toml", "unknown field `reynolds`"),
     ("fluid-unknown-bc-key.toml", "unknown field `speed`"),
 ];

@@ -22,6 +22,7 @@ fn params(nu: f64, drive: Drive, dt_fixed: Option<f64>) -> Params {
         u_ref: 1.0,
         check_every: 100,
         threads: 2,
+        implicit: false,
     }
 }
 

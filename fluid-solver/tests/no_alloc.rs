@@ -3,14 +3,22 @@
 use fluid_solver::bench::channel_section;
 use fluid_solver::case::solver_from_section;
 use fluid_solver::forcing::NoForcing;
+use fluid_solver::schema::fluid::Diffusion;
 
 #[global_allocator]
 static A: coupler_proto::alloc_count::Counting = coupler_proto::alloc_count::Counting;
 
 #[test]
 fn a_step_allocates_nothing() {
-    for threads in [1, 2] {
-        let mut s = solver_from_section(&channel_section([16, 8, 12], threads), 1).unwrap();
+    for (threads, diffusion) in [
+        (1, Diffusion::Explicit),
+        (2, Diffusion::Explicit),
+        (1, Diffusion::Implicit),
+        (2, Diffusion::Implicit),
+    ] {
+        let mut f = channel_section([16, 8, 12], threads);
+        f.time.diffusion = diffusion;
+        let mut s = solver_from_section(&f, 1).unwrap();
         s.step(&mut NoForcing).unwrap();
         let before = coupler_proto::alloc_count::allocations();
         for _ in 0..3 {
@@ -22,7 +30,7 @@ fn a_step_allocates_nothing() {
         let allowed = if threads == 1 { 0 } else { 4 };
         assert!(
             n <= allowed,
-            "{n} allocations in 3 steps on {threads} threads"
+            "{diffusion:?}: {n} allocations in 3 steps on {threads} threads"
         );
     }
 }

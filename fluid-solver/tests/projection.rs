@@ -19,6 +19,7 @@ fn params() -> Params {
         u_ref: 1.0,
         check_every: 1,
         threads: 2,
+        implicit: false,
     }
 }
 

@@ -3,11 +3,20 @@
 use fluid_solver::bench::channel_section;
 use fluid_solver::case::solver_from_section;
 use fluid_solver::forcing::NoForcing;
+use fluid_solver::schema::fluid::Diffusion;
 
 #[test]
 fn identical_results_with_one_and_two_threads() {
+    for diffusion in [Diffusion::Explicit, Diffusion::Implicit] {
+        identical_with(diffusion);
+    }
+}
+
+fn identical_with(diffusion: Diffusion) {
     let run = |threads| {
-        let mut s = solver_from_section(&channel_section([24, 10, 17], threads), 1).unwrap();
+        let mut f = channel_section([24, 10, 17], threads);
+        f.time.diffusion = diffusion;
+        let mut s = solver_from_section(&f, 1).unwrap();
         for _ in 0..6 {
             s.step(&mut NoForcing).unwrap();
         }
@@ -24,7 +33,7 @@ fn identical_results_with_one_and_two_threads() {
             .all(|(a, b)| a.to_bits() == b.to_bits());
         assert!(
             same,
-            "velocity component {c} differs between 1 and 2 threads"
+            "{diffusion:?}: velocity component {c} differs between 1 and 2 threads"
         );
     }
     assert!(

@@ -36,6 +36,7 @@ fn params(nu: f64, drive: Drive) -> Params {
         u_ref: 1.0,
         check_every: 100,
         threads: 2,
+        implicit: false,
     }
 }
 

@@ -152,6 +152,7 @@ pub fn uniform_flow(
         u_ref: 1.0,
         check_every: 50,
         threads: o.threads,
+        implicit: false,
     };
     let mut solver = Solver::new(grid.clone(), bc, params).map_err(|e| e.to_string())?;
     let mut vel = Velocity::zeros(&grid);

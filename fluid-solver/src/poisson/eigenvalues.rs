@@ -6,6 +6,9 @@
 //! - NN: -(2 - 2 cos(pi (l-1) / n)), DCT-II
 //! - DD: -(2 - 2 cos(pi l / n)), DST-II
 //! - ND, DN: -(2 - 2 cos(pi (2l-1) / (2n))), DCT-IV / DST-IV
+//! - DDf: -(2 - 2 cos(pi l / (n+1))), DST-I: `n` values on the nodes between two Dirichlet
+//!   nodes (a velocity component normal to two walls, on its interior faces; implicit
+//!   diffusion only, never the pressure)
 
 use std::f64::consts::PI;
 
@@ -22,6 +25,8 @@ pub enum Pair {
     ND,
     /// Dirichlet (lower) - Neumann (upper).
     DN,
+    /// Dirichlet at the two nodes beyond the line's ends (values on nodes, not cells).
+    DDf,
 }
 
 /// The eigenvalue `lambda dx^2` of coefficient slot `m` (0-based) of an axis of `n` cells.
@@ -36,6 +41,7 @@ pub fn eigenvalue(pair: Pair, n: usize, m: usize) -> f64 {
         Pair::NN => PI * m as f64 / nf,
         Pair::DD => PI * (m + 1) as f64 / nf,
         Pair::ND | Pair::DN => PI * (2 * m + 1) as f64 / (2.0 * nf),
+        Pair::DDf => PI * (m + 1) as f64 / (nf + 1.0),
     };
     -(2.0 - 2.0 * theta.cos())
 }

@@ -46,6 +46,8 @@ pub struct Poisson {
     a: f64,
     z_periodic: bool,
     singular: bool,
+    /// Added to every mode's eigenvalue: solves `(lap + shift) x = b` (0 for the pressure).
+    shift: f64,
     /// Right-hand side on entry to [`Poisson::solve`], solution on return (x fastest, no ghosts).
     pub rhs: Vec<f64>,
     scale: f64,
@@ -78,28 +80,45 @@ impl Poisson {
     pub fn new(grid: &Grid, bc: &Boundary, chunks: usize) -> Poisson {
         let n = grid.n;
         let pairs = [0, 1, 2].map(|a| pair_of(bc.pressure(a, 0), bc.pressure(a, 1)));
-        let tx = LineTransform::new(pairs[0], n[0]);
-        let ty = LineTransform::new(pairs[1], n[1]);
-        let idx2 = grid.inv_d[0] * grid.inv_d[0];
-        let idy2 = grid.inv_d[1] * grid.inv_d[1];
         let a = grid.inv_d[2] * grid.inv_d[2];
-        let lam_x: Vec<f64> = eigenvalues::eigenvalues(pairs[0], n[0])
-            .iter()
-            .map(|l| l * idx2)
-            .collect();
-        let lam_y: Vec<f64> = eigenvalues::eigenvalues(pairs[1], n[1])
-            .iter()
-            .map(|l| l * idy2)
-            .collect();
-        let z_periodic = pairs[2] == Pair::PP;
         let mut bz = vec![-2.0 * a; n[2]];
-        if !z_periodic {
+        if pairs[2] != Pair::PP {
             let end = |p: PressureBc| if p == PressureBc::Neumann { a } else { -a };
             bz[0] += end(bc.pressure(2, 0));
             bz[n[2] - 1] += end(bc.pressure(2, 1));
         }
         let zero_mode = |p: Pair| matches!(p, Pair::PP | Pair::NN);
         let singular = pairs.iter().all(|&p| zero_mode(p));
+        let inv_d2 = grid.inv_d.map(|d| d * d);
+        Poisson::with_parts(n, pairs, inv_d2, bz, singular, chunks)
+    }
+
+    /// A solver of `n` unknowns per axis whose x and y second differences are diagonalised by
+    /// the transforms of `pairs[0]` and `pairs[1]` (scaled by `inv_d2`), and whose z operator
+    /// is `inv_d2[2] (x_{k-1} + x_{k+1}) + bz[k] x_k` (cyclic when `pairs[2]` is periodic, then
+    /// `bz` must be `-2 inv_d2[2]` throughout). `singular`: pin mode (0, 0, 0).
+    pub fn with_parts(
+        n: [usize; 3],
+        pairs: [Pair; 3],
+        inv_d2: [f64; 3],
+        bz: Vec<f64>,
+        singular: bool,
+        chunks: usize,
+    ) -> Poisson {
+        assert!(n.iter().all(|&n| n >= 1), "unknowns per axis: {n:?}");
+        assert_eq!(bz.len(), n[2], "one z diagonal per unknown");
+        let tx = LineTransform::new(pairs[0], n[0]);
+        let ty = LineTransform::new(pairs[1], n[1]);
+        let a = inv_d2[2];
+        let lam_x: Vec<f64> = eigenvalues::eigenvalues(pairs[0], n[0])
+            .iter()
+            .map(|l| l * inv_d2[0])
+            .collect();
+        let lam_y: Vec<f64> = eigenvalues::eigenvalues(pairs[1], n[1])
+            .iter()
+            .map(|l| l * inv_d2[1])
+            .collect();
+        let z_periodic = pairs[2] == Pair::PP;
         let chunks = chunks.max(1);
         let kc = n[2].div_ceil(chunks);
         let mc = n[0].div_ceil(chunks);
@@ -129,6 +148,7 @@ impl Poisson {
             a,
             z_periodic,
             singular,
+            shift: 0.0,
             rhs: vec![0.0; n[0] * n[1] * n[2]],
             xy,
             kc,
@@ -136,6 +156,11 @@ impl Poisson {
             mc,
             slab_sums: vec![0.0; n[2]],
         }
+    }
+
+    /// Unknowns per axis.
+    pub fn unknowns(&self) -> [usize; 3] {
+        self.n
     }
 
     /// The factor the right-hand side must be multiplied by before [`Poisson::solve_scaled`]
@@ -202,6 +227,34 @@ impl Poisson {
         self.solve_z();
         self.inverse(&mut phi.data, sz, sz, grid.idx(0, 0, -1), sy);
         if mean_of.is_some() { mean } else { 0.0 }
+    }
+
+    /// Loads the right-hand side of [`Poisson::solve_into`]: `src(j, k, line)` writes row
+    /// (j, k) of `b` times [`Poisson::scale`] into `line` (x transforms run as rows arrive).
+    pub fn load<F: Fn(usize, usize, &mut [f64]) + Sync>(&mut self, src: &F) {
+        self.forward(&|j, k, line: &mut [f64]| {
+            src(j, k, line);
+            0.0
+        });
+    }
+
+    /// Solves `(lap + shift) x = b` for the `b` of [`Poisson::load`]; row (j, k) of x goes to
+    /// `out[first + k * oslab + row0 + j * rstride ..][..n[0]]`. Allocates nothing. The
+    /// problem must not be singular (`shift < 0` with every eigenvalue <= 0 ensures it).
+    pub fn solve_into(
+        &mut self,
+        shift: f64,
+        out: &mut [f64],
+        first: usize,
+        oslab: usize,
+        row0: usize,
+        rstride: usize,
+    ) {
+        debug_assert!(!self.singular);
+        self.shift = shift;
+        self.solve_z();
+        self.shift = 0.0;
+        self.inverse(out, first, oslab, row0, rstride);
     }
 
     /// Forward x (from `src(j, k, line)`) and y transforms, into the transposed layout.
@@ -290,6 +343,7 @@ impl Poisson {
         let stride = nx * ny;
         let mc = self.mc;
         let (lam_x, lam_y, bz, a) = (&self.lam_x, &self.lam_y, &self.bz, self.a);
+        let shift = self.shift;
         let (z_periodic, singular) = (self.z_periodic, self.singular);
         self.z.par_iter_mut().enumerate().for_each(|(g, s)| {
             // Capture the whole Send wrapper, not its raw-pointer field.
@@ -301,7 +355,7 @@ impl Poisson {
                 let j0 = if singular && m == 0 { 1 } else { 0 };
                 let len = ny - j0;
                 for j in 0..ny {
-                    s.lam[j] = lam_x[m] + lam_y[j];
+                    s.lam[j] = lam_x[m] + lam_y[j] + shift;
                 }
                 // SAFETY: rows (k, m), k = 0..nz, columns j0..ny, belong to this worker only
                 // (workers own disjoint ranges of m), and lie inside `rhs`.

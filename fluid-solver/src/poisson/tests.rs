@@ -11,6 +11,7 @@ fn bc_of(p: Pair) -> [FaceBc; 2] {
         Pair::DD => [d, d],
         Pair::ND => [n, d],
         Pair::DN => [d, n],
+        Pair::DDf => unreachable!("no pressure condition gives DST-I"),
     }
 }
 
@@ -96,8 +97,8 @@ fn exact_on_degenerate_sizes() {
 fn eigenvalues_match_the_second_difference_for_each_pair() {
     // The transform's basis vector m, put through the 3-point stencil with the pair's ghost
     // rule, is lambda_m times itself: checked by transforming a single-mode line.
-    for &p in &ALL {
-        for n in [1usize, 2, 5, 8, 13] {
+    for &p in ALL.iter().chain(&[Pair::DDf]) {
+        for n in [1usize, 2, 5, 8, 13, 30] {
             let t = LineTransform::new(p, n);
             let mut s = t.scratch();
             let lam = eigenvalues::eigenvalues(p, n);
@@ -111,18 +112,41 @@ fn eigenvalues_match_the_second_difference_for_each_pair() {
                     Pair::DD => (-e[0], -e[n - 1]),
                     Pair::ND => (e[0], -e[n - 1]),
                     Pair::DN => (-e[0], e[n - 1]),
+                    Pair::DDf => (0.0, 0.0),
                 };
                 let scale = e.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+                // rustdct's DST-I of 30 runs an FFT of 62 = 2 x 31 (a prime factor): about
+                // 5e-13 relative, where the other plans give 1e-14.
+                let tol = if p == Pair::DDf { 1e-11 } else { 1e-12 };
                 for i in 0..n {
                     let l = if i == 0 { lo } else { e[i - 1] };
                     let r = if i == n - 1 { hi } else { e[i + 1] };
                     let d2 = l - 2.0 * e[i] + r;
                     assert!(
-                        (d2 - lam[m] * e[i]).abs() <= 1e-13 * scale.max(1.0),
+                        (d2 - lam[m] * e[i]).abs() <= tol * scale.max(1.0),
                         "{p:?} n={n} m={m} i={i}: {d2} vs {}",
                         lam[m] * e[i]
                     );
                 }
+            }
+        }
+    }
+}
+
+#[test]
+fn every_line_transform_returns_its_input_times_its_norm() {
+    let mut rng = SplitMix64::new(3);
+    for &p in ALL.iter().chain(&[Pair::DDf]) {
+        // 30 and 31: rustdct's FFT-based plans (it uses naive ones below 25).
+        for n in [1usize, 2, 7, 30, 31] {
+            let t = LineTransform::new(p, n);
+            let mut s = t.scratch();
+            let x: Vec<f64> = (0..n).map(|_| rng.uniform() - 0.5).collect();
+            let mut y = x.clone();
+            t.forward(&mut y, &mut s);
+            t.inverse(&mut y, &mut s);
+            for (a, b) in x.iter().zip(&y) {
+                assert!((a * t.norm() - b).abs() < 1e-12, "{p:?} n={n}: {a} -> {b}");
             }
         }
     }

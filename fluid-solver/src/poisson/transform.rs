@@ -6,7 +6,7 @@
 use super::eigenvalues::Pair;
 use realfft::num_complex::Complex;
 use realfft::{ComplexToReal, RealFftPlanner, RealToComplex};
-use rustdct::{DctPlanner, TransformType2And3, TransformType4};
+use rustdct::{DctPlanner, Dst1, TransformType2And3, TransformType4};
 use std::sync::Arc;
 
 enum Plan {
@@ -14,6 +14,8 @@ enum Plan {
     Fft(Arc<dyn RealToComplex<f64>>, Arc<dyn ComplexToReal<f64>>),
     T23(Arc<dyn TransformType2And3<f64>>, bool),
     T4(Arc<dyn TransformType4<f64>>, bool),
+    /// Its own inverse.
+    S1(Arc<dyn Dst1<f64>>),
 }
 
 /// A forward / inverse transform pair of one axis.
@@ -45,6 +47,7 @@ impl LineTransform {
                 Pair::DD => Plan::T23(DctPlanner::new().plan_dst2(n), false),
                 Pair::ND => Plan::T4(DctPlanner::new().plan_dct4(n), true),
                 Pair::DN => Plan::T4(DctPlanner::new().plan_dst4(n), false),
+                Pair::DDf => Plan::S1(DctPlanner::new().plan_dst1(n)),
             }
         };
         LineTransform { n, plan }
@@ -55,6 +58,7 @@ impl LineTransform {
         match self.plan {
             Plan::Identity => 1.0,
             Plan::Fft(..) => self.n as f64,
+            Plan::S1(_) => (self.n + 1) as f64 / 2.0,
             _ => self.n as f64 / 2.0,
         }
     }
@@ -75,6 +79,7 @@ impl LineTransform {
             ),
             Plan::T23(t, _) => (0, 0, t.get_scratch_len()),
             Plan::T4(t, _) => (0, 0, t.get_scratch_len()),
+            Plan::S1(t) => (0, 0, t.get_scratch_len()),
         };
         LineScratch {
             real: vec![0.0; self.n],
@@ -109,6 +114,7 @@ impl LineTransform {
                     t.process_dst4_with_scratch(line, &mut s.rscr)
                 }
             }
+            Plan::S1(t) => t.process_dst1_with_scratch(line, &mut s.rscr),
         }
     }
 
@@ -137,6 +143,7 @@ impl LineTransform {
                     t.process_dst4_with_scratch(line, &mut s.rscr)
                 }
             }
+            Plan::S1(t) => t.process_dst1_with_scratch(line, &mut s.rscr),
         }
     }
 }

@@ -23,6 +23,7 @@
 //! dt_every = 1                    # recompute dt every this many steps
 //! dt_min = 1e-9                   # below: the run stops (dt collapse)
 //! # dt = 1e-3                     # a fixed dt instead of the CFL rule
+//! diffusion = "explicit"          # or "implicit": Crank-Nicolson, no viscous dt limit
 //! [fluid.init]
 //! type = "laminar"                # "rest", "uniform", "taylor-green", "laminar"
 //! [fluid.checks]
@@ -238,6 +239,20 @@ pub struct TimeSpec {
     pub dt_every: u64,
     /// A CFL time step below this stops the run (dt collapse).
     pub dt_min: f64,
+    /// How the viscous term is advanced.
+    pub diffusion: Diffusion,
+}
+
+/// `[fluid.time] diffusion`: how the viscous term is advanced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Diffusion {
+    /// With the convection in RK3 (SPEC §1): dt is bounded by the viscous limit too.
+    #[default]
+    Explicit,
+    /// Crank-Nicolson inside each RK3 substep (CaNS's implicit diffusion): dt is bounded by
+    /// the convective CFL alone. x and y faces must not be outflows.
+    Implicit,
 }
 
 impl Default for TimeSpec {
@@ -248,6 +263,7 @@ impl Default for TimeSpec {
             dt_max: 1.0,
             dt_every: 1,
             dt_min: 1e-9,
+            diffusion: Diffusion::Explicit,
         }
     }
 }
@@ -424,6 +440,20 @@ impl Validate for FluidSection {
             p.positive(key(prefix, "time.dt"), dt);
         }
         p.positive(key(prefix, "time.dt_max"), t.dt_max);
+        if t.diffusion == Diffusion::Implicit {
+            for (a, name) in ["x", "y"].iter().enumerate() {
+                for (s, side) in ["lo", "hi"].iter().enumerate() {
+                    p.check(
+                        faces[a][s] != FaceBcSpec::Outflow,
+                        key(prefix, "time.diffusion"),
+                        "implicit",
+                        format!(
+                            "\"explicit\" with an outflow on {name}_{side} (implicit diffusion takes outflows on z only)"
+                        ),
+                    );
+                }
+            }
+        }
         p.positive(key(prefix, "time.dt_min"), t.dt_min);
         p.check(
             t.dt_every > 0,
