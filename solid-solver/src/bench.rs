@@ -1,23 +1,61 @@
-//! `solid-solver bench`: the force-and-step kernel on an n³ cubic block, PMB, bonds with
-//! |ξ| ≤ 3.0001 Δs (the `lammps` convention), velocity Verlet, fracture checks on (no bond
-//! reaches s0), no contact, no output.
+//! `solid-solver bench`: the force-and-step kernel, PMB, bonds with |ξ| ≤ 3.0001 Δs (the
+//! `lammps` convention), velocity Verlet, fracture checks on (no bond reaches s0), no
+//! contact, no output; on an n³ cubic block (`--geometry cube`, the best case) or on the
+//! fibre block of SPEC §4 (`--geometry fibres`: 0.989 x 0.489 x 0.25 at Δs = 4.12e-3,
+//! fibres 3 spacings thick, solid fraction 0.071, about 124,000 particles in runs of about
+//! 3: the application's case).
 
 use crate::schema::*;
 use crate::solid::Solid;
 use std::time::Instant;
 
-/// The bench's `[solid]` section.
+/// What the bench runs on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum BenchGeometry {
+    /// An n³ block of particles.
+    Cube(usize),
+    /// SPEC §4's fibre block (see the module).
+    Fibres,
+}
+
+/// The spacing of SPEC §4's fibre block (240 voxels over 0.989).
+pub const FIBRES_SPACING: f64 = 0.00412;
+
+/// The bench's `[solid]` section on an n³ cube.
 pub fn section(n: usize, horizon: f64, threads: usize) -> SolidSection {
+    section_of(BenchGeometry::Cube(n), horizon, threads)
+}
+
+/// The bench's `[solid]` section.
+pub fn section_of(geometry: BenchGeometry, horizon: f64, threads: usize) -> SolidSection {
+    let (spacing, shape) = match geometry {
+        BenchGeometry::Cube(n) => (
+            1.0,
+            Shape::Box {
+                min: [0.0; 3],
+                max: [n as f64; 3],
+                op: ShapeOp::Add,
+            },
+        ),
+        BenchGeometry::Fibres => (
+            FIBRES_SPACING,
+            Shape::Fibres {
+                min: [0.0; 3],
+                max: [0.989, 0.489, 0.25],
+                diameter: 3.0 * FIBRES_SPACING,
+                length: 0.35,
+                spread_deg: 10.0,
+                solid_fraction: 0.071,
+                seed: 7,
+            },
+        ),
+    };
     SolidSection {
-        spacing: 1.0,
+        spacing,
         horizon,
         family: FamilyConvention::Lammps,
         origin: [0.0; 3],
-        geometry: vec![Shape::Box {
-            min: [0.0; 3],
-            max: [n as f64; 3],
-            op: ShapeOp::Add,
-        }],
+        geometry: vec![shape],
         precrack: vec![],
         material: Material {
             model: Model::Pmb,
@@ -79,15 +117,20 @@ pub fn process_cpu_seconds() -> Option<f64> {
 
 /// Builds the block, gives it a smooth velocity field, and times `steps` Verlet steps.
 pub fn run(
-    n: usize,
+    geometry: BenchGeometry,
     horizon: f64,
     steps: usize,
     threads: usize,
     kernel: crate::PmbKernel,
 ) -> Result<BenchResult, crate::SetupError> {
-    let mut solid = Solid::new(&section(n, horizon, threads))?;
+    let sec = section_of(geometry, horizon, threads);
+    let mut solid = Solid::new(&sec)?;
     solid.set_pmb_kernel(kernel);
-    let l = n as f64;
+    // A wave length of the body's size along each axis (positions in spacings).
+    let l = match geometry {
+        BenchGeometry::Cube(n) => n as f64,
+        BenchGeometry::Fibres => 0.989,
+    };
     for c in 0..solid.len() {
         let x = solid.reference_position(c);
         let v = [

@@ -55,7 +55,10 @@ enum Cmd {
     },
     /// Times the PMB kernel on an n³ block.
     Bench {
-        /// Particles per edge.
+        /// cube (an n³ block) or fibres (SPEC §4's fibre block, 124,000 particles).
+        #[arg(long, default_value = "cube")]
+        geometry: String,
+        /// Particles per edge of the cube.
         #[arg(long, default_value_t = 47)]
         n: usize,
         /// Horizon m (δ = m Δs).
@@ -144,6 +147,7 @@ fn main() -> anyhow::Result<()> {
         }
         Cmd::PrintConfig { case } => print!("{}", load(&case)?.to_toml_string()),
         Cmd::Bench {
+            geometry,
             n,
             horizon,
             steps,
@@ -160,7 +164,12 @@ fn main() -> anyhow::Result<()> {
                     )
                 }
             };
-            let r = bench::run(n, horizon, steps, threads, kernel)?;
+            let geometry = match geometry.as_str() {
+                "cube" => bench::BenchGeometry::Cube(n),
+                "fibres" => bench::BenchGeometry::Fibres,
+                other => anyhow::bail!("bench --geometry: got {other:?}, expected cube or fibres"),
+            };
+            let r = bench::run(geometry, horizon, steps, threads, kernel)?;
             let cpu = r
                 .cpu_ns
                 .map(|c| format!("{c:.3}"))

@@ -333,7 +333,8 @@ impl Solid {
             .contact_on()
             .then(|| crate::contact::CellList::new(np, &stencil));
         let iv = sec.loads.initial_velocity;
-        let half = (m.model == Model::Pmb).then(|| pmb_half::HalfPlan::new(&lat, &bonds, &layout));
+        let half =
+            (m.model == Model::Pmb).then(|| pmb_half::HalfPlan::new(&lat, &bonds, &layout, &occ));
         let n_slabs = half.as_ref().map_or(0, |h| h.slabs.len());
         let f_pad = if half.is_some() {
             [zp(), zp(), zp()]
@@ -804,10 +805,15 @@ impl Solid {
         for d in 0..3 {
             for sg in &self.lat.segments {
                 let (a, n) = (sg.start, sg.len);
-                self.u_pad[d][sg.pad_start..sg.pad_start + n].copy_from_slice(&self.u[d][a..a + n]);
+                copy_run(
+                    &mut self.u_pad[d][sg.pad_start..][..n],
+                    &self.u[d][a..][..n],
+                );
                 if !self.v_pad[d].is_empty() {
-                    self.v_pad[d][sg.pad_start..sg.pad_start + n]
-                        .copy_from_slice(&self.v[d][a..a + n]);
+                    copy_run(
+                        &mut self.v_pad[d][sg.pad_start..][..n],
+                        &self.v[d][a..][..n],
+                    );
                 }
             }
         }
@@ -1037,8 +1043,7 @@ impl Solid {
         for d in 0..3 {
             let (f, fp) = (&mut self.force[d], &self.f_pad[d]);
             for sg in &self.lat.segments {
-                f[sg.start..sg.start + sg.len]
-                    .copy_from_slice(&fp[sg.pad_start..sg.pad_start + sg.len]);
+                copy_run(&mut f[sg.start..][..sg.len], &fp[sg.pad_start..][..sg.len]);
             }
         }
         2 * broken
@@ -1260,5 +1265,18 @@ impl Terms {
             fluid_spacing: sec.interface.fluid_spacing,
             gap_factor: sec.interface.gap_factor,
         }
+    }
+}
+
+/// Copies a run of a particle array: a plain loop for the short runs of a porous body (a
+/// `memcpy` call per run of three costs more than the copy), `copy_from_slice` for long ones.
+#[inline]
+fn copy_run(dst: &mut [f64], src: &[f64]) {
+    if dst.len() < 16 {
+        for (d, s) in dst.iter_mut().zip(src) {
+            *d = *s;
+        }
+    } else {
+        dst.copy_from_slice(src);
     }
 }

@@ -572,19 +572,36 @@ fn holed(extra: &str) -> SolidSection {
 
 #[test]
 fn half_and_full_stencils_agree() {
+    half_and_full_agree(&holed("threads = 2"), 6.5);
+}
+
+/// The half kernel visits only the offsets where a unit has neighbours: on a porous fibre
+/// block (runs of 1-4 particles, most offsets empty) it must still agree with the full kernel.
+#[test]
+fn half_and_full_stencils_agree_on_a_fibre_block() {
+    let sec = section(
+        "spacing = 1.0\nthreads = 2\n[[solid.geometry]]\nkind = \"fibres\"\nmin = [0.0, 0.0, 0.0]\nmax = [24.0, 20.0, 10.0]\ndiameter = 3.0\nlength = 14.0\nspread_deg = 10.0\nsolid_fraction = 0.12\nseed = 3\n[solid.material]\nmodel = \"pmb\"\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 0.004\n",
+    );
+    half_and_full_agree(&sec, 12.0);
+}
+
+fn half_and_full_agree(sec: &SolidSection, x_mid: f64) {
     use solid_solver::PmbKernel;
-    let sec = holed("threads = 2");
     let mut s = [
-        Solid::new(&sec).unwrap(),
-        Solid::new(&sec).unwrap(),
-        Solid::new(&sec).unwrap(),
+        Solid::new(sec).unwrap(),
+        Solid::new(sec).unwrap(),
+        Solid::new(sec).unwrap(),
     ];
     s[1].set_pmb_kernel(PmbKernel::Full);
     s[2].set_pmb_kernel(PmbKernel::HalfRsqrt);
     for k in &mut s {
         for c in 0..k.len() {
             let x = k.reference_position(c);
-            let v = [0.02 * (x[0] - 6.5).signum(), 0.01 * (0.7 * x[1]).sin(), 0.0];
+            let v = [
+                0.02 * (x[0] - x_mid).signum(),
+                0.01 * (0.7 * x[1]).sin(),
+                0.0,
+            ];
             k.set_state(c, smooth(x, 0.004), v);
         }
         k.evaluate_forces();

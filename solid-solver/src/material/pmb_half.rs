@@ -51,6 +51,23 @@ pub struct HalfPiece {
     pub first: usize,
 }
 
+/// One block (or single particle) of the kernel.
+#[derive(Debug, Clone, Copy)]
+pub struct HalfUnit {
+    /// Padded index of the first particle.
+    pub pad: usize,
+    /// Index in the state array of (first particle, offset 0).
+    pub state: usize,
+    /// Lanes below this were done by the previous, overlapping block (blocks only).
+    pub skip: u8,
+    /// A single particle (a piece shorter than a block), not a block.
+    pub single: bool,
+    /// `offsets[offs as usize..(offs + n_offs) as usize]` are its offsets, in `bonds` order.
+    pub offs: u32,
+    /// How many.
+    pub n_offs: u32,
+}
+
 /// The slab plan, built once at set-up.
 #[derive(Debug, Clone)]
 pub struct HalfPlan {
@@ -63,15 +80,29 @@ pub struct HalfPlan {
     pub pieces: Vec<HalfPiece>,
     /// `pieces[slabs[s].clone()]` are slab s's.
     pub slabs: Vec<Range<usize>>,
+    /// The kernel's work: blocks of `BLOCK` particles and single particles, slab after slab,
+    /// each with the upper-half offsets at which at least one of its particles has a
+    /// neighbour. On a porous body most stencil offsets of a particle are empty; a unit visits
+    /// only the others (a dense block's units keep the whole half stencil).
+    pub units: Vec<HalfUnit>,
+    /// `units[unit_slabs[s].clone()]` are slab s's.
+    pub unit_slabs: Vec<Range<usize>>,
+    /// The units' offset lists (indices into `bonds`), concatenated.
+    pub offsets: Vec<u16>,
     /// Padded range each even slab zeroes before its pass (its own planes and the next slab's).
     pub zero: Vec<Range<usize>>,
+    /// The particles' runs `(padded start, length)` inside each `zero` range: only those are
+    /// zeroed (the forces at empty sites are never read, and the kernel adds only exact zeros
+    /// there: zero-stiffness lanes), which on a porous body is a small part of the planes.
+    pub zero_runs: Vec<Vec<(usize, usize)>>,
     /// One past the largest padded index a pass reads or writes.
     pub end: usize,
 }
 
 impl HalfPlan {
-    /// Builds the plan for a lattice, its stencil constants and the state layout.
-    pub fn new(lat: &Lattice, bonds: &[BondConst], layout: &Layout) -> HalfPlan {
+    /// Builds the plan for a lattice, its stencil constants, the state layout and the
+    /// occupancy of the padded lattice (`u32::MAX` where no particle sits).
+    pub fn new(lat: &Lattice, bonds: &[BondConst], layout: &Layout, occ: &[u32]) -> HalfPlan {
         let plane = lat.padded[0] * lat.padded[1];
         let reach = lat.pad.max(1);
         let half: Vec<HalfBond> = bonds
@@ -123,26 +154,88 @@ impl HalfPlan {
                 slabs[s].end = pieces.len();
             }
         }
-        let zero = (0..n_slabs)
+        let zero: Vec<Range<usize>> = (0..n_slabs)
             .map(|s| {
                 let a = (lat.pad + s * reach) * plane;
                 let b = (lat.pad + ((s + 2) * reach).min(nz)) * plane;
                 a..b
             })
             .collect();
+        let zero_runs = zero
+            .iter()
+            .map(|r| {
+                lat.segments
+                    .iter()
+                    .filter(|sg| r.contains(&sg.pad_start))
+                    .map(|sg| (sg.pad_start, sg.len))
+                    .collect()
+            })
+            .collect();
+        // The units, in the order the kernel has always swept them (pieces in order; within a
+        // piece blocks at 0, B, 2B, .., the last one moved back to end at the piece's end), so
+        // that every particle receives its contributions in the same sequence as before.
+        let mut units = Vec::new();
+        let mut unit_slabs = vec![0..0; n_slabs];
+        let mut offsets: Vec<u16> = Vec::new();
+        let occupied = |q: usize| occ.get(q).is_some_and(|&l| l != u32::MAX);
+        for (s_idx, range) in slabs.iter().enumerate() {
+            unit_slabs[s_idx].start = units.len();
+            for pc in &pieces[range.clone()] {
+                let mut push = |pad: usize, state: usize, skip: usize, lanes: usize, single| {
+                    let offs = offsets.len() as u32;
+                    for (o, b) in half.iter().enumerate() {
+                        if (skip..lanes).any(|i| occupied(pad + i + b.delta)) {
+                            offsets.push(o as u16);
+                        }
+                    }
+                    units.push(HalfUnit {
+                        pad,
+                        state,
+                        skip: skip as u8,
+                        single,
+                        offs,
+                        n_offs: offsets.len() as u32 - offs,
+                    });
+                };
+                if pc.len >= BLOCK {
+                    let mut i = 0;
+                    let mut done = 0;
+                    while done < pc.len {
+                        i = i.min(pc.len - BLOCK);
+                        push(pc.pad + i, pc.state + i, done - i, BLOCK, false);
+                        done = i + BLOCK;
+                        i += BLOCK;
+                    }
+                } else {
+                    for i in 0..pc.len {
+                        push(pc.pad + i, pc.state + i, 0, 1, true);
+                    }
+                }
+            }
+            unit_slabs[s_idx].end = units.len();
+        }
         let dmax = half.iter().map(|b| b.delta).max().unwrap_or(0);
         let end = pieces
             .iter()
             .map(|p| p.pad + p.len.max(BLOCK) + dmax)
             .max()
             .unwrap_or(0);
+        assert!(
+            half.len() <= u16::MAX as usize,
+            "stencil of {} offsets",
+            half.len()
+        );
         HalfPlan {
             end,
             bonds: half,
             lower,
             pieces,
             slabs,
+            units,
+            unit_slabs,
+            offsets,
             zero,
+            zero_runs,
         }
     }
 }
@@ -202,6 +295,7 @@ unsafe fn block<const FRACTURE: bool, const FAST: bool, const TAIL: bool>(
     p: usize,
     s: usize,
     skip: usize,
+    offs: &[u16],
 ) -> u32 {
     const B: usize = BLOCK;
     let [ux, uy, uz] = inp.u;
@@ -213,7 +307,10 @@ unsafe fn block<const FRACTURE: bool, const FAST: bool, const TAIL: bool>(
     let mut ay = [0.0; B];
     let mut az = [0.0; B];
     let mut nb = 0u32;
-    for b in &inp.plan.bonds {
+    let bonds = &inp.plan.bonds[..];
+    for &o in offs {
+        // SAFETY: the plan's offsets index its bonds.
+        let b = unsafe { bonds.get_unchecked(o as usize) };
         let q = p + b.delta;
         // SAFETY: q + B <= plan.end (<= the padded length, checked once per pass).
         let (uxl, uyl, uzl) = unsafe {
@@ -342,11 +439,20 @@ unsafe fn rsqrt4(x: [f64; 4]) -> [f64; 4] {
 
 /// One particle (rows shorter than a block); the same arithmetic per pair.
 #[inline(always)]
-unsafe fn single<const FRACTURE: bool>(inp: &HalfInput, sh: Shared, p: usize, s: usize) -> u32 {
+unsafe fn single<const FRACTURE: bool>(
+    inp: &HalfInput,
+    sh: Shared,
+    p: usize,
+    s: usize,
+    offs: &[u16],
+) -> u32 {
     let [ux, uy, uz] = inp.u;
     let mut acc = [0.0; 3];
     let mut nb = 0;
-    for b in &inp.plan.bonds {
+    let bonds = &inp.plan.bonds[..];
+    for &o in offs {
+        // SAFETY: the plan's offsets index its bonds.
+        let b = unsafe { bonds.get_unchecked(o as usize) };
         let q = p + b.delta;
         let base = s + b.soff;
         let zx = b.xi[0] + (ux[q] - ux[p]);
@@ -387,35 +493,25 @@ unsafe fn slab_impl<const FRACTURE: bool, const FAST: bool>(
 ) -> u64 {
     let plan = inp.plan;
     if zero {
-        let r = plan.zero[slab].clone();
-        for d in 0..3 {
-            unsafe { std::ptr::write_bytes(sh.f[d].add(r.start), 0, r.len()) };
+        for &(a, n) in &plan.zero_runs[slab] {
+            for d in 0..3 {
+                unsafe { std::ptr::write_bytes(sh.f[d].add(a), 0, n) };
+            }
         }
     }
     let mut broken = 0u64;
-    for pc in &plan.pieces[plan.slabs[slab].clone()] {
-        if pc.len >= BLOCK {
-            let mut i = 0;
-            let mut done = 0;
-            while done < pc.len {
-                i = i.min(pc.len - BLOCK);
-                let (p, st, skip) = (pc.pad + i, pc.state + i, done - i);
-                let nb = unsafe {
-                    if skip == 0 {
-                        block::<FRACTURE, FAST, false>(inp, sh, p, st, 0)
-                    } else {
-                        block::<FRACTURE, FAST, true>(inp, sh, p, st, skip)
-                    }
-                };
-                broken += nb as u64;
-                done = i + BLOCK;
-                i += BLOCK;
+    for u in &plan.units[plan.unit_slabs[slab].clone()] {
+        let offs = &plan.offsets[u.offs as usize..(u.offs + u.n_offs) as usize];
+        let nb = unsafe {
+            if u.single {
+                single::<FRACTURE>(inp, sh, u.pad, u.state, offs)
+            } else if u.skip == 0 {
+                block::<FRACTURE, FAST, false>(inp, sh, u.pad, u.state, 0, offs)
+            } else {
+                block::<FRACTURE, FAST, true>(inp, sh, u.pad, u.state, u.skip as usize, offs)
             }
-        } else {
-            for i in 0..pc.len {
-                broken += unsafe { single::<FRACTURE>(inp, sh, pc.pad + i, pc.state + i) } as u64;
-            }
-        }
+        };
+        broken += nb as u64;
     }
     broken
 }
