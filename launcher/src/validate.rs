@@ -275,12 +275,32 @@ const SETTLING_CFL: f64 = 0.3;
 
 /// The case text of one settling run: a PD sphere (D = 1, Δs = Δf) at rest in a closed box
 /// `width` x `width` x 18 D of fluid at rest, gravity -g e_z, free from step 0.
-fn settling_case(res: usize, width: f64, t_end: f64, load: &str, pair: f64) -> (String, u64) {
+/// How the settling case advances its fluid: the viscous term (`explicit` or `implicit`) and
+/// the CFL number at 1.3 U (U about 1) of its fixed dt.
+#[derive(Debug, Clone, Copy)]
+struct SettlingFluid {
+    implicit: bool,
+    cfl: f64,
+}
+
+fn settling_case(
+    res: usize,
+    width: f64,
+    t_end: f64,
+    load: &str,
+    pair: f64,
+    fluid: SettlingFluid,
+) -> (String, u64) {
     let dx = 1.0 / res as f64;
     let nw = (width * res as f64).round() as usize;
     let nh = (SETTLING_HEIGHT * res as f64).round() as usize;
-    // CFL 0.4 at 1.3 U (U about 1).
-    let dt = fixed_dt(dx, 1.3, 1.0 / SETTLING_NU);
+    // CFL `fluid.cfl` at 1.3 U; explicit diffusion also under its viscous limit.
+    let conv = fluid.cfl * dx / 1.3;
+    let dt = if fluid.implicit {
+        conv
+    } else {
+        conv.min(fixed_dt(dx, 1.3, 1.0 / SETTLING_NU))
+    };
     let steps = (t_end / dt).ceil() as u64;
     let centre = [0.5 * width, 0.5 * width, SETTLING_START];
     let origin = centre.map(|c| c - 0.5 * dx);
@@ -306,6 +326,7 @@ z_hi = {{ type = "wall" }}
 
 [fluid.time]
 dt = {dt:e}
+diffusion = "{diffusion}"
 
 [fluid.ibm]
 load = "{load}"
@@ -365,6 +386,11 @@ log_every = {log}
         c1 = centre[1],
         c2 = centre[2],
         log = (steps / 10).max(1),
+        diffusion = if fluid.implicit {
+            "implicit"
+        } else {
+            "explicit"
+        },
     );
     (text, steps)
 }
@@ -396,7 +422,9 @@ fn settling_history(out: &Path) -> Result<Vec<(f64, f64, f64)>, String> {
 /// deformation modes of omega dt 2-4.5 and the run blows up at D/dx 12 (docs/ibm.md).
 /// Environment: `SETTLING_RES` (default `8,12,16`), `SETTLING_WIDTH` (box width in D, default
 /// 8), `SETTLING_T` (default 16), `SETTLING_LOAD` (`forcing`, the default, or `probes`),
-/// `SETTLING_PAIR` (default 3). The last line reads `settling: error=<e> goal=0.05 pass|fail`;
+/// `SETTLING_PAIR` (default 3), `SETTLING_DIFFUSION` (`explicit`, the default, or `implicit`),
+/// `SETTLING_FLUID_CFL` (the fixed dt's CFL number at 1.3 U, default 0.4; the explicit dt is
+/// also held under its viscous limit). The last line reads `settling: error=<e> goal=0.05 pass|fail`;
 /// a run that blows up stops the validation with the launcher's message.
 fn settling(out: &Path) -> Result<bool, String> {
     let res_list: Vec<usize> = list("SETTLING_RES", &[8, 12, 16])?;
@@ -409,11 +437,29 @@ fn settling(out: &Path) -> Result<bool, String> {
             "SETTLING_LOAD: {load:?} is not a load rule: expected forcing or probes"
         ));
     }
+    let diffusion = std::env::var("SETTLING_DIFFUSION").unwrap_or_else(|_| "explicit".into());
+    let implicit = match diffusion.as_str() {
+        "explicit" => false,
+        "implicit" => true,
+        other => {
+            return Err(format!(
+                "SETTLING_DIFFUSION: {other:?}: expected explicit or implicit"
+            ));
+        }
+    };
+    let cfl = list("SETTLING_FLUID_CFL", &[0.4])?[0];
+    if !(cfl > 0.0 && cfl <= 1.0) {
+        return Err(format!(
+            "SETTLING_FLUID_CFL: {cfl}: expected a number in (0, 1]"
+        ));
+    }
+    let fluid = SettlingFluid { implicit, cfl };
     let judged = *res_list.iter().max().ok_or("SETTLING_RES is empty")?;
     println!(
         "settling: PD sphere (D = 1, Δs = Δf, rho_s / rho_f = {SETTLING_RHO}), closed box \
          {width} x {width} x {SETTLING_HEIGHT} D, nu = {SETTLING_NU}, g = {SETTLING_G}, \
-         t = {t_end}, load rule {load}, pair damping {pair}, solid CFL {SETTLING_CFL}; judged at D/dx {judged}"
+         t = {t_end}, load rule {load}, pair damping {pair}, solid CFL {SETTLING_CFL}, {diffusion} \
+         diffusion at fluid CFL {cfl} (1.3 U); judged at D/dx {judged}"
     );
     println!(
         "| D/dx | cells | steps | wall s | U(T) | U terminal (extrapolated) | Re_t | D_v | \
@@ -422,7 +468,7 @@ fn settling(out: &Path) -> Result<bool, String> {
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let mut worst = 0.0f64;
     for &res in &res_list {
-        let (text, steps) = settling_case(res, width, t_end, &load, pair);
+        let (text, steps) = settling_case(res, width, t_end, &load, pair, fluid);
         let (out_dir, wall) = run_case(&out.join(format!("d{res}")), &text)?;
         let hist = settling_history(&out_dir)?;
         let t_last = hist.last().ok_or("no steps")?.0;
