@@ -3,8 +3,18 @@
 //!
 //! C_h = Σ_l max(k_c ((r_c/|ζ_hl|)^{n_c} − 1), 0) dV (X_h − X_l)/|X_h − X_l|,  k_c = 15 c0, r_c = Δs.
 //!
-//! The scratch is built at set-up; a step allocates nothing. Each particle gathers over the
-//! buckets of its 27 neighbour cells in a fixed order, so the sum does not depend on threads.
+//! Candidates come from a Verlet list: every pair closer than r_c (1 + skin) when the list was
+//! built, kept while no particle has moved more than r_c skin / 2 since, so that every pair now
+//! closer than r_c is in it. The list is built with a hashed cell list of cell size r_c (1 +
+//! skin) and holds each particle's candidates in increasing index order: a particle's sum runs
+//! in that order whenever the list was built, so it depends neither on the threads nor on when
+//! the list was rebuilt (a resumed run gives the same bits). In an intact body the list holds
+//! the lattice's face neighbours, so a sub-step costs a few distance tests per particle, not
+//! the 27-cell search (which was half of the solid's time on SPEC §4's fibre block). A particle
+//! with more than `CAND_MAX` candidates (a dense pile of fragments) makes the sub-step search
+//! the cells directly instead.
+//!
+//! The scratch is built at set-up; a step allocates nothing.
 
 use crate::bond::CHUNK;
 use crate::solid::Solid;
@@ -31,7 +41,23 @@ pub struct CellList {
     offset_of: Vec<u16>,
     /// The largest |d_k| of the stencil.
     reach: i32,
+    /// `cand[h * CAND_MAX..][..ncand[h]]`: the particles closer to h than r_c (1 + SKIN) at
+    /// the last build, in increasing order.
+    cand: Vec<u32>,
+    ncand: Vec<u8>,
+    /// The positions at the last build.
+    x_built: Vec<[f64; 3]>,
+    /// Whether the list is valid for `x_built` (false before the first build, and after a
+    /// build in which some particle had more than `CAND_MAX` candidates).
+    listed: bool,
+    /// Builds so far (for tests and logs).
+    builds: u64,
 }
+
+/// Candidates kept per particle.
+const CAND_MAX: usize = 48;
+/// The list's margin over r_c, as a fraction of r_c.
+const SKIN: f64 = 0.3;
 
 /// The index of the lattice difference `d` in an offset table of reach `r`, if inside it.
 fn table_index(d: [i32; 3], r: i32) -> Option<usize> {
@@ -75,7 +101,17 @@ impl CellList {
             f: [vec![0.0; n], vec![0.0; n], vec![0.0; n]],
             offset_of,
             reach,
+            cand: vec![0; n * CAND_MAX],
+            ncand: vec![0; n],
+            x_built: vec![[f64::INFINITY; 3]; n],
+            listed: false,
+            builds: 0,
         }
+    }
+
+    /// How many times the candidate list was built.
+    pub fn builds(&self) -> u64 {
+        self.builds
     }
 }
 
@@ -106,16 +142,62 @@ impl Solid {
             .take()
             .expect("contact scratch exists when contact is on");
         let rc = self.terms.contact_radius;
-        let kc = self.terms.contact_stiffness;
-        let nc = self.terms.contact_exponent;
-        let with_bonded = self.terms.contact_bonded;
-        let mask = (cl.start.len() - 2) as u64;
-        let inv = 1.0 / rc;
         let n = self.len();
         for c in 0..n {
             cl.x[c] = self.position(c);
-            let cell = cl.x[c].map(|v| (v * inv).floor() as i64);
-            cl.bucket[c] = hash(cell, mask);
+        }
+        let half_skin2 = (0.5 * SKIN * rc) * (0.5 * SKIN * rc);
+        let moved = cl.x.iter().zip(&cl.x_built).any(|(a, b)| {
+            let d: [f64; 3] = std::array::from_fn(|k| a[k] - b[k]);
+            d[0] * d[0] + d[1] * d[1] + d[2] * d[2] > half_skin2
+        });
+        if moved || !cl.listed {
+            // A list that overflowed stays off until the particles have moved on.
+            self.build_candidates(&mut cl, rc * (1.0 + SKIN));
+        }
+        if cl.listed {
+            self.contact_from_list(&mut cl);
+        } else {
+            self.contact_by_cells(&mut cl);
+        }
+        for d in 0..3 {
+            for c in 0..n {
+                self.force[d][c] += cl.f[d][c];
+            }
+        }
+        self.contact = Some(cl);
+    }
+
+    /// The contact force of the pair (h at `xh`, l at `xl`) on h, added to `acc`, if they are
+    /// closer than r_c and not joined by an intact bond.
+    #[inline]
+    fn pair_contact(&self, cl: &CellList, h: usize, l: usize, acc: &mut [f64; 3]) {
+        let rc = self.terms.contact_radius;
+        let (xh, xl) = (cl.x[h], cl.x[l]);
+        let d: [f64; 3] = std::array::from_fn(|k| xh[k] - xl[k]);
+        let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+        if r2 >= rc * rc || r2 == 0.0 {
+            return;
+        }
+        if !self.terms.contact_bonded && self.bonded(&cl.offset_of, cl.reach, h, l) {
+            return;
+        }
+        let kc = self.terms.contact_stiffness;
+        let nc = self.terms.contact_exponent;
+        let r = r2.sqrt();
+        let mag = (kc * ((rc / r).powf(nc) - 1.0)).max(0.0) * self.dv / r;
+        for k in 0..3 {
+            acc[k] += mag * d[k];
+        }
+    }
+
+    /// Sorts the particles into the hashed cells of size `cell` (`cl.order`, `cl.start`).
+    fn fill_cells(cl: &mut CellList, cell: f64) {
+        let mask = (cl.start.len() - 2) as u64;
+        let inv = 1.0 / cell;
+        for c in 0..cl.x.len() {
+            let cc = cl.x[c].map(|v| (v * inv).floor() as i64);
+            cl.bucket[c] = hash(cc, mask);
         }
         cl.start.fill(0);
         for &b in &cl.bucket {
@@ -126,24 +208,96 @@ impl Solid {
         }
         // Stable counting sort.
         cl.cursor.copy_from_slice(&cl.start);
-        for c in 0..n {
+        for c in 0..cl.x.len() {
             let b = cl.bucket[c] as usize;
             cl.order[cl.cursor[b] as usize] = c as u32;
             cl.cursor[b] += 1;
         }
-        let dv = self.dv;
-        let CellList {
-            x,
-            order,
-            start,
-            f,
-            offset_of,
-            reach,
-            ..
-        } = &mut cl;
-        let (x, order, start, table, reach) = (&*x, &*order, &*start, &**offset_of, *reach);
-        let this = &*self;
-        let [fx, fy, fz] = f;
+    }
+
+    /// Calls `f(l)` for every particle l != h in the 27 cells of size `cell` around h (each
+    /// bucket once).
+    #[inline]
+    fn for_cell_neighbours(cl: &CellList, cell: f64, h: usize, mut f: impl FnMut(usize)) {
+        let mask = (cl.start.len() - 2) as u64;
+        let inv = 1.0 / cell;
+        let cc = cl.x[h].map(|v| (v * inv).floor() as i64);
+        let mut buckets = [0u32; 27];
+        let mut nb = 0;
+        for dz in -1..=1 {
+            for dy in -1..=1 {
+                for dxx in -1..=1 {
+                    buckets[nb] = hash([cc[0] + dxx, cc[1] + dy, cc[2] + dz], mask);
+                    nb += 1;
+                }
+            }
+        }
+        buckets.sort_unstable();
+        let mut last = u32::MAX;
+        for &b in &buckets {
+            if b == last {
+                continue;
+            }
+            last = b;
+            for &l in &cl.order[cl.start[b as usize] as usize..cl.start[b as usize + 1] as usize] {
+                if l as usize != h {
+                    f(l as usize);
+                }
+            }
+        }
+    }
+
+    /// Rebuilds the candidate list for the current positions with the list radius `rl`.
+    fn build_candidates(&self, cl: &mut CellList, rl: f64) {
+        Self::fill_cells(cl, rl);
+        let rl2 = rl * rl;
+        let mut cand = std::mem::take(&mut cl.cand);
+        let mut ncand = std::mem::take(&mut cl.ncand);
+        let cl_ref = &*cl;
+        let overflow = self.pool.install(|| {
+            cand.par_chunks_mut(CAND_MAX * CHUNK)
+                .zip(ncand.par_chunks_mut(CHUNK))
+                .enumerate()
+                .map(|(ch, (cand, ncand))| {
+                    let mut over = false;
+                    for i in 0..ncand.len() {
+                        let h = ch * CHUNK + i;
+                        let xh = cl_ref.x[h];
+                        let list = &mut cand[i * CAND_MAX..(i + 1) * CAND_MAX];
+                        let mut k = 0;
+                        Self::for_cell_neighbours(cl_ref, rl, h, |l| {
+                            let xl = cl_ref.x[l];
+                            let d: [f64; 3] = std::array::from_fn(|q| xh[q] - xl[q]);
+                            if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < rl2 {
+                                if k < CAND_MAX {
+                                    list[k] = l as u32;
+                                }
+                                k += 1;
+                            }
+                        });
+                        if k > CAND_MAX {
+                            over = true;
+                            k = CAND_MAX;
+                        }
+                        list[..k].sort_unstable();
+                        ncand[i] = k as u8;
+                    }
+                    over
+                })
+                .reduce(|| false, |a, b| a | b)
+        });
+        cl.cand = cand;
+        cl.ncand = ncand;
+        cl.x_built.copy_from_slice(&cl.x);
+        cl.listed = !overflow;
+        cl.builds += 1;
+    }
+
+    /// C_h from the candidate list.
+    fn contact_from_list(&self, cl: &mut CellList) {
+        let mut f = std::mem::take(&mut cl.f);
+        let cl_ref = &*cl;
+        let [fx, fy, fz] = &mut f;
         self.pool.install(|| {
             fx.par_chunks_mut(CHUNK)
                 .zip(fy.par_chunks_mut(CHUNK))
@@ -152,48 +306,10 @@ impl Solid {
                 .for_each(|(ch, ((fx, fy), fz))| {
                     for i in 0..fx.len() {
                         let h = ch * CHUNK + i;
-                        let xh = x[h];
-                        let cell = xh.map(|v| (v * inv).floor() as i64);
-                        let mut buckets = [0u32; 27];
-                        let mut nb = 0;
-                        for dz in -1..=1 {
-                            for dy in -1..=1 {
-                                for dxx in -1..=1 {
-                                    buckets[nb] =
-                                        hash([cell[0] + dxx, cell[1] + dy, cell[2] + dz], mask);
-                                    nb += 1;
-                                }
-                            }
-                        }
-                        buckets.sort_unstable();
+                        let list = &cl_ref.cand[h * CAND_MAX..][..cl_ref.ncand[h] as usize];
                         let mut acc = [0.0; 3];
-                        let mut last = u32::MAX;
-                        for &b in &buckets {
-                            if b == last {
-                                continue;
-                            }
-                            last = b;
-                            for &l in
-                                &order[start[b as usize] as usize..start[b as usize + 1] as usize]
-                            {
-                                let l = l as usize;
-                                if l == h {
-                                    continue;
-                                }
-                                let d: [f64; 3] = std::array::from_fn(|k| xh[k] - x[l][k]);
-                                let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-                                if r2 >= rc * rc || r2 == 0.0 {
-                                    continue;
-                                }
-                                if !with_bonded && this.bonded(table, reach, h, l) {
-                                    continue;
-                                }
-                                let r = r2.sqrt();
-                                let mag = (kc * ((rc / r).powf(nc) - 1.0)).max(0.0) * dv / r;
-                                for k in 0..3 {
-                                    acc[k] += mag * d[k];
-                                }
-                            }
+                        for &l in list {
+                            self.pair_contact(cl_ref, h, l as usize, &mut acc);
                         }
                         fx[i] = acc[0];
                         fy[i] = acc[1];
@@ -201,12 +317,37 @@ impl Solid {
                     }
                 })
         });
-        for d in 0..3 {
-            for c in 0..n {
-                self.force[d][c] += cl.f[d][c];
-            }
-        }
-        self.contact = Some(cl);
+        cl.f = f;
+    }
+
+    /// C_h by a search of the cells of size r_c (when the list overflowed).
+    fn contact_by_cells(&self, cl: &mut CellList) {
+        let rc = self.terms.contact_radius;
+        Self::fill_cells(cl, rc);
+        let mut f = std::mem::take(&mut cl.f);
+        let cl_ref = &*cl;
+        let [fx, fy, fz] = &mut f;
+        self.pool.install(|| {
+            fx.par_chunks_mut(CHUNK)
+                .zip(fy.par_chunks_mut(CHUNK))
+                .zip(fz.par_chunks_mut(CHUNK))
+                .enumerate()
+                .for_each(|(ch, ((fx, fy), fz))| {
+                    for i in 0..fx.len() {
+                        let h = ch * CHUNK + i;
+                        let mut acc = [0.0; 3];
+                        Self::for_cell_neighbours(cl_ref, rc, h, |l| {
+                            self.pair_contact(cl_ref, h, l, &mut acc);
+                        });
+                        fx[i] = acc[0];
+                        fy[i] = acc[1];
+                        fz[i] = acc[2];
+                    }
+                })
+        });
+        cl.f = f;
+        // The list is rebuilt at the next sub-step's check (it is off until it fits).
+        cl.x_built.fill([f64::INFINITY; 3]);
     }
 }
 
@@ -239,5 +380,70 @@ mod tests {
             }
             assert_eq!(found, stencil.len());
         }
+    }
+
+    /// Two unbonded blocks pressed together, then slid: the Verlet list gives the cell
+    /// search's contact forces (to round-off: the sums run in another order), and it is
+    /// rebuilt only once the particles have moved half the skin.
+    #[test]
+    fn the_candidate_list_gives_the_cell_search_forces_and_is_rebuilt_rarely() {
+        let text = "version = 1\n[solid]\nspacing = 1.0\nthreads = 2\n\
+            [[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [4.0, 4.0, 4.0]\n\
+            [[solid.geometry]]\nkind = \"box\"\nmin = [8.0, 0.0, 0.0]\nmax = [12.0, 4.0, 4.0]\n\
+            [solid.material]\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 1.0\nfracture = false\n\
+            [solid.contact]\nenabled = true\n";
+        let case = crate::schema::SolidCase::from_toml_str(text, "c.toml".as_ref()).unwrap();
+        let mut s = Solid::new(case.solid.as_ref().unwrap()).unwrap();
+        let mut worst = 0.0f64;
+        let mut fmax = 0.0f64;
+        for (k, shift) in [4.2, 4.25, 4.3, 4.31, 4.32, 4.45].into_iter().enumerate() {
+            for c in 0..s.len() {
+                let x = s.reference_position(c);
+                let u = if x[0] > 6.0 {
+                    [-shift, 0.02 * k as f64, 0.0]
+                } else {
+                    [0.0; 3]
+                };
+                s.set_state(c, u, [0.0; 3]);
+            }
+            let mut cl = s.contact.take().unwrap();
+            let n = s.len();
+            for c in 0..n {
+                cl.x[c] = s.position(c);
+            }
+            let rc = s.terms.contact_radius;
+            let moved = cl.x.iter().zip(&cl.x_built).any(|(a, b)| {
+                (0..3).map(|q| (a[q] - b[q]).powi(2)).sum::<f64>() > (0.5 * SKIN * rc).powi(2)
+            });
+            if moved || !cl.listed {
+                s.build_candidates(&mut cl, rc * (1.0 + SKIN));
+            }
+            assert!(cl.listed, "the list fits");
+            s.contact_from_list(&mut cl);
+            let listed = cl.f.clone();
+            let (built, builds) = (cl.x_built.clone(), cl.builds);
+            s.contact_by_cells(&mut cl);
+            for d in 0..3 {
+                for c in 0..n {
+                    fmax = fmax.max(cl.f[d][c].abs());
+                    worst = worst.max((listed[d][c] - cl.f[d][c]).abs());
+                }
+            }
+            // Put back the list state the cell search invalidated.
+            cl.x_built = built;
+            cl.builds = builds;
+            s.contact = Some(cl);
+        }
+        assert!(fmax > 0.0, "the blocks should touch");
+        assert!(
+            worst <= 1e-12 * fmax,
+            "list against cells: {worst:e} of {fmax:e}"
+        );
+        // Moves of 0.05 and 0.01 stay inside half the skin (0.15); 0.13 does not.
+        let builds = s.contact.as_ref().unwrap().builds();
+        assert!(
+            (2..=4).contains(&builds),
+            "{builds} builds for 6 evaluations"
+        );
     }
 }

@@ -41,6 +41,18 @@ fn fibre_block_reaches_its_solid_fraction() {
     assert!((frac - 0.3).abs() < 0.02, "solid fraction {frac}");
 }
 
+/// SPEC section 4's block, generated: its particle count within 2 % of the thesis's 122,868
+/// (the tomography stack), fibres 3 spacings thick, in runs of a few particles.
+#[test]
+fn thesis_block_has_the_thesis_particle_count() {
+    let s = setup(&root().join("thesis-ablator")).unwrap();
+    let n = s.len() as f64;
+    assert!((n / 122_868.0 - 1.0).abs() < 0.02, "{n} particles");
+    // The box 0.989 x 0.489 x 0.25 at 4.12e-3: 240 x 119 x 61 sites, target fraction 0.071.
+    let frac = n / (240.0 * 119.0 * 61.0);
+    assert!((frac - 0.071).abs() < 0.003, "solid fraction {frac}");
+}
+
 #[test]
 fn bad_solid_configs_are_refused_with_their_message() {
     let mut n = 0;
