@@ -544,6 +544,9 @@ pub struct StartOptions {
     pub resume: bool,
     /// Delete an earlier run's outputs first (`start --replace`).
     pub replace: bool,
+    /// Run at most this many steps now (`--steps`): a checkpoint is written after the last,
+    /// and `launcher resume` continues from it.
+    pub steps: Option<u64>,
 }
 
 /// The lock file of a running launcher in its output folder (its pid inside).
@@ -617,6 +620,7 @@ pub fn start(c: Checked, opts: StartOptions) -> Result<(), RunFailure> {
         progress,
         resume,
         replace,
+        steps: steps_now,
     } = opts;
     let run = RunId::new_unique();
     let cpl = c.case.coupling.clone().expect("checked: a coupled case");
@@ -772,6 +776,7 @@ pub fn start(c: Checked, opts: StartOptions) -> Result<(), RunFailure> {
         hash,
         out_dir: &out_dir,
         progress,
+        steps_now,
     };
     let result = drive(&mut d, &cpl, &ctx, origin.map(|o| o.state), &mut records);
     let wall = t_run.elapsed().as_secs_f64();
@@ -829,6 +834,8 @@ struct RunContext<'a> {
     hash: u64,
     out_dir: &'a Path,
     progress: bool,
+    /// `--steps`: at most this many steps in this session.
+    steps_now: Option<u64>,
 }
 
 /// Removes the `*.tmp` files of [`write_atomic`] under `dir` (and its checkpoint folders).
@@ -983,7 +990,13 @@ fn drive(
     let deadline = Duration::from_secs_f64(cpl.step_deadline_s);
     let ready = d.await_all(0, startup, "the start-up handshake (READY)")?;
     d.started = true;
-    let steps = plan.steps();
+    let first = from.as_ref().map_or(0, |st| st.step);
+    // `--steps k` ends this session k steps on (or at the case's end, if sooner).
+    let steps = match ctx.steps_now {
+        Some(k) => plan.steps().min(first + k),
+        None => plan.steps(),
+    };
+    let cut_short = steps < plan.steps();
     let log_every = d.c.case.run.log_every.max(1);
     let pb = if ctx.progress {
         ProgressBar::with_draw_target(Some(steps), ProgressDrawTarget::stderr())
@@ -1065,7 +1078,8 @@ fn drive(
             d.output(out_index, deadline)?;
             out_index += 1;
         }
-        if plan.checkpoint_after(n) || d.stop_signal.is_some() {
+        let last_now = cut_short && n + 1 == steps;
+        if plan.checkpoint_after(n) || d.stop_signal.is_some() || last_now {
             let state = LauncherState {
                 step: d.step,
                 time: d.time,
@@ -1084,6 +1098,13 @@ fn drive(
         }
     }
     pb.finish();
+    if cut_short {
+        println!(
+            "launcher: stopped after step {steps} of {} as --steps asked; `launcher resume {}` continues",
+            plan.steps(),
+            d.c.case_dir.display()
+        );
+    }
     Ok(())
 }
 

@@ -46,6 +46,10 @@ enum Cmd {
         /// holding them is refused: resume that run, or replace it).
         #[arg(long)]
         replace: bool,
+        /// Run only this many steps (a checkpoint after the last; `resume` continues), for
+        /// timing a case, say.
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        steps: Option<u64>,
     },
     /// Continue the coupled case from its newest complete checkpoint
     /// (`<output_dir>/checkpoints/step_N/`, written every `run.checkpoint_every` steps): the
@@ -56,6 +60,9 @@ enum Cmd {
         /// No progress bar; a log line every `run.log_every` steps instead.
         #[arg(long)]
         no_progress: bool,
+        /// Run only this many more steps (a checkpoint after the last).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        steps: Option<u64>,
     },
     /// Run a coupled validation through the launcher and both programs: `load-transfer`,
     /// `settling` or `cantilever`.
@@ -133,23 +140,27 @@ fn main() -> ExitCode {
             case_dir,
             no_progress,
             replace,
+            steps,
         } => run(
             &case_dir,
             drive::StartOptions {
                 progress: !no_progress,
                 resume: false,
                 replace,
+                steps,
             },
         ),
         Cmd::Resume {
             case_dir,
             no_progress,
+            steps,
         } => run(
             &case_dir,
             drive::StartOptions {
                 progress: !no_progress,
                 resume: true,
                 replace: false,
+                steps,
             },
         ),
     }

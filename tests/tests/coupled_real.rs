@@ -827,23 +827,52 @@ fn channel_fibres_default_case() {
     println!("output kept in {}", o_dir.display());
 }
 
-#[test]
-fn the_default_case_validates() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/channel-fibres");
-    let case = Case::load(&dir).unwrap_or_else(|e| panic!("{e}"));
+/// The checks across sections of a shipped coupled case, from the facts each program reports.
+fn shipped_case_validates(name: &str) -> Case {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../configs")
+        .join(name);
+    let case = Case::load(&dir).unwrap_or_else(|e| panic!("{name}: {e}"));
     let c = case.coupling.as_ref().unwrap();
     assert!(c.fixed_steps < c.fracture_from && c.fracture_from < case.run.steps);
-    // The checks across sections, from the facts each program reports.
     let fluid = fluid_solver::schema::fluid_facts(case.fluid.as_ref().unwrap());
     let solid = solid_solver::schema::solid_facts(case.solid.as_ref().unwrap(), c.fracture_from);
     let mut p = coupler_proto::case::Problems::default();
     coupler_proto::facts::check_across(c, &fluid, &solid, &mut p);
-    assert!(p.is_empty(), "{:?}", p.0);
+    assert!(p.is_empty(), "{name}: {:?}", p.0);
     assert!(coupler_proto::facts::contains(
         &fluid.bounds.unwrap(),
         &solid.bounds.unwrap()
     ));
-    assert_eq!(solid.density, Some(800.0));
+    assert_eq!(solid.density, Some(800.0), "{name}");
+    case
+}
+
+#[test]
+fn the_default_case_validates() {
+    shipped_case_validates("channel-fibres");
+}
+
+/// The thesis's case at full size (SPEC section 4) in both material variants: the grid, the
+/// phases and the material as SPEC gives them. Its cost is measured by `launcher start
+/// configs/thesis-ablator --steps 20` (README), not here.
+#[test]
+fn the_thesis_cases_validate_at_spec_settings() {
+    for (name, g0, s0) in [
+        ("thesis-ablator", Some(9e-4), None),
+        ("thesis-ablator-s0", None, Some(0.003)),
+    ] {
+        let case = shipped_case_validates(name);
+        let f = case.fluid.as_ref().unwrap();
+        assert_eq!(f.grid.n, [256, 128, 256], "{name}");
+        assert_eq!(f.grid.l, [1.0, 0.5, 1.0], "{name}");
+        assert_eq!(f.re, Some(500.0), "{name}");
+        let c = case.coupling.as_ref().unwrap();
+        assert_eq!((c.fixed_steps, case.run.steps), (23000, 70000), "{name}");
+        let m = &case.solid.as_ref().unwrap().material;
+        assert_eq!((m.e, m.rho, m.g0, m.s0), (1e5, 800.0, g0, s0), "{name}");
+        assert!(m.fracture, "{name}");
+    }
 }
 
 #[test]

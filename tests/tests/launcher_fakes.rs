@@ -735,6 +735,68 @@ fn ctrl_c_writes_a_checkpoint_that_resumes_to_the_same_outputs() {
     }
 }
 
+/// `start --steps k` runs k steps, writes a checkpoint after the last and exits 0 with its
+/// summary; `resume --steps k` runs k more; a plain `resume` finishes the case. The outputs
+/// and records are those of the run that went through at once (but for the records of the
+/// extra checkpoints). `--steps 0` is refused by the command line.
+#[test]
+fn steps_on_the_command_line_cut_a_run_into_sessions_that_resume_to_the_same_outputs() {
+    let make = |name: &str| {
+        let case = Case::new(name, 30, &[], &[], "");
+        edit(
+            &case,
+            "output_every = 5\n",
+            "output_every = 5\ncheckpoint_every = 1000\n",
+        );
+        case
+    };
+    let whole = make("steps-whole");
+    assert!(whole.run().status.success());
+    let reference = fake_outputs(&whole);
+    let case = make("steps-cut");
+    let o = case.launch("start", &["--no-progress", "--steps", "12"]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
+    assert!(
+        out.contains("stopped after step 12 of 30 as --steps asked")
+            && out.contains("launcher resume"),
+        "{out}"
+    );
+    assert_eq!(steps_seen(&case.out("fake-solid-steps.txt")).len(), 12);
+    let o = case.launch("resume", &["--no-progress", "--steps", "9"]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
+    assert!(
+        out.contains("resumed at step 12 of 30") && out.contains("stopped after step 21 of 30"),
+        "{out}"
+    );
+    let o = case.launch("resume", &["--no-progress"]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
+    assert!(out.contains("resumed at step 21 of 30"), "{out}");
+    assert!(!out.contains("as --steps asked"), "{out}");
+    let strip = |m: std::collections::BTreeMap<String, String>| -> Vec<(String, String)> {
+        m.into_iter()
+            .map(|(k, v)| {
+                let v = v
+                    .lines()
+                    .filter(|l| !l.starts_with("CHECKPOINT"))
+                    .map(|l| format!("{l}\n"))
+                    .collect();
+                (k, v)
+            })
+            .collect()
+    };
+    let (got, want) = (strip(fake_outputs(&case)), strip(reference));
+    assert_eq!(got.len(), want.len());
+    for ((k, a), (_, b)) in got.iter().zip(&want) {
+        assert!(a == b, "{k} differs after three sessions");
+    }
+    let o = case.launch("start", &["--steps", "0", "--replace"]);
+    let (_, err) = text(&o);
+    assert!(!o.status.success() && err.contains("--steps"), "{err}");
+}
+
 /// A case is a directory: a file path is refused before anything starts, naming the directory
 /// to give instead; an output folder outside the case directory is refused too.
 #[test]
