@@ -167,6 +167,20 @@ impl Stencil {
         }
     }
 
+    /// [`Stencil::spread`] through a raw pointer, for spreading from several threads.
+    ///
+    /// # Safety
+    /// `f` must point at a field of the grid the stencil was built on, and no other thread
+    /// may touch this stencil's points during the call.
+    #[inline]
+    pub unsafe fn spread_raw(&self, value: f64, f: *mut f64) {
+        for q in 0..POINTS {
+            if self.unknown & (1 << q) != 0 {
+                unsafe { *f.add(self.index[q]) += value * self.weight[q] };
+            }
+        }
+    }
+
     /// Sum of the weights of the points that receive spread values (1 away from walls).
     pub fn spread_weight(&self) -> f64 {
         (0..POINTS)

@@ -121,6 +121,45 @@ pub struct Ibm {
     marker_impulse: Vec<[f64; 3]>,
     inside: Vec<Inside>,
     momentum_prev: Vec<Option<[f64; 3]>>,
+    /// The spreading's plan: the markers by z-slab of `SLAB` cells (ascending within a
+    /// slab), `slab_markers[slab_start[s]..slab_start[s + 1]]`, rebuilt with the stencils.
+    slab_markers: Vec<u32>,
+    slab_start: Vec<usize>,
+    /// Scratch: each marker's slab.
+    slab_of: Vec<u32>,
+    /// The slabs of each colour: s % 3; along a periodic z the last two slabs (the last one
+    /// may be short) get colours 3 and 4 of their own, as the stencils wrap. A marker's
+    /// stencil reaches 2 cells beyond its slab, so slabs of one colour write disjoint points
+    /// and run in parallel; the colours run one after the other.
+    slab_colour: [Vec<usize>; 5],
+}
+
+/// z cells per slab of the parallel spreading.
+const SLAB: usize = 4;
+
+/// Raw views for the parallel spreading: the three velocity components and F_h.
+#[derive(Clone, Copy)]
+struct SpreadPtrs {
+    vel: [*mut f64; 3],
+    force: *mut [f64; 3],
+}
+// SAFETY: the slabs of one colour write disjoint grid points and disjoint markers' F_h.
+unsafe impl Send for SpreadPtrs {}
+unsafe impl Sync for SpreadPtrs {}
+
+/// The slabs of each colour for a grid (see `Ibm::slab_colour`).
+fn slab_colours(grid: &Grid) -> [Vec<usize>; 5] {
+    let n = grid.n[2].div_ceil(SLAB);
+    let mut c: [Vec<usize>; 5] = Default::default();
+    for s in 0..n {
+        let colour = if grid.periodic[2] && s + 2 >= n {
+            3 + (s + 2 - n)
+        } else {
+            s % 3
+        };
+        c[colour].push(s);
+    }
+    c
 }
 
 /// Why the immersed boundary could not be built.
@@ -217,6 +256,10 @@ impl Ibm {
             marker_impulse: vec![[0.0; 3]; n],
             inside,
             momentum_prev: vec![None; nb],
+            slab_markers: vec![0; n],
+            slab_start: vec![0; grid.n[2].div_ceil(SLAB) + 1],
+            slab_of: vec![0; n],
+            slab_colour: slab_colours(grid),
         };
         ibm.move_markers(grid, 0.0);
         ibm
@@ -253,6 +296,8 @@ impl Ibm {
         self.force.resize(n, [0.0; 3]);
         self.marker_impulse.clear();
         self.marker_impulse.resize(n, [0.0; 3]);
+        self.slab_markers.resize(n, 0);
+        self.slab_of.resize(n, 0);
         self.ranges.clear();
         self.ranges.push(0..n);
         self.build_stencils(grid);
@@ -287,6 +332,36 @@ impl Ibm {
                 sw[c] = st[c].spread_weight();
             }
         }
+        // Markers by slab of their forcing point (a counting sort: ascending within a slab).
+        let n_slabs = self.slab_start.len() - 1;
+        let slab_len = SLAB as f64 * grid.d[2];
+        let (lz, periodic) = (grid.l[2], grid.periodic[2]);
+        for (so, m) in self.slab_of.iter_mut().zip(&self.markers) {
+            let mut z = m.position[2] + (r - m.surface_offset) * m.normal[2];
+            if periodic {
+                z = z.rem_euclid(lz);
+            }
+            *so = ((z / slab_len).floor().max(0.0) as usize).min(n_slabs - 1) as u32;
+        }
+        self.slab_start.fill(0);
+        for &s in &self.slab_of {
+            self.slab_start[s as usize + 1] += 1;
+        }
+        for s in 1..self.slab_start.len() {
+            self.slab_start[s] += self.slab_start[s - 1];
+        }
+        // slab_start[s] is now the start of slab s; fill with a moving cursor per slab, kept
+        // in the slab's end entries and restored after.
+        for (h, &s) in self.slab_of.iter().enumerate() {
+            let at = &mut self.slab_start[s as usize];
+            self.slab_markers[*at] = h as u32;
+            *at += 1;
+        }
+        // The cursors now sit at each slab's end, i.e. the next slab's start: shift back.
+        for s in (1..self.slab_start.len()).rev() {
+            self.slab_start[s] = self.slab_start[s - 1];
+        }
+        self.slab_start[0] = 0;
     }
 
     /// Interpolates the velocity to every marker into the scratch `u_marker`.
@@ -325,8 +400,9 @@ impl Ibm {
     /// One substep of multi-direct forcing on `vel` (u* on entry, u^ on return).
     ///
     /// On return the interior of `vel` holds u* + gamma_dt f with f the spread of the
-    /// accumulated F_h; `self.force` holds F_h. Spreading runs sequentially over the markers in
-    /// a fixed order, so the result does not depend on the thread count.
+    /// accumulated F_h; `self.force` holds F_h. Spreading runs over z-slabs of markers, the
+    /// slabs of one colour in parallel, in a fixed order, so the result does not depend on the
+    /// thread count.
     pub fn force_substep(&mut self, grid: &Grid, vel: &mut Velocity, gamma_dt: f64) {
         let inv_cell = 1.0 / (grid.d[0] * grid.d[1] * grid.d[2]);
         for f in self.force.iter_mut() {
@@ -334,12 +410,41 @@ impl Ibm {
         }
         for _ in 0..self.iterations {
             self.interpolate(vel);
-            for h in 0..self.markers.len() {
-                let m = &self.markers[h];
-                for c in 0..3 {
-                    let slip = m.velocity[c] - self.u_marker[h][c];
-                    self.force[h][c] += slip / gamma_dt;
-                    self.stencils[h][c].spread(slip * m.volume * inv_cell, &mut vel.0[c].data);
+            let ptrs = SpreadPtrs {
+                vel: [
+                    vel.0[0].data.as_mut_ptr(),
+                    vel.0[1].data.as_mut_ptr(),
+                    vel.0[2].data.as_mut_ptr(),
+                ],
+                force: self.force.as_mut_ptr(),
+            };
+            let (markers, u_marker, stencils) = (&self.markers, &self.u_marker, &self.stencils);
+            let (slab_markers, slab_start) = (&self.slab_markers, &self.slab_start);
+            let slab = |s: usize| {
+                // Capture the whole Send wrapper, not its raw-pointer fields.
+                #[allow(clippy::redundant_locals)]
+                let ptrs = ptrs;
+                for &h in &slab_markers[slab_start[s]..slab_start[s + 1]] {
+                    let h = h as usize;
+                    let m = &markers[h];
+                    for c in 0..3 {
+                        let slip = m.velocity[c] - u_marker[h][c];
+                        // SAFETY: marker h belongs to this slab only, and the slabs of one
+                        // colour write disjoint grid points (see `slab_colour`).
+                        unsafe {
+                            (*ptrs.force.add(h))[c] += slip / gamma_dt;
+                            stencils[h][c].spread_raw(slip * m.volume * inv_cell, ptrs.vel[c]);
+                        }
+                    }
+                }
+            };
+            // Colour by colour, each slab's markers in ascending order: every grid point
+            // receives its contributions in the same sequence on any thread count.
+            for colour in &self.slab_colour {
+                if self.parallel {
+                    colour.par_iter().for_each(|&s| slab(s));
+                } else {
+                    colour.iter().for_each(|&s| slab(s));
                 }
             }
         }
@@ -658,5 +763,69 @@ mod tests {
             vel
         };
         assert!(run(true) == run(false));
+    }
+
+    /// The slab-coloured parallel spreading gives the plain marker-order spreading to
+    /// round-off, and the same bits on one thread or many, also where the stencils wrap
+    /// across a periodic z whose last slab is short (13 cells: slabs of 4, 4, 4, 1).
+    #[test]
+    fn parallel_spreading_matches_marker_order_across_a_periodic_seam() {
+        let g = Grid::new([16, 16, 13], [1.0; 3], [true; 3]);
+        let body = || sphere(&g, [0.5, 0.45, 0.03], 0.45, [0.1, -0.2, 0.3]);
+        let run = |par: bool| {
+            let mut ibm = Ibm::with_bodies(&g, vec![body()], 1, 0.3, 2.0, 0.01);
+            ibm.parallel = par;
+            let mut vel = random_velocity(&g, 5);
+            ibm.force_substep(&g, &mut vel, 0.02);
+            vel
+        };
+        let (par, seq) = (run(true), run(false));
+        assert!(par == seq, "parallel and sequential spreading differ");
+        // The reference: one iteration spread marker after marker.
+        let mut ibm = Ibm::with_bodies(&g, vec![body()], 1, 0.3, 2.0, 0.01);
+        let mut vel = random_velocity(&g, 5);
+        let before = vel.clone();
+        let inv_cell = 1.0 / (g.d[0] * g.d[1] * g.d[2]);
+        ibm.interpolate(&before);
+        let mut wraps = false;
+        for h in 0..ibm.markers.len() {
+            let m = &ibm.markers[h];
+            wraps |= m.position[2] < 2.0 * g.d[2];
+            for c in 0..3 {
+                let slip = m.velocity[c] - ibm.u_marker[h][c];
+                ibm.stencils[h][c].spread(slip * m.volume * inv_cell, &mut vel.0[c].data);
+            }
+        }
+        assert!(wraps, "the sphere should cross the z seam");
+        let mut worst = 0.0f64;
+        for c in 0..3 {
+            for (a, b) in par.0[c].data.iter().zip(&vel.0[c].data) {
+                worst = worst.max((a - b).abs());
+            }
+        }
+        assert!(worst < 1e-13, "against marker order: {worst:e}");
+        let n = ibm.slab_start.len() - 1;
+        assert_eq!(n, 4);
+        assert_eq!(ibm.slab_start[n], ibm.markers.len());
+        // The invariant itself: within a colour, no two slabs write the same point.
+        for colour in &ibm.slab_colour {
+            let mut owner = std::collections::HashMap::new();
+            for &sl in colour {
+                for &h in &ibm.slab_markers[ibm.slab_start[sl]..ibm.slab_start[sl + 1]] {
+                    for c in 0..3 {
+                        let st = &ibm.stencils[h as usize][c];
+                        for q in 0..kernel::POINTS {
+                            if st.unknown & (1 << q) != 0 {
+                                let prev = owner.insert((c, st.index[q]), sl);
+                                assert!(
+                                    prev.is_none() || prev == Some(sl),
+                                    "slabs {prev:?} and {sl} of one colour share a point"
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
     }
 }
