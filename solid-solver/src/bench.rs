@@ -100,6 +100,8 @@ pub struct BenchResult {
     pub median_ns: f64,
     /// Fastest step, ns per bond.
     pub min_ns: f64,
+    /// The PMB kernel that ran.
+    pub kernel: crate::PmbKernel,
     /// Process CPU time (user + system, all threads) per bond per step over the timed steps,
     /// from /proc/self/stat (None where unavailable). On a loaded machine this is the better
     /// measure of the kernel's cost; wall time includes waiting for a core.
@@ -121,11 +123,13 @@ pub fn run(
     horizon: f64,
     steps: usize,
     threads: usize,
-    kernel: crate::PmbKernel,
+    kernel: Option<crate::PmbKernel>,
 ) -> Result<BenchResult, crate::SetupError> {
     let sec = section_of(geometry, horizon, threads);
     let mut solid = Solid::new(&sec)?;
-    solid.set_pmb_kernel(kernel);
+    if let Some(k) = kernel {
+        solid.set_pmb_kernel(k);
+    }
     // A wave length of the body's size along each axis (positions in spacings).
     let l = match geometry {
         BenchGeometry::Cube(n) => n as f64,
@@ -161,6 +165,7 @@ pub fn run(
         bonds,
         particles: solid.len(),
         threads: solid.threads(),
+        kernel: solid.pmb_kernel(),
         median_ns: t[t.len() / 2],
         min_ns: t[0],
         cpu_ns,

@@ -70,9 +70,11 @@ enum Cmd {
         /// Threads (0: all cores).
         #[arg(long, default_value_t = 1)]
         threads: usize,
-        /// PMB kernel: half (each pair once, default), half-rsqrt (same, 1/|ζ| by refined
-        /// f32 rsqrt) or full (each pair from both ends).
-        #[arg(long, default_value = "half")]
+        /// PMB kernel: default (the solid's choice: compact for porous bodies, half
+        /// otherwise), half (each pair once on the padded lattice), half-rsqrt (same, 1/|ζ| by
+        /// refined f32 rsqrt), compact (each pair once over per-particle bond lists) or full
+        /// (each pair from both ends).
+        #[arg(long, default_value = "default")]
         kernel: String,
     },
     /// Runs a validation: bar-wave, block-tension or beam-bending.
@@ -155,12 +157,14 @@ fn main() -> anyhow::Result<()> {
             kernel,
         } => {
             let kernel = match kernel.as_str() {
-                "half" => solid_solver::PmbKernel::Half,
-                "half-rsqrt" => solid_solver::PmbKernel::HalfRsqrt,
-                "full" => solid_solver::PmbKernel::Full,
+                "default" => None,
+                "half" => Some(solid_solver::PmbKernel::Half),
+                "half-rsqrt" => Some(solid_solver::PmbKernel::HalfRsqrt),
+                "compact" => Some(solid_solver::PmbKernel::Compact),
+                "full" => Some(solid_solver::PmbKernel::Full),
                 other => {
                     anyhow::bail!(
-                        "bench --kernel: got {other:?}, expected half, half-rsqrt or full"
+                        "bench --kernel: got {other:?}, expected default, half, half-rsqrt, compact or full"
                     )
                 }
             };
@@ -175,8 +179,8 @@ fn main() -> anyhow::Result<()> {
                 .map(|c| format!("{c:.3}"))
                 .unwrap_or_else(|| "n/a".into());
             println!(
-                "particles={} bonds={} steps={steps} min_ns_per_bond_step={:.3} cpu_ns_per_bond_step_per_thread={cpu}",
-                r.particles, r.bonds, r.min_ns
+                "particles={} bonds={} steps={steps} kernel={:?} min_ns_per_bond_step={:.3} cpu_ns_per_bond_step_per_thread={cpu}",
+                r.particles, r.bonds, r.kernel, r.min_ns
             );
             println!(
                 "ns_per_bond_step={:.3} bonds={} threads={}",

@@ -47,6 +47,20 @@ pub enum PmbKernel {
     HalfRsqrt,
     /// Full stencil: each particle gathers over its whole family (each pair twice).
     Full,
+    /// Each pair once, over per-particle lists of the bonds that exist, on the compact arrays
+    /// (`pmb_compact`): the default for porous bodies (under half of the lattice's box
+    /// occupied), where the padded kernel's rows are mostly empty and far apart.
+    Compact,
+}
+
+/// The PMB kernel a body gets by default: [`PmbKernel::Compact`] when its particles fill less
+/// than half of the lattice's box, [`PmbKernel::Half`] otherwise.
+pub fn default_pmb_kernel(particles: usize, box_sites: usize) -> PmbKernel {
+    if 2 * particles < box_sites {
+        PmbKernel::Compact
+    } else {
+        PmbKernel::Half
+    }
 }
 
 /// A peridynamic solid on a cubic lattice, with its state.
@@ -115,6 +129,11 @@ pub struct Solid {
     /// the half kernel).
     pub(crate) keff: Vec<f32>,
     pub(crate) keff_stale: bool,
+    /// The compact kernel's bond lists (built when that kernel is chosen) and its copy of
+    /// `keff` in list order, with whether it must be refreshed from `keff`.
+    pub(crate) compact: Option<crate::material::pmb_compact::CompactPlan>,
+    pub(crate) kb: Vec<f32>,
+    pub(crate) kb_stale: bool,
     /// Pairs broken per slab in the last half-stencil pass.
     pub(crate) slab_broken: Vec<u64>,
     pub(crate) time: f64,
@@ -342,7 +361,7 @@ impl Solid {
             [vec![], vec![], vec![]]
         };
         let mut solid = Solid {
-            kernel: PmbKernel::Half,
+            kernel: default_pmb_kernel(np, lat.n[0] * lat.n[1] * lat.n[2]),
             half,
             f_pad,
             keff: if m.model == Model::Pmb {
@@ -351,6 +370,9 @@ impl Solid {
                 vec![]
             },
             keff_stale: true,
+            compact: None,
+            kb: Vec::new(),
+            kb_stale: true,
             slab_broken: vec![0; n_slabs],
             stencil,
             bonds,
@@ -905,6 +927,7 @@ impl Solid {
         let layout = &self.layout;
         let [fx, fy, fz] = &mut self.force;
         match self.mat.model {
+            Model::Pmb if self.kernel == PmbKernel::Compact => self.compact_pass(fracture),
             Model::Pmb if self.kernel != PmbKernel::Full => self.half_pass(fracture),
             Model::Pmb => {
                 self.keff_stale = true;
@@ -984,8 +1007,8 @@ impl Solid {
 
     /// The half-stencil PMB pass: even slabs, then odd slabs, then the padded sums into
     /// `self.force`; after breaks, the mirror pass. Returns directed bonds broken.
-    fn half_pass(&mut self, fracture: bool) -> u64 {
-        let plan = self.half.as_ref().expect("PMB solids have a plan");
+    /// Rebuilds `keff` from `stiff` and `intact` when they changed outside the PMB kernels.
+    fn refresh_keff(&mut self) {
         if self.keff_stale {
             let (keff, stiff, intact) = (&mut self.keff, &self.stiff, &self.intact);
             self.pool.install(|| {
@@ -999,7 +1022,81 @@ impl Solid {
                     })
             });
             self.keff_stale = false;
+            self.kb_stale = true;
         }
+    }
+
+    /// The compact kernel's pass (see `pmb_compact`); forces straight into `self.force`.
+    fn compact_pass(&mut self, fracture: bool) -> u64 {
+        use crate::material::pmb_compact;
+        self.refresh_keff();
+        if self.compact.is_none() {
+            self.compact = Some(pmb_compact::CompactPlan::new(
+                &self.lat,
+                &self.bonds,
+                &self.layout,
+                &self.occ,
+            ));
+            self.kb_stale = true;
+        }
+        let plan = self.compact.as_ref().expect("built above");
+        if self.kb_stale {
+            self.kb.clear();
+            self.kb
+                .extend(plan.sidx.iter().map(|&s| self.keff[s as usize]));
+            self.kb_stale = false;
+        }
+        for f in self.force.iter_mut() {
+            f.fill(0.0);
+        }
+        let [a, b, c] = &mut self.force;
+        let sh = pmb_compact::Shared {
+            f: [a.as_mut_ptr(), b.as_mut_ptr(), c.as_mut_ptr()],
+            st: self.intact.as_mut_ptr(),
+            keff: self.keff.as_mut_ptr(),
+            kb: self.kb.as_mut_ptr(),
+        };
+        let u = [&self.u[0][..], &self.u[1][..], &self.u[2][..]];
+        let bonds = &self.bonds[..];
+        let counts = &mut self.slab_broken;
+        self.pool.install(|| {
+            for colour in 0..2 {
+                counts
+                    .par_iter_mut()
+                    .enumerate()
+                    .filter(|(s, _)| s % 2 == colour)
+                    // SAFETY: slabs of one colour touch disjoint particles and bonds (slab s
+                    // writes only slabs s and s + 1); the arrays outlive the pass.
+                    .for_each(|(s, nb)| {
+                        *nb = unsafe { pmb_compact::slab(plan, bonds, u, sh, s, fracture) }
+                    });
+            }
+        });
+        let broken: u64 = counts.iter().sum();
+        if broken > 0 {
+            let half = self.half.as_ref().expect("PMB solids have a plan");
+            let (occ, layout) = (&self.occ, &self.layout);
+            let counts = &*counts;
+            let st = SendState(self.intact.as_mut_ptr());
+            self.pool.install(|| {
+                (0..counts.len())
+                    .into_par_iter()
+                    .filter(|&s| counts[s] > 0 || (s > 0 && counts[s - 1] > 0))
+                    .for_each(|s| {
+                        #[allow(clippy::redundant_locals)]
+                        let st = st;
+                        // SAFETY: as in `half_pass`: the mirror writes only slab s's lower-half
+                        // entries and reads upper-half entries, which no task writes now.
+                        unsafe { pmb_half::mirror(half, occ, layout, st.0, s) }
+                    })
+            });
+        }
+        2 * broken
+    }
+
+    fn half_pass(&mut self, fracture: bool) -> u64 {
+        self.refresh_keff();
+        let plan = self.half.as_ref().expect("PMB solids have a plan");
         let inp = pmb_half::HalfInput {
             u: [&self.u_pad[0], &self.u_pad[1], &self.u_pad[2]],
             plan,
@@ -1053,7 +1150,14 @@ impl Solid {
     /// comparisons). Both give the same forces to round-off and the same broken bonds.
     pub fn set_pmb_kernel(&mut self, kernel: PmbKernel) {
         self.kernel = kernel;
+        // The half kernel zeroes keff where it breaks bonds; the compact one's copy follows.
+        self.kb_stale = true;
         self.forces_stale = true;
+    }
+
+    /// The PMB kernel in use.
+    pub fn pmb_kernel(&self) -> PmbKernel {
+        self.kernel
     }
 
     /// c0 g_hl Γ dV of bond (particle `c`, offset `o`) (PMB).
@@ -1280,3 +1384,10 @@ fn copy_run(dst: &mut [f64], src: &[f64]) {
         dst.copy_from_slice(src);
     }
 }
+
+/// The bond state pointer, for the mirror pass of the compact kernel.
+#[derive(Clone, Copy)]
+struct SendState(*mut u8);
+// SAFETY: the mirror tasks write disjoint entries (see `pmb_half::mirror`).
+unsafe impl Send for SendState {}
+unsafe impl Sync for SendState {}

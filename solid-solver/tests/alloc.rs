@@ -8,13 +8,20 @@ static A: coupler_proto::alloc_count::Counting = coupler_proto::alloc_count::Cou
 
 #[test]
 fn advance_allocates_nothing() {
-    for (model, integrator) in [("pmb", "verlet"), ("lps", "rk3")] {
+    for (model, integrator, compact) in [
+        ("pmb", "verlet", false),
+        ("pmb", "verlet", true),
+        ("lps", "rk3", false),
+    ] {
         let nu = if model == "lps" { 0.3 } else { 0.25 };
         let text = format!(
             "version = 1\n[solid]\nspacing = 1.0\nthreads = 2\n[[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [9.0, 6.0, 5.0]\n[solid.material]\nmodel = \"{model}\"\nE = 1.0\nnu = {nu}\nrho = 1.0\ns0 = 0.001\n[solid.damping]\npair = 0.1\n[solid.contact]\nenabled = true\n[solid.time]\nintegrator = \"{integrator}\"\n[solid.loads]\ninitial_velocity = [0.0, 0.0, 0.01]\n"
         );
         let case = SolidCase::from_toml_str(&text, "alloc.toml".as_ref()).unwrap();
         let mut s = Solid::new(case.solid.as_ref().unwrap()).unwrap();
+        if compact {
+            s.set_pmb_kernel(solid_solver::PmbKernel::Compact);
+        }
         for c in 0..s.len() {
             let x = s.reference_position(c);
             s.set_state(c, [0.0; 3], [0.02 * (x[0] - 4.5).signum(), 0.0, 0.0]);
@@ -34,7 +41,7 @@ fn advance_allocates_nothing() {
         // outside; `advance` enters it once, so 20 advances may see at most one such block.
         assert!(
             n <= 1,
-            "{model}/{integrator}: {n} allocations in 20 advances"
+            "{model}/{integrator} (compact: {compact}): {n} allocations in 20 advances"
         );
     }
 }

@@ -473,6 +473,10 @@ fn a_cut_exposes_new_faces_and_the_gap_rule_holds_their_force() {
 }
 
 fn run_threads(threads: usize) -> Vec<[f64; 3]> {
+    run_threads_with(threads, None)
+}
+
+fn run_threads_with(threads: usize, kernel: Option<solid_solver::PmbKernel>) -> Vec<[f64; 3]> {
     let extra = format!(
         "threads = {threads}\n[solid.damping]\npair = 0.05\n[solid.contact]\nenabled = true"
     );
@@ -480,6 +484,9 @@ fn run_threads(threads: usize) -> Vec<[f64; 3]> {
     sec.material.s0 = Some(2e-3);
     sec.material.fracture = true;
     let mut s = Solid::new(&sec).unwrap();
+    if let Some(k) = kernel {
+        s.set_pmb_kernel(k);
+    }
     for c in 0..s.len() {
         let x = s.reference_position(c);
         s.set_state(
@@ -497,6 +504,18 @@ fn run_threads(threads: usize) -> Vec<[f64; 3]> {
     (0..s.len())
         .flat_map(|c| [s.position(c), s.velocity(c)])
         .collect()
+}
+
+/// The compact kernel (the porous bodies' default) on 1 and 2 threads, as the test below.
+#[test]
+fn the_compact_kernel_gives_identical_bits_on_one_and_two_threads() {
+    let k = Some(solid_solver::PmbKernel::Compact);
+    let (a, b) = (run_threads_with(1, k), run_threads_with(2, k));
+    assert!(
+        a.iter()
+            .zip(&b)
+            .all(|(x, y)| x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits()))
+    );
 }
 
 #[test]
@@ -571,16 +590,21 @@ fn holed(extra: &str) -> SolidSection {
 }
 
 #[test]
-fn half_and_full_stencils_agree() {
+fn half_compact_and_full_kernels_agree() {
     half_and_full_agree(&holed("threads = 2"), 6.5);
 }
 
-/// The half kernel visits only the offsets where a unit has neighbours: on a porous fibre
-/// block (runs of 1-4 particles, most offsets empty) it must still agree with the full kernel.
+/// The half kernel visits only the offsets where a unit has neighbours and the compact one
+/// only the bonds that exist: on a porous fibre block (runs of 1-4 particles, most offsets
+/// empty) both must still agree with the full kernel, and the compact kernel is its default.
 #[test]
-fn half_and_full_stencils_agree_on_a_fibre_block() {
+fn half_compact_and_full_kernels_agree_on_a_fibre_block() {
     let sec = section(
         "spacing = 1.0\nthreads = 2\n[[solid.geometry]]\nkind = \"fibres\"\nmin = [0.0, 0.0, 0.0]\nmax = [24.0, 20.0, 10.0]\ndiameter = 3.0\nlength = 14.0\nspread_deg = 10.0\nsolid_fraction = 0.12\nseed = 3\n[solid.material]\nmodel = \"pmb\"\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 0.004\n",
+    );
+    assert_eq!(
+        Solid::new(&sec).unwrap().pmb_kernel(),
+        solid_solver::PmbKernel::Compact
     );
     half_and_full_agree(&sec, 12.0);
 }
@@ -591,9 +615,12 @@ fn half_and_full_agree(sec: &SolidSection, x_mid: f64) {
         Solid::new(sec).unwrap(),
         Solid::new(sec).unwrap(),
         Solid::new(sec).unwrap(),
+        Solid::new(sec).unwrap(),
     ];
+    s[0].set_pmb_kernel(PmbKernel::Half);
     s[1].set_pmb_kernel(PmbKernel::Full);
     s[2].set_pmb_kernel(PmbKernel::HalfRsqrt);
+    s[3].set_pmb_kernel(PmbKernel::Compact);
     for k in &mut s {
         for c in 0..k.len() {
             let x = k.reference_position(c);
@@ -613,7 +640,7 @@ fn half_and_full_agree(sec: &SolidSection, x_mid: f64) {
     assert!(fmax > 0.0);
     // Round-off only: the sums run in another order (and 1/|ζ| comes from a refined estimate
     // in the rsqrt variant, a few ulp off); at this strain (~1e-3) that is ~1e-13 of the force.
-    for k in [0, 2] {
+    for k in [0, 2, 3] {
         for c in 0..n {
             let (a, b) = (s[k].force_density(c), s[1].force_density(c));
             for d in 0..3 {
@@ -625,7 +652,7 @@ fn half_and_full_agree(sec: &SolidSection, x_mid: f64) {
         }
     }
     let dt = s[0].stable_dt();
-    let mut broken = [0, 0, 0];
+    let mut broken = [0, 0, 0, 0];
     for _ in 0..40 {
         for (k, b) in s.iter_mut().zip(&mut broken) {
             *b = k.advance(dt).unwrap().broken_total;
@@ -634,7 +661,8 @@ fn half_and_full_agree(sec: &SolidSection, x_mid: f64) {
     assert!(broken[0] > 0, "the test should break bonds");
     assert_eq!(broken[0], broken[1]);
     assert_eq!(broken[2], broken[1]);
-    for k in [0, 2] {
+    assert_eq!(broken[3], broken[1]);
+    for k in [0, 2, 3] {
         for c in 0..n {
             assert_eq!(s[k].damage(c).to_bits(), s[1].damage(c).to_bits(), "c={c}");
             let (a, b) = (s[k].position(c), s[1].position(c));

@@ -2,6 +2,7 @@
 
 pub mod lps;
 pub mod pmb;
+pub mod pmb_compact;
 pub mod pmb_half;
 
 use crate::schema::Model;
