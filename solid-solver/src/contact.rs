@@ -4,13 +4,15 @@
 //! C_h = Σ_l max(k_c ((r_c/|ζ_hl|)^{n_c} − 1), 0) dV (X_h − X_l)/|X_h − X_l|,  k_c = 15 c0, r_c = Δs.
 //!
 //! Candidates come from a Verlet list: every pair closer than r_c (1 + skin) when the list was
-//! built, kept while no particle has moved more than r_c skin / 2 since, so that every pair now
-//! closer than r_c is in it. The list is built with a hashed cell list of cell size r_c (1 +
+//! built and not joined by an intact bond then, kept while no particle has moved more than
+//! r_c skin / 2 since and no bond has broken, so that every unbonded pair now closer than r_c
+//! is in it. The list is built with a hashed cell list of cell size r_c (1 +
 //! skin) and holds each particle's candidates in increasing index order: a particle's sum runs
 //! in that order whenever the list was built, so it depends neither on the threads nor on when
-//! the list was rebuilt (a resumed run gives the same bits). In an intact body the list holds
-//! the lattice's face neighbours, so a sub-step costs a few distance tests per particle, not
-//! the 27-cell search (which was half of the solid's time on SPEC §4's fibre block). A particle
+//! the list was rebuilt (a resumed run gives the same bits). A sub-step in which bonds broke
+//! rebuilds it (bonds only break, so an unbonded pair stays unbonded). In an intact body the
+//! list is empty, so a sub-step costs a displacement check per particle, not the 27-cell
+//! search (which was half of the solid's time on SPEC §4's fibre block). A particle
 //! with more than `CAND_MAX` candidates (a dense pile of fragments) makes the sub-step search
 //! the cells directly instead.
 //!
@@ -135,8 +137,9 @@ impl Solid {
             .is_some_and(|o| self.is_intact(h, o))
     }
 
-    /// Adds the contact force densities C_h.
-    pub(crate) fn add_contact(&mut self) {
+    /// Adds the contact force densities C_h; `broke`: bonds broke in this sub-step's force
+    /// pass (the list must take their pairs).
+    pub(crate) fn add_contact(&mut self, broke: bool) {
         let mut cl = self
             .contact
             .take()
@@ -151,8 +154,7 @@ impl Solid {
             let d: [f64; 3] = std::array::from_fn(|k| a[k] - b[k]);
             d[0] * d[0] + d[1] * d[1] + d[2] * d[2] > half_skin2
         });
-        if moved || !cl.listed {
-            // A list that overflowed stays off until the particles have moved on.
+        if moved || broke || !cl.listed {
             self.build_candidates(&mut cl, rc * (1.0 + SKIN));
         }
         if cl.listed {
@@ -251,6 +253,8 @@ impl Solid {
     fn build_candidates(&self, cl: &mut CellList, rl: f64) {
         Self::fill_cells(cl, rl);
         let rl2 = rl * rl;
+        let with_bonded = self.terms.contact_bonded;
+        let (table, reach) = (&cl.offset_of[..], cl.reach);
         let mut cand = std::mem::take(&mut cl.cand);
         let mut ncand = std::mem::take(&mut cl.ncand);
         let cl_ref = &*cl;
@@ -268,7 +272,9 @@ impl Solid {
                         Self::for_cell_neighbours(cl_ref, rl, h, |l| {
                             let xl = cl_ref.x[l];
                             let d: [f64; 3] = std::array::from_fn(|q| xh[q] - xl[q]);
-                            if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < rl2 {
+                            if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < rl2
+                                && (with_bonded || !self.bonded(table, reach, h, l))
+                            {
                                 if k < CAND_MAX {
                                     list[k] = l as u32;
                                 }
@@ -445,5 +451,47 @@ mod tests {
             (2..=4).contains(&builds),
             "{builds} builds for 6 evaluations"
         );
+    }
+
+    /// A bond that breaks after the list was built: its pair, unbonded now, is in contact
+    /// at once (a sub-step that broke bonds rebuilds the list), as the cell search finds it.
+    #[test]
+    fn a_pair_whose_bond_breaks_enters_the_list() {
+        let text = "version = 1\n[solid]\nspacing = 1.0\nthreads = 1\n\
+            [[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [2.0, 1.0, 1.0]\n\
+            [solid.material]\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 1.0\nfracture = false\n\
+            [solid.contact]\nenabled = true\n";
+        let case = crate::schema::SolidCase::from_toml_str(text, "c.toml".as_ref()).unwrap();
+        let mut s = Solid::new(case.solid.as_ref().unwrap()).unwrap();
+        assert_eq!(s.len(), 2);
+        // The two particles 0.8 apart: bonded, so no contact.
+        s.set_state(0, [0.1, 0.0, 0.0], [0.0; 3]);
+        s.set_state(1, [-0.1, 0.0, 0.0], [0.0; 3]);
+        let contact_force = |s: &mut Solid, broke: bool| {
+            let mut cl = s.contact.take().unwrap();
+            cl.f.iter_mut().for_each(|f| f.fill(0.0));
+            s.contact = Some(cl);
+            let before = s.force[0][1];
+            s.add_contact(broke);
+            s.force[0][1] - before
+        };
+        assert_eq!(contact_force(&mut s, false), 0.0);
+        // Break the bond both ways (as the kernel and its mirror pass do).
+        for (c, l) in [(0usize, 1usize), (1, 0)] {
+            let o = (0..s.bonds.len())
+                .find(|&o| {
+                    s.has_neighbour(c, o)
+                        && s.occ[(s.lat.pad_of[c] as isize + s.bonds[o].delta) as usize] == l as u32
+                })
+                .unwrap();
+            let i = s.layout.state_index(c, o);
+            s.intact[i] = 0;
+        }
+        s.keff_stale = true;
+        // Without the rebuild the list would miss the pair; with it, particle 1 is pushed
+        // to +x by 15 c0 (1/0.8 - 1) dV.
+        let f = contact_force(&mut s, true);
+        let want = 15.0 * s.mat.c0 * (1.0 / 0.8 - 1.0) * s.dv;
+        assert!((f / want - 1.0).abs() < 1e-12, "{f} vs {want}");
     }
 }

@@ -883,7 +883,7 @@ impl Solid {
             self.add_damping();
         }
         if self.contact.is_some() {
-            self.add_contact();
+            self.add_contact(broken > 0);
         }
         let t = self.time;
         let b = self.terms.body_force;
