@@ -54,6 +54,8 @@ pub struct CellList {
     listed: bool,
     /// Builds so far (for tests and logs).
     builds: u64,
+    /// Candidates in the list in all (0: nothing to do until the next build).
+    total: usize,
 }
 
 /// Candidates kept per particle.
@@ -108,6 +110,7 @@ impl CellList {
             x_built: vec![[f64::INFINITY; 3]; n],
             listed: false,
             builds: 0,
+            total: 0,
         }
     }
 
@@ -156,6 +159,11 @@ impl Solid {
         });
         if moved || broke || !cl.listed {
             self.build_candidates(&mut cl, rc * (1.0 + SKIN));
+        }
+        if cl.listed && cl.total == 0 {
+            // No unbonded pair within reach (an intact body): no contact force.
+            self.contact = Some(cl);
+            return;
         }
         if cl.listed {
             self.contact_from_list(&mut cl);
@@ -292,6 +300,7 @@ impl Solid {
                 })
                 .reduce(|| false, |a, b| a | b)
         });
+        cl.total = ncand.iter().map(|&k| k as usize).sum();
         cl.cand = cand;
         cl.ncand = ncand;
         cl.x_built.copy_from_slice(&cl.x);

@@ -40,7 +40,9 @@ impl Solid {
             }
             self.time = t0 + STAGE_END[r] * dt;
             self.apply_ghosts(self.time);
-            self.sync_padded();
+            if self.pads_each_substep() {
+                self.sync_padded();
+            }
             broken += self.compute_forces(true);
         }
         broken

@@ -743,6 +743,11 @@ impl Solid {
                 self.substeps += 1;
             }
         });
+        if !self.pads_each_substep() {
+            // The sub-steps did without the padded mirrors; the readers after a step (stress,
+            // stretch, interface, output) use them.
+            self.sync_padded();
+        }
         self.broken_total += broken;
         if broken > 0 {
             self.iface.dirty = true;
@@ -820,6 +825,15 @@ impl Solid {
             }
         }
         Ok(())
+    }
+
+    /// Whether a sub-step's forces read the padded mirrors of u and v (every model and kernel
+    /// but the compact PMB kernel without pair damping), so that they must be synced each
+    /// sub-step rather than once a step.
+    pub(crate) fn pads_each_substep(&self) -> bool {
+        !(self.mat.model == Model::Pmb
+            && self.kernel == PmbKernel::Compact
+            && self.terms.pair_damping == 0.0)
     }
 
     /// Copies u (and v when damping is on) into their padded mirrors.

@@ -19,7 +19,9 @@ impl Solid {
         }
         self.time += dt;
         self.apply_ghosts(self.time);
-        self.sync_padded();
+        if self.pads_each_substep() {
+            self.sync_padded();
+        }
         let broken = self.compute_forces(true);
         for d in 0..3 {
             let (v, a) = (&mut self.v[d], &self.a[d]);
