@@ -308,8 +308,9 @@ impl Solid {
         cl.builds += 1;
     }
 
-    /// C_h from the candidate list.
-    fn contact_from_list(&self, cl: &mut CellList) {
+    /// `cl.f[.][h] = c(h)` for every particle, in parallel over chunks (each particle's own
+    /// sum: no order between particles to keep).
+    fn gather_contact(&self, cl: &mut CellList, c: impl Fn(&CellList, usize) -> [f64; 3] + Sync) {
         let mut f = std::mem::take(&mut cl.f);
         let cl_ref = &*cl;
         let [fx, fy, fz] = &mut f;
@@ -320,47 +321,33 @@ impl Solid {
                 .enumerate()
                 .for_each(|(ch, ((fx, fy), fz))| {
                     for i in 0..fx.len() {
-                        let h = ch * CHUNK + i;
-                        let list = &cl_ref.cand[h * CAND_MAX..][..cl_ref.ncand[h] as usize];
-                        let mut acc = [0.0; 3];
-                        for &l in list {
-                            self.pair_contact(cl_ref, h, l as usize, &mut acc);
-                        }
-                        fx[i] = acc[0];
-                        fy[i] = acc[1];
-                        fz[i] = acc[2];
+                        [fx[i], fy[i], fz[i]] = c(cl_ref, ch * CHUNK + i);
                     }
                 })
         });
         cl.f = f;
     }
 
+    /// C_h from the candidate list.
+    fn contact_from_list(&self, cl: &mut CellList) {
+        self.gather_contact(cl, |cl, h| {
+            let mut acc = [0.0; 3];
+            for &l in &cl.cand[h * CAND_MAX..][..cl.ncand[h] as usize] {
+                self.pair_contact(cl, h, l as usize, &mut acc);
+            }
+            acc
+        });
+    }
+
     /// C_h by a search of the cells of size r_c (when the list overflowed).
     fn contact_by_cells(&self, cl: &mut CellList) {
         let rc = self.terms.contact_radius;
         Self::fill_cells(cl, rc);
-        let mut f = std::mem::take(&mut cl.f);
-        let cl_ref = &*cl;
-        let [fx, fy, fz] = &mut f;
-        self.pool.install(|| {
-            fx.par_chunks_mut(CHUNK)
-                .zip(fy.par_chunks_mut(CHUNK))
-                .zip(fz.par_chunks_mut(CHUNK))
-                .enumerate()
-                .for_each(|(ch, ((fx, fy), fz))| {
-                    for i in 0..fx.len() {
-                        let h = ch * CHUNK + i;
-                        let mut acc = [0.0; 3];
-                        Self::for_cell_neighbours(cl_ref, rc, h, |l| {
-                            self.pair_contact(cl_ref, h, l, &mut acc);
-                        });
-                        fx[i] = acc[0];
-                        fy[i] = acc[1];
-                        fz[i] = acc[2];
-                    }
-                })
+        self.gather_contact(cl, |cl, h| {
+            let mut acc = [0.0; 3];
+            Self::for_cell_neighbours(cl, rc, h, |l| self.pair_contact(cl, h, l, &mut acc));
+            acc
         });
-        cl.f = f;
         // The list is rebuilt at the next sub-step's check (it is off until it fits).
         cl.x_built.fill([f64::INFINITY; 3]);
     }

@@ -1088,24 +1088,30 @@ impl Solid {
         });
         let broken: u64 = counts.iter().sum();
         if broken > 0 {
-            let half = self.half.as_ref().expect("PMB solids have a plan");
-            let (occ, layout) = (&self.occ, &self.layout);
-            let counts = &*counts;
-            let st = SendState(self.intact.as_mut_ptr());
-            self.pool.install(|| {
-                (0..counts.len())
-                    .into_par_iter()
-                    .filter(|&s| counts[s] > 0 || (s > 0 && counts[s - 1] > 0))
-                    .for_each(|s| {
-                        #[allow(clippy::redundant_locals)]
-                        let st = st;
-                        // SAFETY: as in `half_pass`: the mirror writes only slab s's lower-half
-                        // entries and reads upper-half entries, which no task writes now.
-                        unsafe { pmb_half::mirror(half, occ, layout, st.0, s) }
-                    })
-            });
+            self.mirror_broken();
         }
         2 * broken
+    }
+
+    /// After a pass that broke bonds: copies each pair's state to the lower-half entry of its
+    /// upper end, in the slabs that broke bonds and the ones after them (see
+    /// `pmb_half::mirror`), so the full state stays symmetric.
+    fn mirror_broken(&mut self) {
+        let half = self.half.as_ref().expect("PMB solids have a plan");
+        let (occ, layout, counts) = (&self.occ, &self.layout, &self.slab_broken);
+        let st = SendState(self.intact.as_mut_ptr());
+        self.pool.install(|| {
+            (0..counts.len())
+                .into_par_iter()
+                .filter(|&s| counts[s] > 0 || (s > 0 && counts[s - 1] > 0))
+                .for_each(|s| {
+                    #[allow(clippy::redundant_locals)]
+                    let st = st;
+                    // SAFETY: the mirror writes only slab s's lower-half entries and reads
+                    // upper-half entries, which no task writes now.
+                    unsafe { pmb_half::mirror(half, occ, layout, st.0, s) }
+                })
+        });
     }
 
     fn half_pass(&mut self, fracture: bool) -> u64 {
@@ -1123,7 +1129,6 @@ impl Solid {
             st: self.intact.as_mut_ptr(),
             keff: self.keff.as_mut_ptr(),
         };
-        let n = plan.slabs.len();
         let counts = &mut self.slab_broken;
         self.pool.install(|| {
             for colour in 0..2 {
@@ -1138,18 +1143,7 @@ impl Solid {
         });
         let broken: u64 = counts.iter().sum();
         if broken > 0 {
-            let (occ, layout) = (&self.occ, &self.layout);
-            let counts = &*counts;
-            self.pool.install(|| {
-                (0..n)
-                    .into_par_iter()
-                    .filter(|&s| counts[s] > 0 || (s > 0 && counts[s - 1] > 0))
-                    .for_each(|s| {
-                        // SAFETY: the mirror writes only slab s's lower-half entries and reads
-                        // upper-half entries, which no task writes now.
-                        unsafe { pmb_half::mirror(plan, occ, layout, sh.state(), s) }
-                    })
-            });
+            self.mirror_broken();
         }
         for d in 0..3 {
             let (f, fp) = (&mut self.force[d], &self.f_pad[d]);

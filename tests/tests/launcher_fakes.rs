@@ -666,6 +666,21 @@ fn a_step_beyond_max_substeps_stops_the_run_with_the_figures() {
     assert!(run_files(run_id(&out)).is_empty());
 }
 
+/// The fake solvers' outputs without the records of checkpoints (a stopped and resumed run
+/// writes more of them than one that went through).
+fn without_checkpoints(m: std::collections::BTreeMap<String, String>) -> Vec<(String, String)> {
+    m.into_iter()
+        .map(|(k, v)| {
+            let v = v
+                .lines()
+                .filter(|l| !l.starts_with("CHECKPOINT"))
+                .map(|l| format!("{l}\n"))
+                .collect();
+            (k, v)
+        })
+        .collect()
+}
+
 /// Ctrl-C with checkpoints on: the step under way is finished, a checkpoint of the next step
 /// written, both solvers stop cleanly (exit 130, named), and `launcher resume` ends with the
 /// same outputs, records and CSV rows as the run that was never interrupted.
@@ -716,19 +731,10 @@ fn ctrl_c_writes_a_checkpoint_that_resumes_to_the_same_outputs() {
         "{out}"
     );
     // The same, but for the record of the extra checkpoint the stop wrote.
-    let strip = |m: std::collections::BTreeMap<String, String>| -> Vec<(String, String)> {
-        m.into_iter()
-            .map(|(k, v)| {
-                let v = v
-                    .lines()
-                    .filter(|l| !l.starts_with("CHECKPOINT"))
-                    .map(|l| format!("{l}\n"))
-                    .collect();
-                (k, v)
-            })
-            .collect()
-    };
-    let (got, want) = (strip(fake_outputs(&case)), strip(reference));
+    let (got, want) = (
+        without_checkpoints(fake_outputs(&case)),
+        without_checkpoints(reference),
+    );
     assert_eq!(got.len(), want.len());
     for ((k, a), (_, b)) in got.iter().zip(&want) {
         assert!(a == b, "{k} differs after Ctrl-C and resume");
@@ -775,19 +781,10 @@ fn steps_on_the_command_line_cut_a_run_into_sessions_that_resume_to_the_same_out
     assert!(o.status.success(), "stdout:\n{out}\nstderr:\n{err}");
     assert!(out.contains("resumed at step 21 of 30"), "{out}");
     assert!(!out.contains("as --steps asked"), "{out}");
-    let strip = |m: std::collections::BTreeMap<String, String>| -> Vec<(String, String)> {
-        m.into_iter()
-            .map(|(k, v)| {
-                let v = v
-                    .lines()
-                    .filter(|l| !l.starts_with("CHECKPOINT"))
-                    .map(|l| format!("{l}\n"))
-                    .collect();
-                (k, v)
-            })
-            .collect()
-    };
-    let (got, want) = (strip(fake_outputs(&case)), strip(reference));
+    let (got, want) = (
+        without_checkpoints(fake_outputs(&case)),
+        without_checkpoints(reference),
+    );
     assert_eq!(got.len(), want.len());
     for ((k, a), (_, b)) in got.iter().zip(&want) {
         assert!(a == b, "{k} differs after three sessions");
