@@ -823,11 +823,32 @@ impl Validate for SolidSection {
 /// A case as the solid reads it: `[solid]` by its schema, `[fluid]` as written.
 pub type SolidCase = CaseOf<toml::Table, SolidSection>;
 
-/// Bytes per particle of the solid: about 30 f64 (reference position, u, v, a, forces, padded
-/// mirrors, RK3 scratch).
-pub const SOLID_BYTES_PER_PARTICLE: f64 = 30.0 * 8.0;
-/// Bytes per directed bond: its state (u8), stiffness and effective stiffness (f32 each).
-pub const SOLID_BYTES_PER_BOND: f64 = 9.0;
+/// Bytes per particle of the solid: about 40 f64 (reference position, u, v, a, forces, RK3
+/// scratch, interface state) and the contact scratch (positions, forces and a list of 48
+/// candidates).
+pub const SOLID_BYTES_PER_PARTICLE: f64 = 64.0 * 8.0;
+/// Bytes per directed bond: its state (u8), stiffness and effective stiffness (f32 each), and
+/// half a compact-kernel entry (neighbour, offset, state index: 10 bytes per pair).
+pub const SOLID_BYTES_PER_BOND: f64 = 14.0;
+/// Bytes per site of the lattice's box, occupied or not: the padded mirrors and force sums
+/// (u, v, f: 9 f64), the occupancy (u32) and the set-up's padded temporaries (4 f64).
+pub const SOLID_BYTES_PER_SITE: f64 = 13.0 * 8.0 + 4.0;
+
+/// The solid fraction of a body whose added shapes are all generated fibres (the largest of
+/// their targets), if it is one.
+fn fibres_fraction(s: &SolidSection) -> Option<f64> {
+    let mut frac = None::<f64>;
+    for g in &s.geometry {
+        match g {
+            Shape::Fibres { solid_fraction, .. } => {
+                frac = Some(frac.map_or(*solid_fraction, |f| f.max(*solid_fraction)));
+            }
+            other if other.subtracts() => {}
+            _ => return None,
+        }
+    }
+    frac
+}
 
 /// The bounding box of a solid section's added shapes (unknown with an image stack).
 fn solid_bounds(s: &SolidSection) -> Option<[[f64; 3]; 2]> {
@@ -853,17 +874,24 @@ fn solid_bounds(s: &SolidSection) -> Option<[[f64; 3]; 2]> {
 }
 
 /// The facts of a (validated) `[solid]` section, before any particle is placed: the bounding
-/// box of its shapes, dt_s = `solid.time.cfl * solid.spacing / sqrt(E / rho)`, an upper bound of
-/// its memory (the particles of that box, each with a full family), its density, and the
+/// box of its shapes, dt_s = `solid.time.cfl * solid.spacing / sqrt(E / rho)`, an estimate of
+/// its memory (the box's sites, and its particles each with a full family: every site of the
+/// box, an upper bound, or the solid fraction of a body of generated fibres), its density, and the
 /// fracture rule and contact setting as notes (`fracture_from` is `[coupling]`'s).
 pub fn solid_facts(s: &SolidSection, fracture_from: u64) -> Facts {
     let m = &s.material;
     let bounds = solid_bounds(s);
+    // The box's sites, and the particles: all of them (an upper bound), or the solid fraction
+    // of a body made of generated fibres only.
+    let fill = fibres_fraction(s).unwrap_or(1.0);
     let memory = bounds.map_or(0.0, |[lo, hi]| {
-        let particles: f64 = (0..3)
+        let sites: f64 = (0..3)
             .map(|d| ((hi[d] - lo[d]) / s.spacing).ceil().max(1.0))
             .product();
-        particles * (SOLID_BYTES_PER_PARTICLE + SOLID_BYTES_PER_BOND * family_size(s.horizon))
+        sites * SOLID_BYTES_PER_SITE
+            + sites
+                * fill
+                * (SOLID_BYTES_PER_PARTICLE + SOLID_BYTES_PER_BOND * family_size(s.horizon))
     });
     let rule = match (m.s0, m.g0) {
         (Some(s0), _) => format!("the critical stretch s0 = {s0} (given)"),

@@ -53,6 +53,24 @@ fn thesis_block_has_the_thesis_particle_count() {
     assert!((frac - 0.071).abs() < 0.003, "solid fraction {frac}");
 }
 
+/// `launcher check`'s memory figure for the thesis block follows its solid fraction: about the
+/// 0.48 GB (VmHWM) the solid peaked at in a coupled run (README), not the 2.1 GB of a box full
+/// of particles, which a box of the same bounds still gets.
+#[test]
+fn the_memory_estimate_follows_the_fibres_solid_fraction() {
+    let case = SolidCase::load(root().join("thesis-ablator")).unwrap();
+    let mut sec = case.solid.unwrap();
+    let fibres = solid_solver::schema::solid_facts(&sec, 0).memory_bytes;
+    assert!((0.3e9..0.6e9).contains(&fibres), "{fibres:e} bytes");
+    sec.geometry = vec![solid_solver::schema::Shape::Box {
+        min: [0.0055, 0.0055, 0.0],
+        max: [0.9945, 0.4945, 0.25],
+        op: solid_solver::schema::ShapeOp::Add,
+    }];
+    let full = solid_solver::schema::solid_facts(&sec, 0).memory_bytes;
+    assert!(full > 4.0 * fibres, "{full:e} against {fibres:e}");
+}
+
 #[test]
 fn bad_solid_configs_are_refused_with_their_message() {
     let mut n = 0;
