@@ -54,7 +54,7 @@ fn thesis_block_has_the_thesis_particle_count() {
 }
 
 /// `launcher check`'s memory figure for the thesis block follows its solid fraction: about the
-/// 0.48 GB (VmHWM) the solid peaked at in a coupled run (README), not the 2.1 GB of a box full
+/// 0.48 GiB (VmHWM) the solid peaked at in a coupled run (README), not the 2.05 GiB of a box full
 /// of particles, which a box of the same bounds still gets.
 #[test]
 fn the_memory_estimate_follows_the_fibres_solid_fraction() {
