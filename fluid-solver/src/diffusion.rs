@@ -133,39 +133,45 @@ fn axis_plan(
     Ok((pair, count, [0.0; 2], share))
 }
 
+/// Component `c`'s solver (its right-hand side buffer left empty: the components share one).
+fn component(
+    grid: &Grid,
+    bc: &Boundary,
+    c: Axis,
+    chunks: usize,
+) -> Result<Component, DiffusionError> {
+    let mut pairs = [Pair::PP; 3];
+    let mut n = [0; 3];
+    let mut ends = [[0.0; 2]; 3];
+    let mut zdiag = [0.0; 2];
+    for a in 0..3 {
+        let (pair, count, diag, share) = axis_plan(bc, grid, c, a)?;
+        pairs[a] = pair;
+        n[a] = count;
+        ends[a] = share;
+        if a == 2 {
+            zdiag = diag;
+        }
+    }
+    let az = grid.inv_d[2] * grid.inv_d[2];
+    let mut bz = vec![-2.0 * az; n[2]];
+    bz[0] += zdiag[0] * az;
+    bz[n[2] - 1] += zdiag[1] * az;
+    let inv_d2 = grid.inv_d.map(|d| d * d);
+    let solver = Poisson::with_parts(n, pairs, inv_d2, bz, false, chunks);
+    Ok(Component { solver, n, ends })
+}
+
 impl Diffusion {
     /// Plans the three components' solvers for `chunks` parallel workers.
     pub fn new(grid: &Grid, bc: &Boundary, chunks: usize) -> Result<Diffusion, DiffusionError> {
-        let mut comps = Vec::with_capacity(3);
-        for c in 0..3 {
-            let mut pairs = [Pair::PP; 3];
-            let mut n = [0; 3];
-            let mut ends = [[0.0; 2]; 3];
-            let mut zdiag = [0.0; 2];
-            for a in 0..3 {
-                let (pair, count, diag, share) = axis_plan(bc, grid, c, a)?;
-                pairs[a] = pair;
-                n[a] = count;
-                ends[a] = share;
-                if a == 2 {
-                    zdiag = diag;
-                }
-            }
-            let az = grid.inv_d[2] * grid.inv_d[2];
-            let mut bz = vec![-2.0 * az; n[2]];
-            bz[0] += zdiag[0] * az;
-            bz[n[2] - 1] += zdiag[1] * az;
-            let inv_d2 = grid.inv_d.map(|d| d * d);
-            let mut solver = Poisson::with_parts(n, pairs, inv_d2, bz, false, chunks);
-            solver.rhs = Vec::new();
-            comps.push(Component { solver, n, ends });
-        }
+        let [u, v, w] = [0, 1, 2].map(|c| component(grid, bc, c, chunks));
+        let comps = [u?, v?, w?];
         let len = comps
             .iter()
             .map(|c| c.n.iter().product::<usize>())
             .max()
             .unwrap_or(0);
-        let comps: [Component; 3] = comps.try_into().unwrap_or_else(|_| unreachable!());
         Ok(Diffusion {
             comps,
             buf: Vec::with_capacity(len),

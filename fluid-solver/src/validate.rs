@@ -79,6 +79,20 @@ pub fn taylor_green_error(s: &Solver, nu: f64) -> f64 {
     e
 }
 
+/// max |u - u_ref| over the stored points (ghosts included) of the two in-plane components
+/// u and v of two solvers on the same grid.
+pub fn in_plane_difference(s: &Solver, reference: &Solver) -> f64 {
+    (0..2)
+        .flat_map(|c| {
+            s.velocity().0[c]
+                .data
+                .iter()
+                .zip(&reference.velocity().0[c].data)
+                .map(|(a, b)| (a - b).abs())
+        })
+        .fold(0.0f64, f64::max)
+}
+
 fn run_steps(s: &mut Solver, steps: u64) {
     for _ in 0..steps {
         s.step(&mut NoForcing)
@@ -118,16 +132,7 @@ pub fn taylor_green_time(n: usize, nu: f64, t_end: f64, steps: &[u64], ref_steps
             let mut s =
                 solver_from_section(&taylor_green_section(n, nu, t_end / m as f64, 0), 1).unwrap();
             run_steps(&mut s, m);
-            let mut e = 0.0f64;
-            for c in 0..2 {
-                for (a, b) in s.velocity().0[c]
-                    .data
-                    .iter()
-                    .zip(&reference.velocity().0[c].data)
-                {
-                    e = e.max((a - b).abs());
-                }
-            }
+            let e = in_plane_difference(&s, &reference);
             Row {
                 n: s.grid().n,
                 steps: m,
@@ -168,6 +173,18 @@ pub fn poiseuille_section(nz: usize, nu: f64, bulk: bool) -> FluidSection {
         threads: 1,
         ..FluidSection::default()
     }
+}
+
+/// Couette flow between the walls of [`poiseuille_section`]: no drive, the upper wall moving
+/// at 1 along x, from rest; the exact discrete steady state is u = z.
+pub fn couette_section(nz: usize, nu: f64) -> FluidSection {
+    let mut f = poiseuille_section(nz, nu, false);
+    f.drive = DriveSpec::None;
+    f.bc.z_hi = FaceBc::Wall {
+        velocity: [1.0, 0.0, 0.0],
+    };
+    f.init = InitSpec::Rest;
+    f
 }
 
 /// The exact discrete steady Poiseuille profile at cell centre k for the force G:
@@ -601,16 +618,7 @@ pub fn time_series_with(
         .map(|&m| {
             let t0 = Instant::now();
             let s = run(m);
-            let mut eu = 0.0f64;
-            for c in 0..2 {
-                for (a, b) in s.velocity().0[c]
-                    .data
-                    .iter()
-                    .zip(&reference.velocity().0[c].data)
-                {
-                    eu = eu.max((a - b).abs());
-                }
-            }
+            let eu = in_plane_difference(&s, &reference);
             let ep = interior_p(&s)
                 .iter()
                 .zip(&pref)

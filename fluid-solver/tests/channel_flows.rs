@@ -1,12 +1,8 @@
 //! Poiseuille and Couette flows reach the exact discrete steady state of the scheme.
 
-use fluid_solver::boundary::FaceBc;
 use fluid_solver::case::solver_from_section;
 use fluid_solver::forcing::NoForcing;
-use fluid_solver::schema::fluid::InitSpec;
-use fluid_solver::validate::{
-    poiseuille_discrete, poiseuille_run, poiseuille_section, profile_error,
-};
+use fluid_solver::validate::{couette_section, poiseuille_discrete, poiseuille_run, profile_error};
 
 #[test]
 fn poiseuille_at_constant_flow_rate_is_exact_on_the_grid() {
@@ -40,13 +36,7 @@ fn poiseuille_at_constant_pressure_gradient_is_exact_on_the_grid() {
 
 #[test]
 fn couette_is_linear_and_exact() {
-    let mut f = poiseuille_section(12, 0.5, false);
-    f.drive = Default::default();
-    f.bc.z_hi = FaceBc::Wall {
-        velocity: [1.0, 0.0, 0.0],
-    };
-    f.init = InitSpec::Rest;
-    let mut s = solver_from_section(&f, 1).unwrap();
+    let mut s = solver_from_section(&couette_section(12, 0.5), 1).unwrap();
     for _ in 0..6000 {
         s.step(&mut NoForcing).unwrap();
     }

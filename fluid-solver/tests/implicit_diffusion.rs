@@ -2,14 +2,13 @@
 //! substep): second order in time, stable past the explicit viscous limit, and the same exact
 //! discrete steady states as the explicit scheme.
 
-use fluid_solver::boundary::FaceBc;
 use fluid_solver::case::solver_from_section;
 use fluid_solver::forcing::NoForcing;
 use fluid_solver::rk3::VISC_SAFETY;
-use fluid_solver::schema::fluid::{Diffusion, FluidSection, InitSpec};
+use fluid_solver::schema::fluid::{Diffusion, FluidSection};
 use fluid_solver::validate::{
-    TimeCase, poiseuille_discrete, poiseuille_section, profile_error, taylor_green_error,
-    taylor_green_section, time_orders, time_series_with,
+    TimeCase, couette_section, in_plane_difference, poiseuille_discrete, poiseuille_section,
+    profile_error, taylor_green_error, taylor_green_section, time_orders, time_series_with,
 };
 
 /// Against fine-dt runs of the same scheme on the same 16 x 16 grid. Periodic and free-slip:
@@ -93,15 +92,7 @@ fn implicit_diffusion_is_stable_and_accurate_at_eight_times_the_viscous_limit() 
         reference.step(&mut NoForcing).unwrap();
     }
     let amplitude = (-2.0 * nu * s.time()).exp();
-    let diff = (0..2)
-        .flat_map(|c| {
-            s.velocity().0[c]
-                .data
-                .iter()
-                .zip(&reference.velocity().0[c].data)
-                .map(|(a, b)| (a - b).abs())
-        })
-        .fold(0.0f64, f64::max);
+    let diff = in_plane_difference(&s, &reference);
     let err = diff / amplitude;
     eprintln!(
         "relative time error {err:e}, grid error {}",
@@ -132,12 +123,7 @@ fn implicit_channel_flows_reach_the_exact_discrete_steady_states() {
     let e = profile_error(&s, |z| poiseuille_discrete(z, dz, 12.0 * nu, nu));
     assert!(e < 1e-10, "Poiseuille profile error {e:e}");
 
-    let mut f = poiseuille_section(12, nu, false);
-    f.drive = Default::default();
-    f.bc.z_hi = FaceBc::Wall {
-        velocity: [1.0, 0.0, 0.0],
-    };
-    f.init = InitSpec::Rest;
+    let mut f = couette_section(12, nu);
     f.time.diffusion = Diffusion::Implicit;
     f.time.dt = Some(20.0 * viscous_limit(&f));
     let mut s = solver_from_section(&f, 1).unwrap();

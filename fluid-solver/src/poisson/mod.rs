@@ -46,8 +46,6 @@ pub struct Poisson {
     a: f64,
     z_periodic: bool,
     singular: bool,
-    /// Added to every mode's eigenvalue: solves `(lap + shift) x = b` (0 for the pressure).
-    shift: f64,
     /// Right-hand side on entry to [`Poisson::solve`], solution on return (x fastest, no ghosts).
     pub rhs: Vec<f64>,
     scale: f64,
@@ -90,13 +88,16 @@ impl Poisson {
         let zero_mode = |p: Pair| matches!(p, Pair::PP | Pair::NN);
         let singular = pairs.iter().all(|&p| zero_mode(p));
         let inv_d2 = grid.inv_d.map(|d| d * d);
-        Poisson::with_parts(n, pairs, inv_d2, bz, singular, chunks)
+        let mut p = Poisson::with_parts(n, pairs, inv_d2, bz, singular, chunks);
+        p.rhs = vec![0.0; n[0] * n[1] * n[2]];
+        p
     }
 
     /// A solver of `n` unknowns per axis whose x and y second differences are diagonalised by
     /// the transforms of `pairs[0]` and `pairs[1]` (scaled by `inv_d2`), and whose z operator
     /// is `inv_d2[2] (x_{k-1} + x_{k+1}) + bz[k] x_k` (cyclic when `pairs[2]` is periodic, then
-    /// `bz` must be `-2 inv_d2[2]` throughout). `singular`: pin mode (0, 0, 0).
+    /// `bz` must be `-2 inv_d2[2]` throughout). `singular`: pin mode (0, 0, 0). Its
+    /// [`Poisson::rhs`] is left empty: the caller sizes it, or lends one (`diffusion`).
     pub fn with_parts(
         n: [usize; 3],
         pairs: [Pair; 3],
@@ -148,8 +149,7 @@ impl Poisson {
             a,
             z_periodic,
             singular,
-            shift: 0.0,
-            rhs: vec![0.0; n[0] * n[1] * n[2]],
+            rhs: Vec::new(),
             xy,
             kc,
             z,
@@ -183,7 +183,7 @@ impl Poisson {
             }
             0.0
         });
-        self.solve_z();
+        self.solve_z(0.0);
         let mut out = vec![0.0; b.len()];
         self.inverse(&mut out, 0, nx * ny, 0, nx);
         self.rhs = out;
@@ -224,7 +224,7 @@ impl Poisson {
             }
         });
         let mean = self.slab_sums.iter().sum::<f64>() / grid.cells() as f64;
-        self.solve_z();
+        self.solve_z(0.0);
         self.inverse(&mut phi.data, sz, sz, grid.idx(0, 0, -1), sy);
         if mean_of.is_some() { mean } else { 0.0 }
     }
@@ -251,9 +251,7 @@ impl Poisson {
         rstride: usize,
     ) {
         debug_assert!(!self.singular);
-        self.shift = shift;
-        self.solve_z();
-        self.shift = 0.0;
+        self.solve_z(shift);
         self.inverse(out, first, oslab, row0, rstride);
     }
 
@@ -336,14 +334,14 @@ impl Poisson {
             });
     }
 
-    /// The z stage: one tridiagonal solve per (x mode m, y mode j), vectorised over j.
-    pub fn solve_z(&mut self) {
+    /// The z stage: one tridiagonal solve per (x mode m, y mode j), vectorised over j, of
+    /// `(lap + shift) x = b` (`shift` 0 for the pressure, -1/c for a Helmholtz problem).
+    pub fn solve_z(&mut self, shift: f64) {
         let [nx, ny, nz] = self.n;
         let ptr = SendPtr(self.rhs.as_mut_ptr());
         let stride = nx * ny;
         let mc = self.mc;
         let (lam_x, lam_y, bz, a) = (&self.lam_x, &self.lam_y, &self.bz, self.a);
-        let shift = self.shift;
         let (z_periodic, singular) = (self.z_periodic, self.singular);
         self.z.par_iter_mut().enumerate().for_each(|(g, s)| {
             // Capture the whole Send wrapper, not its raw-pointer field.
