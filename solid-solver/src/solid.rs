@@ -1072,21 +1072,12 @@ impl Solid {
         };
         let u = [&self.u[0][..], &self.u[1][..], &self.u[2][..]];
         let bonds = &self.bonds[..];
-        let counts = &mut self.slab_broken;
-        self.pool.install(|| {
-            for colour in 0..2 {
-                counts
-                    .par_iter_mut()
-                    .enumerate()
-                    .filter(|(s, _)| s % 2 == colour)
-                    // SAFETY: slabs of one colour touch disjoint particles and bonds (slab s
-                    // writes only slabs s and s + 1); the arrays outlive the pass.
-                    .for_each(|(s, nb)| {
-                        *nb = unsafe { pmb_compact::slab(plan, bonds, u, sh, s, fracture) }
-                    });
-            }
+        by_colour(&self.pool, &mut self.slab_broken, |s, _| {
+            // SAFETY: slabs of one colour touch disjoint particles and bonds (slab s writes only
+            // slabs s and s + 1); the arrays outlive the pass.
+            unsafe { pmb_compact::slab(plan, bonds, u, sh, s, fracture) }
         });
-        let broken: u64 = counts.iter().sum();
+        let broken: u64 = self.slab_broken.iter().sum();
         if broken > 0 {
             self.mirror_broken();
         }
@@ -1129,19 +1120,12 @@ impl Solid {
             st: self.intact.as_mut_ptr(),
             keff: self.keff.as_mut_ptr(),
         };
-        let counts = &mut self.slab_broken;
-        self.pool.install(|| {
-            for colour in 0..2 {
-                counts
-                    .par_iter_mut()
-                    .enumerate()
-                    .filter(|(s, _)| s % 2 == colour)
-                    // SAFETY: slabs of one colour touch disjoint particles (slab s writes only
-                    // slabs s and s + 1); the arrays outlive the pass.
-                    .for_each(|(s, nb)| *nb = unsafe { pmb_half::slab(&inp, sh, s, colour == 0) });
-            }
+        by_colour(&self.pool, &mut self.slab_broken, |s, first| {
+            // SAFETY: slabs of one colour touch disjoint particles (slab s writes only slabs s
+            // and s + 1); the arrays outlive the pass.
+            unsafe { pmb_half::slab(&inp, sh, s, first) }
         });
-        let broken: u64 = counts.iter().sum();
+        let broken: u64 = self.slab_broken.iter().sum();
         if broken > 0 {
             self.mirror_broken();
         }
@@ -1391,6 +1375,25 @@ fn copy_run(dst: &mut [f64], src: &[f64]) {
     } else {
         dst.copy_from_slice(src);
     }
+}
+
+/// Runs `slab(s, first_colour)` for every z-slab of the PMB kernels into `counts[s]`: the even
+/// slabs in parallel, then the odd ones, so that every particle receives its contributions in
+/// a fixed sequence whatever the thread count.
+fn by_colour(
+    pool: &rayon::ThreadPool,
+    counts: &mut [u64],
+    slab: impl Fn(usize, bool) -> u64 + Sync,
+) {
+    pool.install(|| {
+        for colour in 0..2 {
+            counts
+                .par_iter_mut()
+                .enumerate()
+                .filter(|(s, _)| s % 2 == colour)
+                .for_each(|(s, nb)| *nb = slab(s, colour == 0));
+        }
+    });
 }
 
 /// The bond state pointer, for the mirror pass of the compact kernel.

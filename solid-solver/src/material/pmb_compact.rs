@@ -81,16 +81,6 @@ impl CompactPlan {
             slabs,
         }
     }
-
-    /// Bonds in the lists.
-    pub fn len(&self) -> usize {
-        self.nbr.len()
-    }
-
-    /// Whether there are none.
-    pub fn is_empty(&self) -> bool {
-        self.nbr.is_empty()
-    }
 }
 
 /// Raw views shared by the slab tasks; writes are disjoint by construction (see the module).

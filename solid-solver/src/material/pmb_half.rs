@@ -89,11 +89,10 @@ pub struct HalfPlan {
     pub unit_slabs: Vec<Range<usize>>,
     /// The units' offset lists (indices into `bonds`), concatenated.
     pub offsets: Vec<u16>,
-    /// Padded range each even slab zeroes before its pass (its own planes and the next slab's).
-    pub zero: Vec<Range<usize>>,
-    /// The particles' runs `(padded start, length)` inside each `zero` range: only those are
-    /// zeroed (the forces at empty sites are never read, and the kernel adds only exact zeros
-    /// there: zero-stiffness lanes), which on a porous body is a small part of the planes.
+    /// The particles' runs `(padded start, length)` each even slab zeroes before its pass: those
+    /// in its own planes and the next slab's. Only the particles' entries are zeroed (the forces
+    /// at empty sites are never read, and the kernel adds only exact zeros there:
+    /// zero-stiffness lanes), which on a porous body is a small part of the planes.
     pub zero_runs: Vec<Vec<(usize, usize)>>,
     /// One past the largest padded index a pass reads or writes.
     pub end: usize,
@@ -154,16 +153,11 @@ impl HalfPlan {
                 slabs[s].end = pieces.len();
             }
         }
-        let zero: Vec<Range<usize>> = (0..n_slabs)
+        let zero_runs = (0..n_slabs)
             .map(|s| {
                 let a = (lat.pad + s * reach) * plane;
                 let b = (lat.pad + ((s + 2) * reach).min(nz)) * plane;
-                a..b
-            })
-            .collect();
-        let zero_runs = zero
-            .iter()
-            .map(|r| {
+                let r = a..b;
                 lat.segments
                     .iter()
                     .filter(|sg| r.contains(&sg.pad_start))
@@ -234,7 +228,6 @@ impl HalfPlan {
             units,
             unit_slabs,
             offsets,
-            zero,
             zero_runs,
         }
     }
@@ -531,8 +524,8 @@ unsafe fn slab_avx2<const FRACTURE: bool>(
     }
 }
 
-/// The pairs of slab `slab`, added into the padded forces (zeroing its zero range first when
-/// `zero`); returns the pairs broken.
+/// The pairs of slab `slab`, added into the padded forces (zeroing its particles' entries
+/// there and in the next slab first when `zero`); returns the pairs broken.
 ///
 /// # Safety
 /// `sh` must point at padded force arrays and the state array of the plan's solid, and no
