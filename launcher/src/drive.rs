@@ -990,7 +990,11 @@ fn drive(
     let deadline = Duration::from_secs_f64(cpl.step_deadline_s);
     let ready = d.await_all(0, startup, "the start-up handshake (READY)")?;
     d.started = true;
-    let first = from.as_ref().map_or(0, |st| st.step);
+    // The limits the next step is planned from.
+    let (first, mut solid_limit, mut fluid_limits, mut out_index) = match &from {
+        Some(st) => (st.step, st.solid_limit, st.fluid_limits, st.out_index),
+        None => (0, ready[0].dt_limit, FluidLimits::of(&ready[1]), 0),
+    };
     // `--steps k` ends this session k steps on (or at the case's end, if sooner).
     let steps = match ctx.steps_now {
         Some(k) => plan.steps().min(first + k),
@@ -1007,11 +1011,6 @@ fn drive(
         ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} [{elapsed_precise}, ETA {eta}]")
             .expect("a valid template"),
     );
-    // The limits the next step is planned from.
-    let (first, mut solid_limit, mut fluid_limits, mut out_index) = match &from {
-        Some(st) => (st.step, st.solid_limit, st.fluid_limits, st.out_index),
-        None => (0, ready[0].dt_limit, FluidLimits::of(&ready[1]), 0),
-    };
     pb.set_position(first);
     if from.is_none() && plan.output_at_start() {
         d.output(out_index, deadline)?;
