@@ -319,10 +319,15 @@ impl Ibm {
 
     fn build_stencils(&mut self, grid: &Grid) {
         let r = self.retraction;
-        for ((st, sw), m) in self
+        // Each marker's stencils, and its slab for the spreading: that of its forcing point.
+        let n_slabs = self.slab_start.len() - 1;
+        let slab_len = SLAB as f64 * grid.d[2];
+        let (lz, periodic) = (grid.l[2], grid.periodic[2]);
+        for (((st, sw), so), m) in self
             .stencils
             .iter_mut()
             .zip(self.spread_weight.iter_mut())
+            .zip(self.slab_of.iter_mut())
             .zip(&self.markers)
         {
             let x: [f64; 3] =
@@ -331,18 +336,10 @@ impl Ibm {
                 st[c] = Stencil::new(grid, Location::face(c), x);
                 sw[c] = st[c].spread_weight();
             }
-        }
-        // Markers by slab of their forcing point (a counting sort: ascending within a slab).
-        let n_slabs = self.slab_start.len() - 1;
-        let slab_len = SLAB as f64 * grid.d[2];
-        let (lz, periodic) = (grid.l[2], grid.periodic[2]);
-        for (so, m) in self.slab_of.iter_mut().zip(&self.markers) {
-            let mut z = m.position[2] + (r - m.surface_offset) * m.normal[2];
-            if periodic {
-                z = z.rem_euclid(lz);
-            }
+            let z = if periodic { x[2].rem_euclid(lz) } else { x[2] };
             *so = ((z / slab_len).floor().max(0.0) as usize).min(n_slabs - 1) as u32;
         }
+        // The markers by slab (a counting sort: ascending within a slab).
         self.slab_start.fill(0);
         for &s in &self.slab_of {
             self.slab_start[s as usize + 1] += 1;
@@ -350,8 +347,7 @@ impl Ibm {
         for s in 1..self.slab_start.len() {
             self.slab_start[s] += self.slab_start[s - 1];
         }
-        // slab_start[s] is now the start of slab s; fill with a moving cursor per slab, kept
-        // in the slab's end entries and restored after.
+        // slab_start[s] is now the start of slab s; it serves as slab s's fill cursor.
         for (h, &s) in self.slab_of.iter().enumerate() {
             let at = &mut self.slab_start[s as usize];
             self.slab_markers[*at] = h as u32;
