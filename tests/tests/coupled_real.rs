@@ -743,6 +743,49 @@ fn stability_study_density_ratios() {
     let _ = lines;
 }
 
+/// The thesis case `configs/thesis-ablator` at its own settings, as the README times it
+/// (`launcher start --steps N`, here 3 steps, about a minute on 2 cores): it starts, stops after
+/// the steps asked with a checkpoint to resume from, and the load on the fixed block points
+/// downstream at the size of the fluid's forcing integral.
+/// `cargo test --release -p e2e-tests --test coupled_real -- --ignored --nocapture thesis`
+#[test]
+#[ignore]
+fn thesis_ablator_runs_at_its_own_settings() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/thesis-ablator/case.toml");
+    let text = std::fs::read_to_string(src).unwrap().replace(
+        "solid_program = \"solid-solver\"",
+        &format!(
+            "solid_program = {:?}\nfluid_program = {:?}",
+            env!("CARGO_BIN_EXE_coupled-solid"),
+            env!("CARGO_BIN_EXE_coupled-fluid")
+        ),
+    );
+    let dir = std::env::temp_dir().join(format!("fsi-thesis-{}", RunId::new_unique()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("case.toml"), text).unwrap();
+    let o = Command::new(e2e_tests::launcher())
+        .args(["start", "--no-progress", "--steps", "3"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let (out, err) = (
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    );
+    println!("{out}");
+    assert!(o.status.success(), "{err}");
+    assert!(out.contains("stopped after step 3 of 70000"), "{out}");
+    let o_dir = dir.join("output");
+    assert!(!coupler_proto::checkpoint::list(&o_dir.join("checkpoints")).is_empty());
+    let (load, forcing) = last_loads(&o_dir);
+    let ratio = load[0] / forcing[0];
+    assert!(
+        load[0] > 0.0 && (ratio - 1.0).abs() < 0.05,
+        "received {load:?} / forcing {forcing:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// The default case `configs/channel-fibres` end to end (about 6.5 min on 2 busy cores): it runs to
 /// completion, bonds break once fracture is enabled, both VTK series have the same times, and the
 /// histograms of the windows before and after fracture exist, and the load on the solid points
