@@ -77,7 +77,7 @@ enum Cmd {
         #[arg(long, default_value = "default")]
         kernel: String,
     },
-    /// Runs a validation: bar-wave, block-tension or beam-bending.
+    /// Runs a validation: bar-wave, block-tension, beam-bending or fracture-toughness.
     Validate {
         /// bar-wave | block-tension | beam-bending.
         name: String,
@@ -289,8 +289,62 @@ fn main() -> anyhow::Result<()> {
                     if err <= goal { "pass" } else { "fail" }
                 );
             }
+            "fracture-toughness" => {
+                let goal = 0.1;
+                let mut err: f64 = 0.0;
+                println!(
+                    "crack growth, plate 2W x W/10 x 3W with a central crack 2a, pulled across it in \
+                     a quasi-static staircase: the load it grows at against LEFM's \
+                     sigma_c = sqrt(E G0) / (Y sqrt(pi a)):"
+                );
+                let series = std::env::var("TOUGHNESS_RES").unwrap_or_else(|_| "40,80".into());
+                let widths: Vec<usize> = series
+                    .split(',')
+                    .map(|v| v.trim().parse())
+                    .collect::<Result<_, _>>()
+                    .context("TOUGHNESS_RES: expected half-widths in spacings, e.g. 40,80")?;
+                let finest = widths.iter().copied().max().unwrap_or(0);
+                let models: Vec<Model> = match std::env::var("TOUGHNESS_MODELS").as_deref() {
+                    Ok("pmb") => vec![Model::Pmb],
+                    Ok("lps") => vec![Model::Lps],
+                    Ok("pmb,lps") | Err(_) => vec![Model::Pmb, Model::Lps],
+                    Ok(other) => bail!("TOUGHNESS_MODELS={other:?}: expected pmb, lps or pmb,lps"),
+                };
+                for model in models {
+                    for &w in &widths {
+                        for a_over_w in [0.2, 0.4] {
+                            let t = Instant::now();
+                            let r = validate::fracture_toughness(w, a_over_w, model);
+                            let ratio = r.sigma_growth / r.sigma_lefm;
+                            let e = (ratio - 1.0).abs();
+                            println!(
+                                "  {model:?} W/ds={w} a/W={a_over_w} a/delta={:.1} Y={:.4} \
+                                 sigma_growth/sigma_c={ratio:.4} (held at {:.4}; first bond \
+                                 at {:.4}) error={e:.4} advance={:.1} ds largest stretch at a \
+                                 tip: {} particles={} wall={:.2}s",
+                                r.a_over_delta,
+                                r.y,
+                                r.sigma_held / r.sigma_lefm,
+                                r.sigma_first / r.sigma_lefm,
+                                r.advance,
+                                if r.at_tip { "yes" } else { "no" },
+                                r.particles,
+                                t.elapsed().as_secs_f64()
+                            );
+                            if w == finest {
+                                err = err.max(e);
+                            }
+                        }
+                    }
+                }
+                println!(
+                    "fracture-toughness: error={err:.4} goal={goal} {}",
+                    if err <= goal { "pass" } else { "fail" }
+                );
+            }
             other => bail!(
-                "unknown validation {other:?}: expected bar-wave, block-tension or beam-bending"
+                "unknown validation {other:?}: expected bar-wave, block-tension, beam-bending or \
+                 fracture-toughness"
             ),
         },
     }

@@ -1,10 +1,12 @@
 //! Validation problems with analytic answers (SPEC §5): the bar wave speed, uniaxial tension
-//! of a block, and a clamped fibre's bending against beam theory. Used by `solid-solver validate NAME` (series over m and Δs) and by the tests
+//! of a block, a clamped fibre's bending against beam theory, and crack growth in a
+//! pre-cracked plate against LEFM. Used by `solid-solver validate NAME` (series over m and Δs) and by the tests
 //! (one small resolution each).
 
 use crate::bench;
 use crate::schema::*;
 use crate::solid::Solid;
+use coupler_proto::messages::Traction;
 
 /// A box [0, n Δs] with E = ρ = 1 and no fracture.
 pub fn block_section(n: [usize; 3], m: f64, model: Model, nu: f64) -> SolidSection {
@@ -226,5 +228,248 @@ pub fn beam_bending(n: usize, m: f64, model: Model) -> Bending {
         ratio: w / (bending + shear),
         ratio_bending: w / bending,
         settle: (a5 - a4) / w,
+    }
+}
+
+/// Result of [`fracture_toughness`].
+#[derive(Debug, Clone, Copy)]
+pub struct Toughness {
+    /// The applied stress at which the crack grows, over E: the first load level of the
+    /// quasi-static staircase after which the crack has advanced by more than δ / 2.
+    pub sigma_growth: f64,
+    /// The level below it (the crack held there): the measurement's bracket.
+    pub sigma_held: f64,
+    /// The applied stress at which the first bond at a tip reaches s0, over E.
+    pub sigma_first: f64,
+    /// LEFM's critical stress K_IC / (Y sqrt(π a)) over E, K_IC = sqrt(E G0) (plane stress).
+    pub sigma_lefm: f64,
+    /// Feddersen's finite-width factor Y = sqrt(sec(π a / 2W)).
+    pub y: f64,
+    /// a / δ.
+    pub a_over_delta: f64,
+    /// The crack's advance (spacings, each tip) at the end of the level it grew at.
+    pub advance: f64,
+    /// Particles.
+    pub particles: usize,
+    /// Whether the largest stretch of the whole plate lay at a crack tip in the elastic solve
+    /// (else the plate would break elsewhere first).
+    pub at_tip: bool,
+}
+
+/// G0 of the cracked plate (E = 1, Δs = 1): s0 of order 1e-3. The comparison does not
+/// depend on it (σ_c and the PD plate's response both scale with sqrt(G0)).
+pub const PLATE_G0: f64 = 1e-5;
+
+/// A plate 2W wide (x), t thick (y; t = W / 10, at least 2 spacings) and 3W long (z) with a
+/// central through pre-crack of half-length a along x on the plane z = 1.5 W, pulled along z
+/// by tractions σ on its two end layers (set through [`Solid::set_external_forces`], so the
+/// level can change), with global damping 2 ω_1 (ω_1 = π c / 3W, its first mode along the
+/// load). The long axis is z because the solid's work is cut into z-slabs.
+pub struct CrackedPlate {
+    /// The plate.
+    pub solid: Solid,
+    /// Half-width W (spacings).
+    pub w: f64,
+    /// Crack half-length a (spacings).
+    pub a: f64,
+    /// The crack's plane, z = H.
+    pub h: f64,
+    /// The applied traction over E.
+    pub sigma: f64,
+    /// ω_1.
+    pub omega1: f64,
+    /// Particles within 2 δ of either crack tip.
+    pub tips: Vec<usize>,
+    /// The end layers' particles and the sign of their traction.
+    ends: Vec<(usize, f64)>,
+    /// Each particle's damage after the pre-crack.
+    damage0: Vec<f64>,
+}
+
+impl CrackedPlate {
+    /// The plate of half-width `w` spacings, crack half-length `a_over_w` W, horizon `m`
+    /// spacings; fracture off, at rest, unloaded.
+    pub fn new(w: usize, a_over_w: f64, m: f64, model: Model) -> CrackedPlate {
+        let nu = if model == Model::Pmb { 0.25 } else { 0.3 };
+        let wf = w as f64;
+        let (nx, ny, nz) = (2 * w, (w / 10).max(2), 3 * w);
+        let (h, a) = (1.5 * wf, a_over_w * wf);
+        let mut sec = block_section([nx, ny, nz], m, model, nu);
+        let omega1 = std::f64::consts::PI / nz as f64;
+        sec.damping.global = 2.0 * omega1;
+        // Only the equilibria matter: CFL 0.5, within the PD bound (about 0.8 on this lattice).
+        sec.time.cfl = 0.5;
+        sec.material.fracture = false;
+        sec.material.s0 = None;
+        sec.material.g0 = Some(PLATE_G0);
+        let big = 1e6;
+        sec.precrack = vec![PreCrack {
+            axis: 2,
+            at: h,
+            min: [wf - a, -big, -big],
+            max: [wf + a, big, big],
+        }];
+        let solid = Solid::new(&sec).expect("plate set-up");
+        let tips = (0..solid.len())
+            .filter(|&c| {
+                let x = solid.reference_position(c);
+                let r = |xt: f64| ((x[0] - xt).powi(2) + (x[2] - h).powi(2)).sqrt();
+                r(wf - a).min(r(wf + a)) < 2.0 * m
+            })
+            .collect();
+        let ends = (0..solid.len())
+            .filter_map(|c| {
+                let z = solid.reference_position(c)[2];
+                (z < 1.0)
+                    .then_some((c, -1.0))
+                    .or((z > nz as f64 - 1.0).then_some((c, 1.0)))
+            })
+            .collect();
+        let damage0 = (0..solid.len()).map(|c| solid.damage(c)).collect();
+        CrackedPlate {
+            solid,
+            w: wf,
+            a,
+            h,
+            sigma: 0.0,
+            omega1,
+            tips,
+            ends,
+            damage0,
+        }
+    }
+
+    /// Applies the traction `sigma` (over E) on the end layers: a force σ Δs² on each of
+    /// their particles.
+    pub fn load(&mut self, sigma: f64) {
+        let ds = self.solid.spacing();
+        let t: Vec<Traction> = self
+            .ends
+            .iter()
+            .map(|&(c, sign)| Traction {
+                force: [0.0, 0.0, sign * sigma * ds * ds],
+                id: c as u64,
+                ..Default::default()
+            })
+            .collect();
+        self.solid.set_external_forces(&t);
+        self.sigma = sigma;
+    }
+
+    /// Sets every particle to the uncracked plate's uniform plane stress under `sigma`, at
+    /// rest, and loads it so: only the crack's disturbance is left to relax.
+    pub fn set_uniform(&mut self, sigma: f64) {
+        let nu = self.solid.constants().nu;
+        let yc = 0.5 * (self.w / 10.0).floor().max(2.0);
+        for c in 0..self.solid.len() {
+            let x = self.solid.reference_position(c);
+            let u = [-nu * (x[0] - self.w), -nu * (x[1] - yc), x[2] - self.h].map(|v| sigma * v);
+            self.solid.set_state(c, u, [0.0; 3]);
+        }
+        self.load(sigma);
+    }
+
+    /// Scales the displacements (at rest) and the load by `f`: the same equilibrium under a
+    /// load f times larger, as long as no bond breaks.
+    pub fn scale(&mut self, f: f64) {
+        for c in 0..self.solid.len() {
+            let u = self.solid.displacement(c).map(|v| v * f);
+            self.solid.set_state(c, u, [0.0; 3]);
+        }
+        self.load(self.sigma * f);
+    }
+
+    /// Advances `periods` / ω_1 in time.
+    pub fn relax(&mut self, periods: f64) {
+        let dt = self.solid.stable_dt();
+        let steps = (periods / self.omega1 / dt).ceil() as usize;
+        for _ in 0..steps {
+            self.solid.advance(dt).expect("plate step");
+        }
+    }
+
+    /// The largest bond stretch near the tips.
+    pub fn tip_stretch(&self) -> f64 {
+        let s = &self.solid;
+        self.tips
+            .iter()
+            .map(|&c| s.max_stretch(c))
+            .fold(0.0, f64::max)
+    }
+
+    /// How far the crack has grown past its tips: the largest |x − W| − a among the particles
+    /// that lost a bond since the pre-crack (0 when none did). A bond broken at a tip reaches
+    /// at most δ / 2 past it, so an advance beyond δ means broken bonds whose midpoints lie
+    /// past the tip.
+    pub fn advance(&self) -> f64 {
+        let s = &self.solid;
+        (0..s.len())
+            .filter(|&c| s.damage(c) > self.damage0[c] + 1e-12)
+            .map(|c| (s.reference_position(c)[0] - self.w).abs() - self.a)
+            .fold(0.0, f64::max)
+    }
+}
+
+/// Crack growth in the plate of [`CrackedPlate`] against LEFM, horizon `m` = 3 spacings.
+///
+/// 1. Elastic solve (fracture off) under σ = 1e-4 E from the uniform state, 12 / ω_1: the
+///    tip stretch s_tip gives the first break's load σ_first = σ s0 / s_tip (linear until a
+///    bond breaks).
+/// 2. Fracture on, from 0.99 σ_first (the solve scaled), a quasi-static staircase: levels 4 %
+///    apart, each held 3 / ω_1 (a step's disturbance decays to e⁻³ of 4 %); once the crack has
+///    advanced beyond δ, the level before is restored (a snapshot) and climbed again 1 % at a
+///    time. σ_growth is the first 1 % level the crack grows at.
+///
+/// LEFM: σ_c = K_IC / (Y sqrt(π a)), K_IC = sqrt(E G0) in plane stress (the plate is W / 10
+/// thick), Y = sqrt(sec(π a / 2W)) (Feddersen; within 0.3 % of the exact strip solution for
+/// a / W ≤ 0.7, Tada's handbook, for an infinite strip; the plate reaches 1.5 W beyond the
+/// crack on each side). s0 comes from G0 by
+/// SPEC §2's formula of the model.
+pub fn fracture_toughness(w: usize, a_over_w: f64, model: Model) -> Toughness {
+    let m = 3.0;
+    let mut p = CrackedPlate::new(w, a_over_w, m, model);
+    let sigma0 = 1e-4;
+    p.set_uniform(sigma0);
+    p.relax(12.0);
+    let s_tip = p.tip_stretch();
+    let s_all = (0..p.solid.len())
+        .map(|c| p.solid.max_stretch(c))
+        .fold(0.0, f64::max);
+    let k = *p.solid.constants();
+    let sigma_first = sigma0 * k.s0 / s_tip;
+    p.scale(0.99 * sigma_first / sigma0);
+    p.solid.set_fracture(true);
+    let grown = |p: &CrackedPlate| p.advance() > 0.5 * m;
+    let mut held = p.sigma;
+    for inc in [0.04, 0.01] {
+        loop {
+            let before = p.solid.snapshot();
+            p.load(held * (1.0 + inc));
+            p.relax(3.0);
+            if grown(&p) {
+                if inc > 0.01 {
+                    p.solid.restore(before).expect("same plate");
+                    p.load(held);
+                }
+                break;
+            }
+            held = p.sigma;
+            assert!(
+                held < 10.0 * sigma_first,
+                "cracked plate: no growth up to ten times the first break's load"
+            );
+        }
+    }
+    let y = (1.0 / (std::f64::consts::FRAC_PI_2 * a_over_w).cos()).sqrt();
+    Toughness {
+        sigma_growth: p.sigma,
+        sigma_held: held,
+        sigma_first,
+        sigma_lefm: (k.e * PLATE_G0).sqrt() / (y * (std::f64::consts::PI * p.a).sqrt()),
+        y,
+        a_over_delta: p.a / m,
+        advance: p.advance(),
+        particles: p.solid.len(),
+        at_tip: s_all <= s_tip * (1.0 + 1e-12),
     }
 }

@@ -582,6 +582,51 @@ fn a_clamped_fibre_bends_towards_beam_theory_as_it_is_refined() {
     );
 }
 
+/// A plate with a central pre-crack (`validate::CrackedPlate`, W = 20 Δs, a = 0.4 W = 2.7 δ,
+/// PMB; `solid-solver validate fracture-toughness` runs the series):
+/// - the elastic solve says where the first bond breaks: the solve scaled to 0.97 of that load
+///   and held with fracture on breaks nothing, scaled to 1.03 it breaks bonds at the tips;
+/// - the crack grows only well above it, near LEFM's load: it needs the energy G0, not one bond
+///   at s0 (measured 0.875 of σ_c here, the first bond at 0.585; 0.985 at W = 40).
+#[test]
+fn a_pre_cracked_plate_breaks_where_its_elastic_solve_says_and_grows_near_lefms_load() {
+    let mut p = validate::CrackedPlate::new(20, 0.4, 3.0, Model::Pmb);
+    let sigma0 = 1e-4;
+    p.set_uniform(sigma0);
+    p.relax(12.0);
+    let first = sigma0 * p.solid.constants().s0 / p.tip_stretch();
+    let elastic = p.solid.snapshot();
+    let pre = p.solid.broken_total();
+    for (f, breaks) in [(0.97, false), (1.03, true)] {
+        p.solid.restore(elastic.clone()).unwrap();
+        p.solid.set_fracture(true);
+        p.load(sigma0);
+        p.scale(f * first / sigma0);
+        p.relax(1.0);
+        let broken = p.solid.broken_total() - pre;
+        assert_eq!(
+            broken > 0,
+            breaks,
+            "at {f} of the first break's load: {broken} broken"
+        );
+        if breaks {
+            assert!(
+                p.advance() < 1.5,
+                "the first bonds break at the tips: {}",
+                p.advance()
+            );
+        }
+    }
+    let r = validate::fracture_toughness(20, 0.4, Model::Pmb);
+    let ratio = r.sigma_growth / r.sigma_lefm;
+    assert!(
+        (0.8..1.05).contains(&ratio),
+        "growth at {ratio} of LEFM's σ_c: {r:?}"
+    );
+    assert!(r.sigma_growth > 1.3 * r.sigma_first, "{r:?}");
+    assert!(r.at_tip && r.advance > 1.5, "{r:?}");
+}
+
 /// A block with a spherical hole and a thin post (rows of every length, short ones included).
 fn holed(extra: &str) -> SolidSection {
     section(&format!(
