@@ -15,7 +15,7 @@
 //! nu = 0.25
 //! rho = 800.0
 //! G0 = 9e-4                   # or s0 = 0.003 (exactly one of them)
-//! no_fail = "horizon"         # bonds near [[solid.boundary]] that never break: horizon | ghosts | none
+//! no_fail = "ghosts"          # bonds near [[solid.boundary]] that never break: ghosts | horizon | none
 //! ```
 //!
 //! Every key is documented on its field below; `solid-solver print-config` shows the defaults.
@@ -320,11 +320,13 @@ pub struct Material {
 pub enum NoFail {
     /// Every bond may break.
     None,
-    /// The ghost particles' own bonds (ghost-ghost and ghost-free).
+    /// The ghost particles' own bonds (ghost-ghost and ghost-free): the narrowest zone that
+    /// keeps a clamp from tearing by itself, the default.
+    #[default]
     Ghosts,
     /// Every bond of the ghost particles and of the particles bonded to one: a zone one horizon
-    /// deep around each region (the behaviour before the setting existed).
-    #[default]
+    /// deep around each region (the behaviour before the setting existed, and its default
+    /// until 2026-12-20).
     Horizon,
 }
 

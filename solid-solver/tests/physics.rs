@@ -1053,10 +1053,12 @@ fn pulled_bar(no_fail: &str, neck: usize) -> (f64, f64, f64) {
 }
 
 /// `[solid.material] no_fail`. A bar with a neck one spacing narrower (8 -> 7, 12.5 %) breaks
-/// in the neck first under the default (the key left out). A uniform bar breaks first where the protected zone
-/// ends, so each setting moves the first break: at the pulled grip's face with `none`, one to
-/// two spacings from it with `ghosts`, beyond one horizon (3) with `horizon`, the default, and
-/// a little later each time (docs/solid.md, "No-fail zone").
+/// in the neck first under the default (the key left out). A uniform bar breaks first where the
+/// protected zone ends, so each setting moves the first break: into the pulled grip itself with
+/// `none` (a bond of a ghost particle breaks: the clamp tears by itself), one to two spacings
+/// from the grip with `ghosts`, the narrowest zone that keeps the grip whole and so the default,
+/// beyond one horizon (3) with `horizon`, and a little later each time (docs/solid.md,
+/// "No-fail zone").
 #[test]
 fn the_no_fail_setting_moves_the_first_break_off_the_grip() {
     let (_, lo, hi) = pulled_bar("", 1);
@@ -1065,13 +1067,13 @@ fn the_no_fail_setting_moves_the_first_break_off_the_grip() {
         "necked bar, default: first damage at x {lo}..{hi}"
     );
     let (t_none, _, hi_none) = pulled_bar("none", 0);
-    let (t_ghosts, _, hi_ghosts) = pulled_bar("ghosts", 0);
-    let horizon = pulled_bar("horizon", 0);
-    let (t_horizon, _, hi_horizon) = horizon;
-    // Leaving the key out is `horizon`, to the bit.
-    assert_eq!(pulled_bar("", 0), horizon);
-    // The pulled grip's ghost particles start at x = 22.5.
-    assert!(hi_none > 21.0, "none: first damage up to x {hi_none}");
+    let ghosts = pulled_bar("ghosts", 0);
+    let (t_ghosts, _, hi_ghosts) = ghosts;
+    let (t_horizon, _, hi_horizon) = pulled_bar("horizon", 0);
+    // Leaving the key out is `ghosts`, to the bit.
+    assert_eq!(pulled_bar("", 0), ghosts);
+    // The pulled grip's ghost particles start at x = 22.5: with `none` one of them is damaged.
+    assert!(hi_none > 22.0, "none: first damage up to x {hi_none}");
     assert!(
         hi_ghosts > 19.0 && hi_ghosts < 21.0,
         "ghosts: first damage up to x {hi_ghosts}"
