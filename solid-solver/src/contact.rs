@@ -481,7 +481,7 @@ mod tests {
                 })
                 .unwrap();
             let i = s.layout.state_index(c, o);
-            s.intact[i] = 0;
+            s.state.intact[i] = 0;
         }
         s.keff_stale = true;
         // Without the rebuild the list would miss the pair; with it, particle 1 is pushed

@@ -14,7 +14,7 @@ impl Solid {
         let (u, v, bonds, layout) = (&self.u_pad, &self.v_pad, &self.bonds, &self.layout);
         let state_chunk = CHUNK * layout.n_off;
         let [fx, fy, fz] = &mut self.force;
-        let intact = &self.intact;
+        let intact = &self.state.intact;
         let chunk = |pieces: &[Piece], st: &[u8], f: [&mut [f64]; 3]| {
             let [fx, fy, fz] = f;
             for pc in pieces {

@@ -47,25 +47,32 @@ pub fn directions() -> [[i32; 3]; 26] {
     out
 }
 
-/// Interface detection state.
-#[derive(Debug, Clone, Default)]
-pub struct InterfaceState {
-    /// Sector of each stencil offset.
-    pub sector_of: Vec<u8>,
-    /// Adjacency bit masks of the 26 sectors.
-    pub adjacent: [u32; 26],
+/// What the interface detection has found so far: part of the solid's [`crate::solid::State`]
+/// (a checkpoint holds it).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct InterfaceProgress {
     /// On the interface now.
     pub on: Vec<bool>,
-    /// On the interface at start.
-    pub initial: Vec<bool>,
-    /// Number of interface particles at start.
-    pub n_initial: usize,
     /// Crack opening of particles exposed by broken bonds (0 otherwise).
     pub gap: Vec<f64>,
     /// Particles with at least one broken bond (re-checked at every call).
     pub cracked: Vec<usize>,
     /// Bonds broke since the last full detection.
     pub dirty: bool,
+}
+
+/// The interface detection's tables and what it found at set-up (its progress since is in
+/// [`InterfaceProgress`]).
+#[derive(Debug, Clone, Default)]
+pub struct InterfaceState {
+    /// Sector of each stencil offset.
+    pub sector_of: Vec<u8>,
+    /// Adjacency bit masks of the 26 sectors.
+    pub adjacent: [u32; 26],
+    /// On the interface at start.
+    pub initial: Vec<bool>,
+    /// Number of interface particles at start.
+    pub n_initial: usize,
     /// Stencil offsets of the six face neighbours (+x, −x, +y, −y, +z, −z).
     pub faces: [Option<usize>; 6],
     /// A0_h / Δs²: the particle's share of the initial surface (exposed faces projected on its
@@ -96,8 +103,8 @@ const FACE_DIRECTIONS: [[i32; 3]; 6] = [
 ];
 
 impl InterfaceState {
-    /// Sector tables and the initial detection.
-    pub fn new(s: &Solid) -> InterfaceState {
+    /// Sector tables and the initial detection (the particles on the interface at start).
+    pub fn new(s: &Solid) -> (InterfaceState, Vec<bool>) {
         let dirs = directions();
         let unit = |d: [i32; 3]| {
             let v = d.map(|x| x as f64);
@@ -133,25 +140,19 @@ impl InterfaceState {
         let mut st = InterfaceState {
             sector_of,
             adjacent,
-            on: vec![false; n],
             initial: vec![false; n],
             n_initial: 0,
-            gap: vec![0.0; n],
-            cracked: vec![],
-            dirty: false,
             faces,
             area0: vec![0.0; n],
             offset0: vec![0.5; n],
         };
-        for c in 0..n {
-            st.on[c] = st.classify(s, c).0;
-        }
+        let on: Vec<bool> = (0..n).map(|c| st.classify(s, c).0).collect();
         // Outward normals of the particles on the surface (exposed faces or found by the
         // sector rule), each computed once for the areas and the surface offsets.
         let empty: Vec<[f64; 3]> = (0..n).map(|c| st.face_vectors(s, c).0).collect();
         let normal: Vec<[f64; 3]> = (0..n)
             .map(|c| {
-                if st.on[c] || empty[c] != [0.0; 3] {
+                if on[c] || empty[c] != [0.0; 3] {
                     frame(s, c)[0].map(|x| -x)
                 } else {
                     [0.0; 3]
@@ -160,13 +161,13 @@ impl InterfaceState {
             .collect();
         st.area0 = initial_face_areas(&st, s, &empty, &normal);
         for c in 0..n {
-            if st.on[c] {
+            if on[c] {
                 st.offset0[c] = surface_distance(s, c, normal[c]);
             }
         }
-        st.initial = st.on.clone();
-        st.n_initial = st.on.iter().filter(|&&b| b).count();
-        st
+        st.initial = on.clone();
+        st.n_initial = on.iter().filter(|&&b| b).count();
+        (st, on)
     }
 
     /// The vector sums (in faces) of particle `c`'s faces whose neighbour site is empty, and of
@@ -456,33 +457,35 @@ impl Solid {
     /// Re-detects interface particles after bond breaking (all of them when bonds broke since
     /// the last call; else only those with broken bonds, whose gap moves with the motion).
     pub fn update_interface(&mut self) {
-        let mut st = std::mem::take(&mut self.iface);
-        if st.dirty {
-            st.cracked.clear();
+        let st = std::mem::take(&mut self.iface);
+        let mut pr = std::mem::take(&mut self.state.iface);
+        if pr.dirty {
+            pr.cracked.clear();
             for c in 0..self.len() {
                 if (0..self.bonds.len()).any(|o| self.has_neighbour(c, o) && !self.is_intact(c, o))
                 {
-                    st.cracked.push(c);
+                    pr.cracked.push(c);
                 }
                 let (on, gap) = st.classify(self, c);
-                st.on[c] = on;
-                st.gap[c] = gap;
+                pr.on[c] = on;
+                pr.gap[c] = gap;
             }
-            st.dirty = false;
+            pr.dirty = false;
         } else {
-            for i in 0..st.cracked.len() {
-                let c = st.cracked[i];
+            for i in 0..pr.cracked.len() {
+                let c = pr.cracked[i];
                 let (on, gap) = st.classify(self, c);
-                st.on[c] = on;
-                st.gap[c] = gap;
+                pr.on[c] = on;
+                pr.gap[c] = gap;
             }
         }
+        self.state.iface = pr;
         self.iface = st;
     }
 
     /// Whether particle `c` is an interface particle (as of the last detection).
     pub fn is_interface(&self, c: usize) -> bool {
-        self.iface.on[c]
+        self.state.iface.on[c]
     }
 
     /// The surface share of interface particle `c` (inward normal `n_in`): its area A_h, the
@@ -542,7 +545,7 @@ impl Solid {
         };
         let gap_min = self.terms.gap_factor * df;
         for c in 0..self.len() {
-            if !self.iface.on[c] {
+            if !self.state.iface.on[c] {
                 continue;
             }
             let crack = !self.iface.initial[c];
@@ -551,7 +554,7 @@ impl Solid {
             if crack {
                 flags |= MARKER_CRACK_SURFACE;
             }
-            if !crack || self.iface.gap[c] > gap_min {
+            if !crack || self.state.iface.gap[c] > gap_min {
                 flags |= MARKER_FORCED;
             }
             let sh = self.marker_surface(c, n, crack);

@@ -15,7 +15,7 @@ pub const STAGE_END: [f64; 3] = [8.0 / 15.0, 2.0 / 3.0, 1.0];
 impl Solid {
     /// One RK3 step t → t + dt (three force evaluations); returns the bonds broken.
     pub(crate) fn rk3_step(&mut self, dt: f64) -> u64 {
-        let t0 = self.time;
+        let t0 = self.state.time;
         let mut broken = 0;
         for r in 0..3 {
             let (al, be) = (ALPHA[r] * dt, BETA[r] * dt);
@@ -26,7 +26,7 @@ impl Solid {
                     1 => (pu1, pv1),
                     _ => (pu2, pv2),
                 };
-                let (u, v, a) = (&mut self.u[d], &mut self.v[d], &self.a[d]);
+                let (u, v, a) = (&mut self.state.u[d], &mut self.state.v[d], &self.state.a[d]);
                 for c in 0..u.len() {
                     if self.motion[c] != Motion::Free {
                         continue;
@@ -38,8 +38,8 @@ impl Solid {
                     pv[c] = dv;
                 }
             }
-            self.time = t0 + STAGE_END[r] * dt;
-            self.apply_ghosts(self.time);
+            self.state.time = t0 + STAGE_END[r] * dt;
+            self.apply_ghosts(self.state.time);
             if self.pads_each_substep() {
                 self.sync_padded();
             }

@@ -93,10 +93,8 @@ pub struct Solid {
     pub(crate) ghosts: Vec<usize>,
     /// Reference positions, compact.
     pub(crate) x0: Vec<[f64; 3]>,
-    /// Displacement, velocity, acceleration (compact, SoA).
-    pub(crate) u: [Vec<f64>; 3],
-    pub(crate) v: [Vec<f64>; 3],
-    pub(crate) a: [Vec<f64>; 3],
+    /// What changes as the solid runs: exactly what a checkpoint holds.
+    pub(crate) state: State,
     /// Padded mirrors of u (and v when damping is on).
     pub(crate) u_pad: [Vec<f64>; 3],
     pub(crate) v_pad: [Vec<f64>; 3],
@@ -106,8 +104,6 @@ pub struct Solid {
     /// Q_h of the corrected LPS force state, compact and padded (see `lps::force_state`).
     pub(crate) lps_q: Vec<f64>,
     pub(crate) lps_q_pad: Vec<f64>,
-    /// Bond state (see [`crate::bond`]).
-    pub(crate) intact: Vec<u8>,
     /// Total force density (internal + damping + contact + external).
     pub(crate) force: [Vec<f64>; 3],
     /// F_h from the fluid, held over the substeps.
@@ -136,20 +132,44 @@ pub struct Solid {
     pub(crate) kb_stale: bool,
     /// Pairs broken per slab in the last half-stencil pass.
     pub(crate) slab_broken: Vec<u64>,
-    pub(crate) time: f64,
-    pub(crate) substeps: u64,
-    pub(crate) fixed: bool,
-    pub(crate) fracture: bool,
     pub(crate) forces_stale: bool,
-    pub(crate) broken_total: u64,
     pub(crate) dt_s: f64,
     pub(crate) dt_limit: f64,
     /// rho_f when the fluid's load is its forcing (0: off): each particle also receives the
     /// inertia rho_f a of the fluid its volume holds (see [`Solid::set_fluid_inertia`]).
     pub(crate) fluid_inertia: f64,
-    /// The state at the start of the last [`Solid::advance`] of a moving solid, when the
-    /// markers report step means (see [`Solid::track_step_means`]).
-    pub(crate) step_start: Option<StepStart>,
+}
+
+/// What changes as a solid runs, and so exactly what a checkpoint holds (`Snapshot`): time and
+/// sub-steps, the phase, the motion, every bond's state and the interface detection's
+/// progress. Everything else in a [`Solid`] is its model (set up once from the case: lattice,
+/// bonds, stiffness, ghosts, loads) or work that the next force evaluation rebuilds (padded
+/// mirrors, kernel plans and their stiffness copies, contact lists, forces).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct State {
+    /// t.
+    pub time: f64,
+    /// Sub-steps taken.
+    pub substeps: u64,
+    /// Held fixed (the coupled run's first phase).
+    pub fixed: bool,
+    /// Bond breaking on.
+    pub fracture: bool,
+    /// Directed bonds broken so far (pre-cracks included).
+    pub broken_total: u64,
+    /// Displacement (compact, SoA).
+    pub u: [Vec<f64>; 3],
+    /// Velocity.
+    pub v: [Vec<f64>; 3],
+    /// Acceleration.
+    pub a: [Vec<f64>; 3],
+    /// Bond states (see [`crate::bond`]).
+    pub intact: Vec<u8>,
+    /// The interface detection's progress.
+    pub iface: crate::interface::InterfaceProgress,
+    /// The start of the last [`Solid::advance`] of a moving solid, when the markers report
+    /// step means (see [`Solid::track_step_means`]).
+    pub step_start: Option<StepStart>,
 }
 
 /// Displacement and velocity at the start of the last step, and that step's length: what the
@@ -387,9 +407,19 @@ impl Solid {
             ghosts: (0..np).filter(|&c| motion[c] != Motion::Free).collect(),
             motion,
             x0,
-            u: [zeros(), zeros(), zeros()],
-            v: [vec![iv[0]; np], vec![iv[1]; np], vec![iv[2]; np]],
-            a: [zeros(), zeros(), zeros()],
+            state: State {
+                time: 0.0,
+                substeps: 0,
+                fixed: false,
+                fracture: m.fracture && m.fracture_from_step == 0,
+                broken_total: 0,
+                u: [zeros(), zeros(), zeros()],
+                v: [vec![iv[0]; np], vec![iv[1]; np], vec![iv[2]; np]],
+                a: [zeros(), zeros(), zeros()],
+                intact,
+                iface: Default::default(),
+                step_start: None,
+            },
             u_pad: [zp(), zp(), zp()],
             v_pad: if damping {
                 [zp(), zp(), zp()]
@@ -408,7 +438,6 @@ impl Solid {
                 vec![]
             },
             lps_q_pad: if m.model == Model::Lps { zp() } else { vec![] },
-            intact,
             force: [zeros(), zeros(), zeros()],
             ext: [zeros(), zeros(), zeros()],
             loads,
@@ -420,16 +449,10 @@ impl Solid {
             contact,
             iface: Default::default(),
             pool,
-            time: 0.0,
-            substeps: 0,
-            fixed: false,
-            fracture: m.fracture && m.fracture_from_step == 0,
             forces_stale: true,
-            broken_total: 0,
             dt_s: 0.0,
             dt_limit: 0.0,
             fluid_inertia: 0.0,
-            step_start: None,
             terms: Terms::of(sec, &mat, dx),
             lat,
         };
@@ -442,7 +465,7 @@ impl Solid {
             let p = solid.lat.pad_of[c];
             let mut sum = 0.0;
             for (o, b) in solid.bonds.iter().enumerate() {
-                if solid.intact[solid.layout.state_index(c, o)] != 0 {
+                if solid.state.intact[solid.layout.state_index(c, o)] != 0 {
                     let q = (p as isize + b.delta) as usize;
                     let _ = q;
                     let g = if m.model == Model::Pmb {
@@ -467,7 +490,14 @@ impl Solid {
                 cfl_max: solid.dt_limit * cs / dx,
             });
         }
-        solid.iface = crate::interface::InterfaceState::new(&solid);
+        let (iface, on) = crate::interface::InterfaceState::new(&solid);
+        solid.iface = iface;
+        solid.state.iface = crate::interface::InterfaceProgress {
+            gap: vec![0.0; on.len()],
+            on,
+            cracked: vec![],
+            dirty: false,
+        };
         // Pre-cracks after the interface detection: their faces are crack surfaces.
         for c in &sec.precrack {
             solid.pre_crack(c.axis, c.at, c.min, c.max);
@@ -518,17 +548,17 @@ impl Solid {
 
     /// Simulated time.
     pub fn time(&self) -> f64 {
-        self.time
+        self.state.time
     }
 
     /// Substeps taken since start.
     pub fn substeps(&self) -> u64 {
-        self.substeps
+        self.state.substeps
     }
 
     /// Broken directed bonds since start.
     pub fn broken_total(&self) -> u64 {
-        self.broken_total
+        self.state.broken_total
     }
 
     /// Reference position X0 of particle `c`.
@@ -538,22 +568,22 @@ impl Solid {
 
     /// Displacement of particle `c`.
     pub fn displacement(&self, c: usize) -> [f64; 3] {
-        [self.u[0][c], self.u[1][c], self.u[2][c]]
+        [self.state.u[0][c], self.state.u[1][c], self.state.u[2][c]]
     }
 
     /// Current position X = X0 + u of particle `c`.
     pub fn position(&self, c: usize) -> [f64; 3] {
-        std::array::from_fn(|d| self.x0[c][d] + self.u[d][c])
+        std::array::from_fn(|d| self.x0[c][d] + self.state.u[d][c])
     }
 
     /// Velocity of particle `c`.
     pub fn velocity(&self, c: usize) -> [f64; 3] {
-        [self.v[0][c], self.v[1][c], self.v[2][c]]
+        [self.state.v[0][c], self.state.v[1][c], self.state.v[2][c]]
     }
 
     /// Acceleration of particle `c` (of the last force evaluation).
     pub fn acceleration(&self, c: usize) -> [f64; 3] {
-        [self.a[0][c], self.a[1][c], self.a[2][c]]
+        [self.state.a[0][c], self.state.a[1][c], self.state.a[2][c]]
     }
 
     /// Makes the markers report each particle's mean velocity and acceleration over the last
@@ -563,9 +593,9 @@ impl Solid {
     /// light free body's deformation under the forcing rule (docs/ibm.md, "Stability of a free
     /// body under the forcing rule"). Allocates once.
     pub fn track_step_means(&mut self) {
-        if self.step_start.is_none() {
+        if self.state.step_start.is_none() {
             let n = self.len();
-            self.step_start = Some(StepStart {
+            self.state.step_start = Some(StepStart {
                 u: std::array::from_fn(|_| vec![0.0; n]),
                 v: std::array::from_fn(|_| vec![0.0; n]),
                 dt: 0.0,
@@ -577,8 +607,10 @@ impl Solid {
     /// [`Solid::track_step_means`] is on and a step was taken since the solid was last held
     /// fixed, else its velocity.
     pub fn marker_velocity(&self, c: usize) -> [f64; 3] {
-        match &self.step_start {
-            Some(s) if s.dt > 0.0 => std::array::from_fn(|d| (self.u[d][c] - s.u[d][c]) / s.dt),
+        match &self.state.step_start {
+            Some(s) if s.dt > 0.0 => {
+                std::array::from_fn(|d| (self.state.u[d][c] - s.u[d][c]) / s.dt)
+            }
             _ => self.velocity(c),
         }
     }
@@ -610,22 +642,22 @@ impl Solid {
     /// Sets the displacement and velocity of particle `c` (tests, initial conditions).
     pub fn set_state(&mut self, c: usize, u: [f64; 3], v: [f64; 3]) {
         for d in 0..3 {
-            self.u[d][c] = u[d];
-            self.v[d][c] = v[d];
+            self.state.u[d][c] = u[d];
+            self.state.v[d][c] = v[d];
         }
         self.forces_stale = true;
     }
 
     /// Holds the solid fixed and rigid (`true`) or lets it move (`false`).
     pub fn set_fixed(&mut self, fixed: bool) {
-        self.fixed = fixed;
+        self.state.fixed = fixed;
         if fixed {
             for d in 0..3 {
-                self.v[d].fill(0.0);
-                self.a[d].fill(0.0);
+                self.state.v[d].fill(0.0);
+                self.state.a[d].fill(0.0);
             }
         }
-        if let Some(s) = &mut self.step_start {
+        if let Some(s) = &mut self.state.step_start {
             s.dt = 0.0;
         }
         self.forces_stale = true;
@@ -638,12 +670,12 @@ impl Solid {
 
     /// Enables or disables bond breaking.
     pub fn set_fracture(&mut self, on: bool) {
-        self.fracture = on;
+        self.state.fracture = on;
     }
 
     /// Whether bond breaking is enabled.
     pub fn fracture(&self) -> bool {
-        self.fracture
+        self.state.fracture
     }
 
     /// Sets F_h = t_h A_h / dV, the fluid's force per unit volume, from the fluid's forces
@@ -656,7 +688,7 @@ impl Solid {
         let mut ext = std::mem::take(&mut self.ext);
         let rho_f = self.fluid_inertia;
         for (d, ext) in ext.iter_mut().enumerate() {
-            if rho_f > 0.0 && !self.fixed {
+            if rho_f > 0.0 && !self.state.fixed {
                 for (c, e) in ext.iter_mut().enumerate() {
                     *e = rho_f * step_mean_acceleration(self, c, d);
                 }
@@ -705,23 +737,23 @@ impl Solid {
         if !(dt_outer.is_finite() && dt_outer > 0.0) {
             return Err(StepError::BadDt { dt: dt_outer });
         }
-        if self.fixed {
-            self.time += dt_outer;
+        if self.state.fixed {
+            self.state.time += dt_outer;
             return Ok(AdvanceReport {
                 substeps: 0,
                 dt: dt_outer,
                 broken_bonds: 0,
-                broken_total: self.broken_total,
+                broken_total: self.state.broken_total,
                 max_damage: self.max_damage(),
             });
         }
         let r = (dt_outer / self.dt_s * (1.0 - 1e-12)).ceil().max(1.0) as u64;
         let dt = dt_outer / r as f64;
-        let t0 = self.time;
-        if let Some(s) = &mut self.step_start {
+        let t0 = self.state.time;
+        if let Some(s) = &mut self.state.step_start {
             for d in 0..3 {
-                s.u[d].copy_from_slice(&self.u[d]);
-                s.v[d].copy_from_slice(&self.v[d]);
+                s.u[d].copy_from_slice(&self.state.u[d]);
+                s.v[d].copy_from_slice(&self.state.v[d]);
             }
             s.dt = dt_outer;
         }
@@ -739,8 +771,8 @@ impl Solid {
                     Integrator::Verlet => self.verlet_step(dt),
                     Integrator::Rk3 => self.rk3_step(dt),
                 };
-                self.time = t0 + (k + 1) as f64 * dt;
-                self.substeps += 1;
+                self.state.time = t0 + (k + 1) as f64 * dt;
+                self.state.substeps += 1;
             }
         });
         if !self.pads_each_substep() {
@@ -748,16 +780,16 @@ impl Solid {
             // stretch, interface, output) use them.
             self.sync_padded();
         }
-        self.broken_total += broken;
+        self.state.broken_total += broken;
         if broken > 0 {
-            self.iface.dirty = true;
+            self.state.iface.dirty = true;
         }
         self.check_finite()?;
         Ok(AdvanceReport {
             substeps: r,
             dt,
             broken_bonds: broken,
-            broken_total: self.broken_total,
+            broken_total: self.state.broken_total,
             max_damage: self.max_damage(),
         })
     }
@@ -789,14 +821,14 @@ impl Solid {
                 let inside = (0..3).all(|d| mid[d] >= min[d] && mid[d] <= max[d]);
                 if inside && (a - value) * (b - value) < 0.0 && self.is_intact(c, o) {
                     let i = self.layout.state_index(c, o);
-                    self.intact[i] = 0;
+                    self.state.intact[i] = 0;
                     self.keff_stale = true;
                     n += 1;
                 }
             }
         }
-        self.broken_total += n;
-        self.iface.dirty = true;
+        self.state.broken_total += n;
+        self.state.iface.dirty = true;
         self.forces_stale = true;
         n
     }
@@ -817,9 +849,9 @@ impl Solid {
     /// Errors when any particle's state is NaN or infinite.
     pub fn check_finite(&self) -> Result<(), StepError> {
         for c in 0..self.len() {
-            if !(0..3).all(|d| self.u[d][c].is_finite() && self.v[d][c].is_finite()) {
+            if !(0..3).all(|d| self.state.u[d][c].is_finite() && self.state.v[d][c].is_finite()) {
                 return Err(StepError::NonFinite {
-                    step: self.substeps,
+                    step: self.state.substeps,
                     particle: c,
                 });
             }
@@ -843,12 +875,12 @@ impl Solid {
                 let (a, n) = (sg.start, sg.len);
                 copy_run(
                     &mut self.u_pad[d][sg.pad_start..][..n],
-                    &self.u[d][a..][..n],
+                    &self.state.u[d][a..][..n],
                 );
                 if !self.v_pad[d].is_empty() {
                     copy_run(
                         &mut self.v_pad[d][sg.pad_start..][..n],
-                        &self.v[d][a..][..n],
+                        &self.state.v[d][a..][..n],
                     );
                 }
             }
@@ -881,8 +913,8 @@ impl Solid {
                     (None, None) => ([0.0; 3], [0.0; 3]),
                 };
                 for d in 0..3 {
-                    self.u[d][c] = u[d];
-                    self.v[d][c] = v[d];
+                    self.state.u[d][c] = u[d];
+                    self.state.v[d][c] = v[d];
                 }
             }
         }
@@ -891,7 +923,7 @@ impl Solid {
     /// Evaluates all force densities at the current (synced) state and sets a = F / ρ.
     /// Returns the bonds broken (only when `may_break` and fracture is on).
     pub(crate) fn compute_forces(&mut self, may_break: bool) -> u64 {
-        let fracture = may_break && self.fracture;
+        let fracture = may_break && self.state.fracture;
         let broken = self.internal_forces(fracture);
         if self.terms.pair_damping > 0.0 {
             self.add_damping();
@@ -899,11 +931,11 @@ impl Solid {
         if self.contact.is_some() {
             self.add_contact(broken > 0);
         }
-        let t = self.time;
+        let t = self.state.time;
         let b = self.terms.body_force;
         let gd = self.terms.global_damping;
         for d in 0..3 {
-            let (f, e, v) = (&mut self.force[d], &self.ext[d], &self.v[d]);
+            let (f, e, v) = (&mut self.force[d], &self.ext[d], &self.state.v[d]);
             for c in 0..f.len() {
                 f[c] += e[c] + b[d] - gd * v[c];
             }
@@ -916,7 +948,7 @@ impl Solid {
         }
         let inv_rho = 1.0 / self.mat.rho;
         for d in 0..3 {
-            let (a, f) = (&mut self.a[d], &self.force[d]);
+            let (a, f) = (&mut self.state.a[d], &self.force[d]);
             if self.ghosts.is_empty() {
                 for c in 0..a.len() {
                     a[c] = f[c] * inv_rho;
@@ -950,7 +982,7 @@ impl Solid {
                     bonds: &self.bonds,
                     fracture,
                 };
-                let intact = &mut self.intact;
+                let intact = &mut self.state.intact;
                 let stiff = &self.stiff;
                 self.pool.install(|| {
                     fx.par_chunks_mut(CHUNK)
@@ -979,7 +1011,7 @@ impl Solid {
                     shear,
                     fracture,
                 };
-                let (intact, dev) = (&mut self.intact, &self.dev_factor);
+                let (intact, dev) = (&mut self.state.intact, &self.dev_factor);
                 let (theta, q) = (&mut self.theta, &mut self.lps_q);
                 let broken = self.pool.install(|| {
                     theta
@@ -1002,7 +1034,7 @@ impl Solid {
                     q: &self.lps_q_pad,
                     ..inp
                 };
-                let (intact, dev) = (&self.intact, &self.dev_factor);
+                let (intact, dev) = (&self.state.intact, &self.dev_factor);
                 self.pool.install(|| {
                     fx.par_chunks_mut(CHUNK)
                         .zip(fy.par_chunks_mut(CHUNK))
@@ -1024,7 +1056,7 @@ impl Solid {
     /// Rebuilds `keff` from `stiff` and `intact` when they changed outside the PMB kernels.
     fn refresh_keff(&mut self) {
         if self.keff_stale {
-            let (keff, stiff, intact) = (&mut self.keff, &self.stiff, &self.intact);
+            let (keff, stiff, intact) = (&mut self.keff, &self.stiff, &self.state.intact);
             self.pool.install(|| {
                 keff.par_chunks_mut(CHUNK)
                     .zip(stiff.par_chunks(CHUNK))
@@ -1066,11 +1098,15 @@ impl Solid {
         let [a, b, c] = &mut self.force;
         let sh = pmb_compact::Shared {
             f: [a.as_mut_ptr(), b.as_mut_ptr(), c.as_mut_ptr()],
-            st: self.intact.as_mut_ptr(),
+            st: self.state.intact.as_mut_ptr(),
             keff: self.keff.as_mut_ptr(),
             kb: self.kb.as_mut_ptr(),
         };
-        let u = [&self.u[0][..], &self.u[1][..], &self.u[2][..]];
+        let u = [
+            &self.state.u[0][..],
+            &self.state.u[1][..],
+            &self.state.u[2][..],
+        ];
         let bonds = &self.bonds[..];
         by_colour(&self.pool, &mut self.slab_broken, |s, _| {
             // SAFETY: slabs of one colour touch disjoint particles and bonds (slab s writes only
@@ -1090,7 +1126,7 @@ impl Solid {
     fn mirror_broken(&mut self) {
         let half = self.half.as_ref().expect("PMB solids have a plan");
         let (occ, layout, counts) = (&self.occ, &self.layout, &self.slab_broken);
-        let st = SendState(self.intact.as_mut_ptr());
+        let st = SendState(self.state.intact.as_mut_ptr());
         self.pool.install(|| {
             (0..counts.len())
                 .into_par_iter()
@@ -1117,7 +1153,7 @@ impl Solid {
         let [a, b, c] = &mut self.f_pad;
         let sh = pmb_half::Shared {
             f: [a.as_mut_ptr(), b.as_mut_ptr(), c.as_mut_ptr()],
-            st: self.intact.as_mut_ptr(),
+            st: self.state.intact.as_mut_ptr(),
             keff: self.keff.as_mut_ptr(),
         };
         by_colour(&self.pool, &mut self.slab_broken, |s, first| {
@@ -1187,7 +1223,7 @@ impl Solid {
 
     /// Whether the bond (particle `c`, offset `o`) is intact.
     pub(crate) fn is_intact(&self, c: usize, o: usize) -> bool {
-        self.intact[self.layout.state_index(c, o)] != 0
+        self.state.intact[self.layout.state_index(c, o)] != 0
     }
 
     /// Whether particle `c` has a neighbour at offset `o` (in the reference configuration).
@@ -1217,7 +1253,7 @@ impl Solid {
 
     /// max_h φ_h (0 without any broken bond).
     pub fn max_damage(&self) -> f64 {
-        if self.broken_total == 0 {
+        if self.state.broken_total == 0 {
             return 0.0;
         }
         (0..self.len()).map(|c| self.damage(c)).fold(0.0, f64::max)
@@ -1226,7 +1262,7 @@ impl Solid {
     /// The mean velocity (the momentum over the mass: the particles' masses are equal).
     pub fn mean_velocity(&self) -> [f64; 3] {
         let n = self.len().max(1) as f64;
-        std::array::from_fn(|d| self.v[d].iter().sum::<f64>() / n)
+        std::array::from_fn(|d| self.state.v[d].iter().sum::<f64>() / n)
     }
 
     /// The centroid of the current positions (equal particle masses).
@@ -1234,7 +1270,7 @@ impl Solid {
         let n = self.len().max(1) as f64;
         std::array::from_fn(|d| {
             (0..self.len())
-                .map(|c| self.x0[c][d] + self.u[d][c])
+                .map(|c| self.x0[c][d] + self.state.u[d][c])
                 .sum::<f64>()
                 / n
         })
@@ -1244,7 +1280,9 @@ impl Solid {
     pub fn kinetic_energy(&self) -> f64 {
         let mut e = 0.0;
         for c in 0..self.len() {
-            e += (0..3).map(|d| self.v[d][c] * self.v[d][c]).sum::<f64>();
+            e += (0..3)
+                .map(|d| self.state.v[d][c] * self.state.v[d][c])
+                .sum::<f64>();
         }
         0.5 * self.mat.rho * self.dv * e
     }
@@ -1271,9 +1309,14 @@ impl Solid {
                 }
                 Model::Lps => {
                     let inp = self.lps_input();
-                    e += lps::energy_density(&inp, p, c, &self.intact, &self.dev_factor, |c, o| {
-                        self.layout.state_index(c, o)
-                    });
+                    e += lps::energy_density(
+                        &inp,
+                        p,
+                        c,
+                        &self.state.intact,
+                        &self.dev_factor,
+                        |c, o| self.layout.state_index(c, o),
+                    );
                 }
             }
         }
@@ -1304,9 +1347,9 @@ impl Solid {
 /// Component `d` of particle `c`'s acceleration over the last step (its last force
 /// evaluation's when no step is tracked).
 fn step_mean_acceleration(s: &Solid, c: usize, d: usize) -> f64 {
-    match &s.step_start {
-        Some(st) if st.dt > 0.0 => (s.v[d][c] - st.v[d][c]) / st.dt,
-        _ => s.a[d][c],
+    match &s.state.step_start {
+        Some(st) if st.dt > 0.0 => (s.state.v[d][c] - st.v[d][c]) / st.dt,
+        _ => s.state.a[d][c],
     }
 }
 

@@ -10,21 +10,21 @@ impl Solid {
     pub(crate) fn verlet_step(&mut self, dt: f64) -> u64 {
         let h = 0.5 * dt;
         for d in 0..3 {
-            let (u, v, a) = (&mut self.u[d], &mut self.v[d], &self.a[d]);
+            let (u, v, a) = (&mut self.state.u[d], &mut self.state.v[d], &self.state.a[d]);
             // Ghosts have a = 0 and are put back on their prescribed motion just below.
             for c in 0..u.len() {
                 v[c] += h * a[c];
                 u[c] += dt * v[c];
             }
         }
-        self.time += dt;
-        self.apply_ghosts(self.time);
+        self.state.time += dt;
+        self.apply_ghosts(self.state.time);
         if self.pads_each_substep() {
             self.sync_padded();
         }
         let broken = self.compute_forces(true);
         for d in 0..3 {
-            let (v, a) = (&mut self.v[d], &self.a[d]);
+            let (v, a) = (&mut self.state.v[d], &self.state.a[d]);
             for c in 0..v.len() {
                 v[c] += h * a[c];
             }
