@@ -58,6 +58,7 @@ impl Solid {
             ));
         }
         self.state = s.state;
+        self.damage_max = None;
         self.keff_stale = true;
         self.forces_stale = true;
         self.sync_padded();

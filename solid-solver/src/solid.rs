@@ -132,6 +132,9 @@ pub struct Solid {
     pub(crate) kb_stale: bool,
     /// Pairs broken per slab in the last half-stencil pass.
     pub(crate) slab_broken: Vec<u64>,
+    /// max_h φ_h and the broken-bond count it was taken at: damage changes only when a bond
+    /// breaks, so a step that broke none reports it without the pass over every family.
+    pub(crate) damage_max: Option<(u64, f64)>,
     pub(crate) forces_stale: bool,
     pub(crate) dt_s: f64,
     pub(crate) dt_limit: f64,
@@ -450,6 +453,7 @@ impl Solid {
             iface: Default::default(),
             pool,
             forces_stale: true,
+            damage_max: None,
             dt_s: 0.0,
             dt_limit: 0.0,
             fluid_inertia: 0.0,
@@ -744,7 +748,7 @@ impl Solid {
                 dt: dt_outer,
                 broken_bonds: 0,
                 broken_total: self.state.broken_total,
-                max_damage: self.max_damage(),
+                max_damage: self.cached_max_damage(),
             });
         }
         let r = (dt_outer / self.dt_s * (1.0 - 1e-12)).ceil().max(1.0) as u64;
@@ -774,13 +778,16 @@ impl Solid {
                 self.state.time = t0 + (k + 1) as f64 * dt;
                 self.state.substeps += 1;
             }
+            self.state.broken_total += broken;
+            // On the pool's worker, so that its parallel pass enters the pool without the
+            // injector (which allocates from outside).
+            self.cached_max_damage();
         });
         if !self.pads_each_substep() {
             // The sub-steps did without the padded mirrors; the readers after a step (stress,
             // stretch, interface, output) use them.
             self.sync_padded();
         }
-        self.state.broken_total += broken;
         if broken > 0 {
             self.state.iface.dirty = true;
         }
@@ -790,8 +797,21 @@ impl Solid {
             dt,
             broken_bonds: broken,
             broken_total: self.state.broken_total,
-            max_damage: self.max_damage(),
+            max_damage: self.cached_max_damage(),
         })
+    }
+
+    /// [`Solid::max_damage`], taken again only when bonds broke since it was last taken.
+    fn cached_max_damage(&mut self) -> f64 {
+        let n = self.state.broken_total;
+        match self.damage_max {
+            Some((at, m)) if at == n => m,
+            _ => {
+                let m = self.max_damage();
+                self.damage_max = Some((n, m));
+                m
+            }
+        }
     }
 
     /// Recomputes every force density (and the acceleration) at the current state without
@@ -1251,12 +1271,19 @@ impl Solid {
         if all > 0.0 { 1.0 - kept / all } else { 0.0 }
     }
 
-    /// max_h φ_h (0 without any broken bond).
+    /// max_h φ_h (0 without any broken bond), over the particles in parallel (a maximum, so
+    /// the same on any number of threads).
     pub fn max_damage(&self) -> f64 {
         if self.state.broken_total == 0 {
             return 0.0;
         }
-        (0..self.len()).map(|c| self.damage(c)).fold(0.0, f64::max)
+        self.pool.install(|| {
+            (0..self.len())
+                .into_par_iter()
+                .with_min_len(1024)
+                .map(|c| self.damage(c))
+                .reduce(|| 0.0, f64::max)
+        })
     }
 
     /// The mean velocity (the momentum over the mass: the particles' masses are equal).
