@@ -144,6 +144,7 @@ impl Solid {
     /// pass (the list must take their pairs).
     pub(crate) fn add_contact(&mut self, broke: bool) {
         let mut cl = self
+            .work
             .contact
             .take()
             .expect("contact scratch exists when contact is on");
@@ -162,7 +163,7 @@ impl Solid {
         }
         if cl.listed && cl.total == 0 {
             // No unbonded pair within reach (an intact body): no contact force.
-            self.contact = Some(cl);
+            self.work.contact = Some(cl);
             return;
         }
         if cl.listed {
@@ -172,10 +173,10 @@ impl Solid {
         }
         for d in 0..3 {
             for c in 0..n {
-                self.force[d][c] += cl.f[d][c];
+                self.work.force[d][c] += cl.f[d][c];
             }
         }
-        self.contact = Some(cl);
+        self.work.contact = Some(cl);
     }
 
     /// The contact force of the pair (h at `xh`, l at `xl`) on h, added to `acc`, if they are
@@ -408,7 +409,7 @@ mod tests {
                 };
                 s.set_state(c, u, [0.0; 3]);
             }
-            let mut cl = s.contact.take().unwrap();
+            let mut cl = s.work.contact.take().unwrap();
             let n = s.len();
             for c in 0..n {
                 cl.x[c] = s.position(c);
@@ -434,7 +435,7 @@ mod tests {
             // Put back the list state the cell search invalidated.
             cl.x_built = built;
             cl.builds = builds;
-            s.contact = Some(cl);
+            s.work.contact = Some(cl);
         }
         assert!(fmax > 0.0, "the blocks should touch");
         assert!(
@@ -442,7 +443,7 @@ mod tests {
             "list against cells: {worst:e} of {fmax:e}"
         );
         // Moves of 0.05 and 0.01 stay inside half the skin (0.15); 0.13 does not.
-        let builds = s.contact.as_ref().unwrap().builds();
+        let builds = s.work.contact.as_ref().unwrap().builds();
         assert!(
             (2..=4).contains(&builds),
             "{builds} builds for 6 evaluations"
@@ -464,12 +465,12 @@ mod tests {
         s.set_state(0, [0.1, 0.0, 0.0], [0.0; 3]);
         s.set_state(1, [-0.1, 0.0, 0.0], [0.0; 3]);
         let contact_force = |s: &mut Solid, broke: bool| {
-            let mut cl = s.contact.take().unwrap();
+            let mut cl = s.work.contact.take().unwrap();
             cl.f.iter_mut().for_each(|f| f.fill(0.0));
-            s.contact = Some(cl);
-            let before = s.force[0][1];
+            s.work.contact = Some(cl);
+            let before = s.work.force[0][1];
             s.add_contact(broke);
-            s.force[0][1] - before
+            s.work.force[0][1] - before
         };
         assert_eq!(contact_force(&mut s, false), 0.0);
         // Break the bond both ways (as the kernel and its mirror pass do).
@@ -483,7 +484,7 @@ mod tests {
             let i = s.layout.state_index(c, o);
             s.state.intact[i] = 0;
         }
-        s.keff_stale = true;
+        s.work.keff_stale = true;
         // Without the rebuild the list would miss the pair; with it, particle 1 is pushed
         // to +x by 15 c0 (1/0.8 - 1) dV.
         let f = contact_force(&mut s, true);

@@ -11,9 +11,14 @@ impl Solid {
     /// Adds D_h to the force densities (needs the padded u and V synced).
     pub(crate) fn add_damping(&mut self) {
         let eta = self.terms.pair_damping;
-        let (u, v, bonds, layout) = (&self.u_pad, &self.v_pad, &self.bonds, &self.layout);
+        let (u, v, bonds, layout) = (
+            &self.work.u_pad,
+            &self.work.v_pad,
+            &self.bonds,
+            &self.layout,
+        );
         let state_chunk = CHUNK * layout.n_off;
-        let [fx, fy, fz] = &mut self.force;
+        let [fx, fy, fz] = &mut self.work.force;
         let intact = &self.state.intact;
         let chunk = |pieces: &[Piece], st: &[u8], f: [&mut [f64]; 3]| {
             let [fx, fy, fz] = f;

@@ -297,7 +297,7 @@ fn main() -> anyhow::Result<()> {
                      a quasi-static staircase: the load it grows at against LEFM's \
                      sigma_c = sqrt(E G0) / (Y sqrt(pi a)):"
                 );
-                let series = std::env::var("TOUGHNESS_RES").unwrap_or_else(|_| "40,80".into());
+                let series = std::env::var("TOUGHNESS_RES").unwrap_or_else(|_| "20,40".into());
                 let widths: Vec<usize> = series
                     .split(',')
                     .map(|v| v.trim().parse())

@@ -20,7 +20,7 @@ impl Solid {
         for r in 0..3 {
             let (al, be) = (ALPHA[r] * dt, BETA[r] * dt);
             for d in 0..3 {
-                let [pu0, pu1, pu2, pv0, pv1, pv2] = &mut self.rk_prev;
+                let [pu0, pu1, pu2, pv0, pv1, pv2] = &mut self.work.rk_prev;
                 let (pu, pv) = match d {
                     0 => (pu0, pv0),
                     1 => (pu1, pv1),

@@ -58,9 +58,9 @@ impl Solid {
             ));
         }
         self.state = s.state;
-        self.damage_max = None;
-        self.keff_stale = true;
-        self.forces_stale = true;
+        self.work.damage_max = None;
+        self.work.keff_stale = true;
+        self.work.forces_stale = true;
         self.sync_padded();
         Ok(())
     }

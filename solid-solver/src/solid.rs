@@ -63,7 +63,10 @@ pub fn default_pmb_kernel(particles: usize, box_sites: usize) -> PmbKernel {
     }
 }
 
-/// A peridynamic solid on a cubic lattice, with its state.
+/// A peridynamic solid on a cubic lattice: its model (the fields set up once from the case:
+/// lattice, bonds and their constants, stiffness and surface corrections, ghosts, loads, the
+/// interface's tables, kernel plans), its [`State`] (what a checkpoint holds) and its [`Work`]
+/// (scratch rebuilt from the two), with the fluid's load as the step's input.
 pub struct Solid {
     pub(crate) lat: Lattice,
     pub(crate) stencil: Vec<Offset>,
@@ -95,6 +98,33 @@ pub struct Solid {
     pub(crate) x0: Vec<[f64; 3]>,
     /// What changes as the solid runs: exactly what a checkpoint holds.
     pub(crate) state: State,
+    /// Scratch the next force evaluation rebuilds from the model and the state.
+    pub(crate) work: Work,
+    /// F_h from the fluid, held over the substeps.
+    pub(crate) ext: [Vec<f64>; 3],
+    /// Prescribed traction loads: (particle, force density, ramp time).
+    pub(crate) loads: Vec<(usize, [f64; 3], f64)>,
+    /// Interface state.
+    pub(crate) iface: crate::interface::InterfaceState,
+    pub(crate) pool: std::sync::Arc<rayon::ThreadPool>,
+    /// PMB kernel choice and the half-stencil plan (its padded force sums are work).
+    pub(crate) kernel: PmbKernel,
+    pub(crate) half: Option<pmb_half::HalfPlan>,
+    /// The compact kernel's bond lists (built when that kernel is chosen; its copy of `keff`
+    /// in list order is work).
+    pub(crate) compact: Option<crate::material::pmb_compact::CompactPlan>,
+    pub(crate) dt_s: f64,
+    pub(crate) dt_limit: f64,
+    /// rho_f when the fluid's load is its forcing (0: off): each particle also receives the
+    /// inertia rho_f a of the fluid its volume holds (see [`Solid::set_fluid_inertia`]).
+    pub(crate) fluid_inertia: f64,
+}
+
+/// A solid's scratch: mirrors and sums that a force evaluation rebuilds from the model and the
+/// [`State`], with the flags that say when they must be. Nothing here is saved in a checkpoint;
+/// a restore marks it stale.
+#[derive(Debug)]
+pub(crate) struct Work {
     /// Padded mirrors of u (and v when damping is on).
     pub(crate) u_pad: [Vec<f64>; 3],
     pub(crate) v_pad: [Vec<f64>; 3],
@@ -106,28 +136,19 @@ pub struct Solid {
     pub(crate) lps_q_pad: Vec<f64>,
     /// Total force density (internal + damping + contact + external).
     pub(crate) force: [Vec<f64>; 3],
-    /// F_h from the fluid, held over the substeps.
-    pub(crate) ext: [Vec<f64>; 3],
-    /// Prescribed traction loads: (particle, force density, ramp time).
-    pub(crate) loads: Vec<(usize, [f64; 3], f64)>,
     /// RK3 scratch: previous right-hand sides of u and v.
     pub(crate) rk_prev: [Vec<f64>; 6],
+    /// Contact's cell list and candidate pairs.
     pub(crate) contact: Option<crate::contact::CellList>,
-    /// Interface state.
-    pub(crate) iface: crate::interface::InterfaceState,
-    pub(crate) pool: std::sync::Arc<rayon::ThreadPool>,
-    /// PMB kernel choice, the half-stencil plan and its padded force sums.
-    pub(crate) kernel: PmbKernel,
-    pub(crate) half: Option<pmb_half::HalfPlan>,
+    /// The half kernel's padded force sums.
     pub(crate) f_pad: [Vec<f64>; 3],
     /// The half kernel's effective stiffness c0 g Γ dV λ (state layout; 0 where broken or
     /// absent) and whether it must be rebuilt from `stiff` and `intact` (they changed outside
     /// the half kernel).
     pub(crate) keff: Vec<f32>,
     pub(crate) keff_stale: bool,
-    /// The compact kernel's bond lists (built when that kernel is chosen) and its copy of
-    /// `keff` in list order, with whether it must be refreshed from `keff`.
-    pub(crate) compact: Option<crate::material::pmb_compact::CompactPlan>,
+    /// The compact kernel's copy of `keff` in list order, and whether it must be refreshed
+    /// from `keff`.
     pub(crate) kb: Vec<f32>,
     pub(crate) kb_stale: bool,
     /// Pairs broken per slab in the last half-stencil pass.
@@ -135,12 +156,8 @@ pub struct Solid {
     /// max_h φ_h and the broken-bond count it was taken at: damage changes only when a bond
     /// breaks, so a step that broke none reports it without the pass over every family.
     pub(crate) damage_max: Option<(u64, f64)>,
+    /// The forces are not those of the state (it changed since they were taken).
     pub(crate) forces_stale: bool,
-    pub(crate) dt_s: f64,
-    pub(crate) dt_limit: f64,
-    /// rho_f when the fluid's load is its forcing (0: off): each particle also receives the
-    /// inertia rho_f a of the fluid its volume holds (see [`Solid::set_fluid_inertia`]).
-    pub(crate) fluid_inertia: f64,
 }
 
 /// What changes as a solid runs, and so exactly what a checkpoint holds (`Snapshot`): time and
@@ -383,20 +400,11 @@ impl Solid {
         } else {
             [vec![], vec![], vec![]]
         };
+        let state_len = layout.state_len();
         let mut solid = Solid {
             kernel: default_pmb_kernel(np, lat.n[0] * lat.n[1] * lat.n[2]),
             half,
-            f_pad,
-            keff: if m.model == Model::Pmb {
-                vec![0.0; layout.state_len()]
-            } else {
-                vec![]
-            },
-            keff_stale: true,
             compact: None,
-            kb: Vec::new(),
-            kb_stale: true,
-            slab_broken: vec![0; n_slabs],
             stencil,
             bonds,
             layout,
@@ -423,37 +431,49 @@ impl Solid {
                 iface: Default::default(),
                 step_start: None,
             },
-            u_pad: [zp(), zp(), zp()],
-            v_pad: if damping {
-                [zp(), zp(), zp()]
-            } else {
-                [vec![], vec![], vec![]]
+            work: Work {
+                f_pad,
+                keff: if m.model == Model::Pmb {
+                    vec![0.0; state_len]
+                } else {
+                    vec![]
+                },
+                keff_stale: true,
+                kb: Vec::new(),
+                kb_stale: true,
+                slab_broken: vec![0; n_slabs],
+                u_pad: [zp(), zp(), zp()],
+                v_pad: if damping {
+                    [zp(), zp(), zp()]
+                } else {
+                    [vec![], vec![], vec![]]
+                },
+                theta_pad: if m.model == Model::Lps { zp() } else { vec![] },
+                theta: if m.model == Model::Lps {
+                    zeros()
+                } else {
+                    vec![]
+                },
+                lps_q: if m.model == Model::Lps {
+                    zeros()
+                } else {
+                    vec![]
+                },
+                lps_q_pad: if m.model == Model::Lps { zp() } else { vec![] },
+                force: [zeros(), zeros(), zeros()],
+                rk_prev: if rk {
+                    std::array::from_fn(|_| zeros())
+                } else {
+                    std::array::from_fn(|_| vec![])
+                },
+                contact,
+                forces_stale: true,
+                damage_max: None,
             },
-            theta_pad: if m.model == Model::Lps { zp() } else { vec![] },
-            theta: if m.model == Model::Lps {
-                zeros()
-            } else {
-                vec![]
-            },
-            lps_q: if m.model == Model::Lps {
-                zeros()
-            } else {
-                vec![]
-            },
-            lps_q_pad: if m.model == Model::Lps { zp() } else { vec![] },
-            force: [zeros(), zeros(), zeros()],
             ext: [zeros(), zeros(), zeros()],
             loads,
-            rk_prev: if rk {
-                std::array::from_fn(|_| zeros())
-            } else {
-                std::array::from_fn(|_| vec![])
-            },
-            contact,
             iface: Default::default(),
             pool,
-            forces_stale: true,
-            damage_max: None,
             dt_s: 0.0,
             dt_limit: 0.0,
             fluid_inertia: 0.0,
@@ -626,7 +646,11 @@ impl Solid {
 
     /// Total force density on particle `c` (of the last force evaluation).
     pub fn force_density(&self, c: usize) -> [f64; 3] {
-        [self.force[0][c], self.force[1][c], self.force[2][c]]
+        [
+            self.work.force[0][c],
+            self.work.force[1][c],
+            self.work.force[2][c],
+        ]
     }
 
     /// Lattice site of particle `c`.
@@ -649,7 +673,7 @@ impl Solid {
             self.state.u[d][c] = u[d];
             self.state.v[d][c] = v[d];
         }
-        self.forces_stale = true;
+        self.work.forces_stale = true;
     }
 
     /// Holds the solid fixed and rigid (`true`) or lets it move (`false`).
@@ -664,12 +688,12 @@ impl Solid {
         if let Some(s) = &mut self.state.step_start {
             s.dt = 0.0;
         }
-        self.forces_stale = true;
+        self.work.forces_stale = true;
     }
 
     /// Whether contact is on (`[solid.contact]`, see `SolidSection::contact_on`).
     pub fn contact_enabled(&self) -> bool {
-        self.contact.is_some()
+        self.work.contact.is_some()
     }
 
     /// Enables or disables bond breaking.
@@ -710,7 +734,7 @@ impl Solid {
                 }
             }
         }
-        self.forces_stale = true;
+        self.work.forces_stale = true;
     }
 
     /// Adds the inertia of the fluid inside the body, rho_f a per unit volume, to the fluid's
@@ -762,7 +786,7 @@ impl Solid {
             s.dt = dt_outer;
         }
         let mut broken = 0;
-        if self.forces_stale {
+        if self.work.forces_stale {
             self.sync_padded();
             self.compute_forces(false);
         }
@@ -804,11 +828,11 @@ impl Solid {
     /// [`Solid::max_damage`], taken again only when bonds broke since it was last taken.
     fn cached_max_damage(&mut self) -> f64 {
         let n = self.state.broken_total;
-        match self.damage_max {
+        match self.work.damage_max {
             Some((at, m)) if at == n => m,
             _ => {
                 let m = self.max_damage();
-                self.damage_max = Some((n, m));
+                self.work.damage_max = Some((n, m));
                 m
             }
         }
@@ -842,14 +866,14 @@ impl Solid {
                 if inside && (a - value) * (b - value) < 0.0 && self.is_intact(c, o) {
                     let i = self.layout.state_index(c, o);
                     self.state.intact[i] = 0;
-                    self.keff_stale = true;
+                    self.work.keff_stale = true;
                     n += 1;
                 }
             }
         }
         self.state.broken_total += n;
         self.state.iface.dirty = true;
-        self.forces_stale = true;
+        self.work.forces_stale = true;
         n
     }
 
@@ -894,12 +918,12 @@ impl Solid {
             for sg in &self.lat.segments {
                 let (a, n) = (sg.start, sg.len);
                 copy_run(
-                    &mut self.u_pad[d][sg.pad_start..][..n],
+                    &mut self.work.u_pad[d][sg.pad_start..][..n],
                     &self.state.u[d][a..][..n],
                 );
-                if !self.v_pad[d].is_empty() {
+                if !self.work.v_pad[d].is_empty() {
                     copy_run(
-                        &mut self.v_pad[d][sg.pad_start..][..n],
+                        &mut self.work.v_pad[d][sg.pad_start..][..n],
                         &self.state.v[d][a..][..n],
                     );
                 }
@@ -948,14 +972,14 @@ impl Solid {
         if self.terms.pair_damping > 0.0 {
             self.add_damping();
         }
-        if self.contact.is_some() {
+        if self.work.contact.is_some() {
             self.add_contact(broken > 0);
         }
         let t = self.state.time;
         let b = self.terms.body_force;
         let gd = self.terms.global_damping;
         for d in 0..3 {
-            let (f, e, v) = (&mut self.force[d], &self.ext[d], &self.state.v[d]);
+            let (f, e, v) = (&mut self.work.force[d], &self.ext[d], &self.state.v[d]);
             for c in 0..f.len() {
                 f[c] += e[c] + b[d] - gd * v[c];
             }
@@ -963,12 +987,12 @@ impl Solid {
         for &(c, tr, ramp) in &self.loads {
             let r = Self::ramp(t, ramp);
             for d in 0..3 {
-                self.force[d][c] += tr[d] * r;
+                self.work.force[d][c] += tr[d] * r;
             }
         }
         let inv_rho = 1.0 / self.mat.rho;
         for d in 0..3 {
-            let (a, f) = (&mut self.state.a[d], &self.force[d]);
+            let (a, f) = (&mut self.state.a[d], &self.work.force[d]);
             if self.ghosts.is_empty() {
                 for c in 0..a.len() {
                     a[c] = f[c] * inv_rho;
@@ -983,22 +1007,26 @@ impl Solid {
                 }
             }
         }
-        self.forces_stale = false;
+        self.work.forces_stale = false;
         broken
     }
 
-    /// Bond forces of the model into `self.force`; returns bonds broken.
+    /// Bond forces of the model into `self.work.force`; returns bonds broken.
     pub(crate) fn internal_forces(&mut self, fracture: bool) -> u64 {
         let state_chunk = CHUNK * self.layout.n_off;
         let layout = &self.layout;
-        let [fx, fy, fz] = &mut self.force;
+        let [fx, fy, fz] = &mut self.work.force;
         match self.mat.model {
             Model::Pmb if self.kernel == PmbKernel::Compact => self.compact_pass(fracture),
             Model::Pmb if self.kernel != PmbKernel::Full => self.half_pass(fracture),
             Model::Pmb => {
-                self.keff_stale = true;
+                self.work.keff_stale = true;
                 let inp = pmb::PmbInput {
-                    u: [&self.u_pad[0], &self.u_pad[1], &self.u_pad[2]],
+                    u: [
+                        &self.work.u_pad[0],
+                        &self.work.u_pad[1],
+                        &self.work.u_pad[2],
+                    ],
                     bonds: &self.bonds,
                     fracture,
                 };
@@ -1021,7 +1049,11 @@ impl Solid {
                 let (bulk, shear) = (self.mat.bulk, self.mat.shear);
                 let empty: [f64; 0] = [];
                 let inp = lps::LpsInput {
-                    u: [&self.u_pad[0], &self.u_pad[1], &self.u_pad[2]],
+                    u: [
+                        &self.work.u_pad[0],
+                        &self.work.u_pad[1],
+                        &self.work.u_pad[2],
+                    ],
                     inv_m: &self.inv_m_pad,
                     theta: &empty,
                     q: &empty,
@@ -1032,7 +1064,7 @@ impl Solid {
                     fracture,
                 };
                 let (intact, dev) = (&mut self.state.intact, &self.dev_factor);
-                let (theta, q) = (&mut self.theta, &mut self.lps_q);
+                let (theta, q) = (&mut self.work.theta, &mut self.work.lps_q);
                 let broken = self.pool.install(|| {
                     theta
                         .par_chunks_mut(CHUNK)
@@ -1046,12 +1078,12 @@ impl Solid {
                         .sum::<u64>()
                 });
                 for (c, &p) in self.lat.pad_of.iter().enumerate() {
-                    self.theta_pad[p] = self.theta[c];
-                    self.lps_q_pad[p] = self.lps_q[c];
+                    self.work.theta_pad[p] = self.work.theta[c];
+                    self.work.lps_q_pad[p] = self.work.lps_q[c];
                 }
                 let inp = lps::LpsInput {
-                    theta: &self.theta_pad,
-                    q: &self.lps_q_pad,
+                    theta: &self.work.theta_pad,
+                    q: &self.work.lps_q_pad,
                     ..inp
                 };
                 let (intact, dev) = (&self.state.intact, &self.dev_factor);
@@ -1072,11 +1104,11 @@ impl Solid {
     }
 
     /// The half-stencil PMB pass: even slabs, then odd slabs, then the padded sums into
-    /// `self.force`; after breaks, the mirror pass. Returns directed bonds broken.
+    /// `self.work.force`; after breaks, the mirror pass. Returns directed bonds broken.
     /// Rebuilds `keff` from `stiff` and `intact` when they changed outside the PMB kernels.
     fn refresh_keff(&mut self) {
-        if self.keff_stale {
-            let (keff, stiff, intact) = (&mut self.keff, &self.stiff, &self.state.intact);
+        if self.work.keff_stale {
+            let (keff, stiff, intact) = (&mut self.work.keff, &self.stiff, &self.state.intact);
             self.pool.install(|| {
                 keff.par_chunks_mut(CHUNK)
                     .zip(stiff.par_chunks(CHUNK))
@@ -1087,12 +1119,12 @@ impl Solid {
                         }
                     })
             });
-            self.keff_stale = false;
-            self.kb_stale = true;
+            self.work.keff_stale = false;
+            self.work.kb_stale = true;
         }
     }
 
-    /// The compact kernel's pass (see `pmb_compact`); forces straight into `self.force`.
+    /// The compact kernel's pass (see `pmb_compact`); forces straight into `self.work.force`.
     fn compact_pass(&mut self, fracture: bool) -> u64 {
         use crate::material::pmb_compact;
         self.refresh_keff();
@@ -1103,24 +1135,25 @@ impl Solid {
                 &self.layout,
                 &self.occ,
             ));
-            self.kb_stale = true;
+            self.work.kb_stale = true;
         }
         let plan = self.compact.as_ref().expect("built above");
-        if self.kb_stale {
-            self.kb.clear();
-            self.kb
-                .extend(plan.sidx.iter().map(|&s| self.keff[s as usize]));
-            self.kb_stale = false;
+        if self.work.kb_stale {
+            self.work.kb.clear();
+            self.work
+                .kb
+                .extend(plan.sidx.iter().map(|&s| self.work.keff[s as usize]));
+            self.work.kb_stale = false;
         }
-        for f in self.force.iter_mut() {
+        for f in self.work.force.iter_mut() {
             f.fill(0.0);
         }
-        let [a, b, c] = &mut self.force;
+        let [a, b, c] = &mut self.work.force;
         let sh = pmb_compact::Shared {
             f: [a.as_mut_ptr(), b.as_mut_ptr(), c.as_mut_ptr()],
             st: self.state.intact.as_mut_ptr(),
-            keff: self.keff.as_mut_ptr(),
-            kb: self.kb.as_mut_ptr(),
+            keff: self.work.keff.as_mut_ptr(),
+            kb: self.work.kb.as_mut_ptr(),
         };
         let u = [
             &self.state.u[0][..],
@@ -1128,12 +1161,12 @@ impl Solid {
             &self.state.u[2][..],
         ];
         let bonds = &self.bonds[..];
-        by_colour(&self.pool, &mut self.slab_broken, |s, _| {
+        by_colour(&self.pool, &mut self.work.slab_broken, |s, _| {
             // SAFETY: slabs of one colour touch disjoint particles and bonds (slab s writes only
             // slabs s and s + 1); the arrays outlive the pass.
             unsafe { pmb_compact::slab(plan, bonds, u, sh, s, fracture) }
         });
-        let broken: u64 = self.slab_broken.iter().sum();
+        let broken: u64 = self.work.slab_broken.iter().sum();
         if broken > 0 {
             self.mirror_broken();
         }
@@ -1145,7 +1178,7 @@ impl Solid {
     /// `pmb_half::mirror`), so the full state stays symmetric.
     fn mirror_broken(&mut self) {
         let half = self.half.as_ref().expect("PMB solids have a plan");
-        let (occ, layout, counts) = (&self.occ, &self.layout, &self.slab_broken);
+        let (occ, layout, counts) = (&self.occ, &self.layout, &self.work.slab_broken);
         let st = SendState(self.state.intact.as_mut_ptr());
         self.pool.install(|| {
             (0..counts.len())
@@ -1165,28 +1198,32 @@ impl Solid {
         self.refresh_keff();
         let plan = self.half.as_ref().expect("PMB solids have a plan");
         let inp = pmb_half::HalfInput {
-            u: [&self.u_pad[0], &self.u_pad[1], &self.u_pad[2]],
+            u: [
+                &self.work.u_pad[0],
+                &self.work.u_pad[1],
+                &self.work.u_pad[2],
+            ],
             plan,
             fracture,
             rsqrt: self.kernel == PmbKernel::HalfRsqrt,
         };
-        let [a, b, c] = &mut self.f_pad;
+        let [a, b, c] = &mut self.work.f_pad;
         let sh = pmb_half::Shared {
             f: [a.as_mut_ptr(), b.as_mut_ptr(), c.as_mut_ptr()],
             st: self.state.intact.as_mut_ptr(),
-            keff: self.keff.as_mut_ptr(),
+            keff: self.work.keff.as_mut_ptr(),
         };
-        by_colour(&self.pool, &mut self.slab_broken, |s, first| {
+        by_colour(&self.pool, &mut self.work.slab_broken, |s, first| {
             // SAFETY: slabs of one colour touch disjoint particles (slab s writes only slabs s
             // and s + 1); the arrays outlive the pass.
             unsafe { pmb_half::slab(&inp, sh, s, first) }
         });
-        let broken: u64 = self.slab_broken.iter().sum();
+        let broken: u64 = self.work.slab_broken.iter().sum();
         if broken > 0 {
             self.mirror_broken();
         }
         for d in 0..3 {
-            let (f, fp) = (&mut self.force[d], &self.f_pad[d]);
+            let (f, fp) = (&mut self.work.force[d], &self.work.f_pad[d]);
             for sg in &self.lat.segments {
                 copy_run(&mut f[sg.start..][..sg.len], &fp[sg.pad_start..][..sg.len]);
             }
@@ -1199,8 +1236,8 @@ impl Solid {
     pub fn set_pmb_kernel(&mut self, kernel: PmbKernel) {
         self.kernel = kernel;
         // The half kernel zeroes keff where it breaks bonds; the compact one's copy follows.
-        self.kb_stale = true;
-        self.forces_stale = true;
+        self.work.kb_stale = true;
+        self.work.forces_stale = true;
     }
 
     /// The PMB kernel in use.
@@ -1217,10 +1254,14 @@ impl Solid {
     /// observers (stress, energy).
     pub(crate) fn lps_input(&self) -> lps::LpsInput<'_> {
         lps::LpsInput {
-            u: [&self.u_pad[0], &self.u_pad[1], &self.u_pad[2]],
+            u: [
+                &self.work.u_pad[0],
+                &self.work.u_pad[1],
+                &self.work.u_pad[2],
+            ],
             inv_m: &self.inv_m_pad,
-            theta: &self.theta_pad,
-            q: &self.lps_q_pad,
+            theta: &self.work.theta_pad,
+            q: &self.work.lps_q_pad,
             theta_b: self.theta_weights(),
             bonds: &self.bonds,
             bulk: self.mat.bulk,
@@ -1328,7 +1369,7 @@ impl Solid {
                         }
                         let q = (p as isize + b.delta) as usize;
                         let z: [f64; 3] = std::array::from_fn(|d| {
-                            b.xi[d] + (self.u_pad[d][q] - self.u_pad[d][p])
+                            b.xi[d] + (self.work.u_pad[d][q] - self.work.u_pad[d][p])
                         });
                         let s = (z.iter().map(|x| x * x).sum::<f64>().sqrt() - b.len) * b.inv_len;
                         e += self.stiffness(c, o) * s * s * b.len / 4.0;

@@ -27,7 +27,7 @@ impl Solid {
             }
             let q = (p as isize + b.delta) as usize;
             let z: [f64; 3] =
-                std::array::from_fn(|d| b.xi[d] + (self.u_pad[d][q] - self.u_pad[d][p]));
+                std::array::from_fn(|d| b.xi[d] + (self.work.u_pad[d][q] - self.work.u_pad[d][p]));
             let r = (z[0] * z[0] + z[1] * z[1] + z[2] * z[2]).sqrt();
             let e = r - b.len;
             // Magnitude of f_hl divided by |ζ| (f = m ζ).
@@ -68,7 +68,7 @@ impl Solid {
             }
             let q = (p as isize + b.delta) as usize;
             let z: [f64; 3] =
-                std::array::from_fn(|d| b.xi[d] + (self.u_pad[d][q] - self.u_pad[d][p]));
+                std::array::from_fn(|d| b.xi[d] + (self.work.u_pad[d][q] - self.work.u_pad[d][p]));
             f(((z[0] * z[0] + z[1] * z[1] + z[2] * z[2]).sqrt() - b.len) * b.inv_len);
         }
     }

@@ -63,9 +63,9 @@ impl Array {
 /// the inertia of the fluid its volume holds; 0 in a standalone run), max_stretch (the largest
 /// stretch of its intact bonds; they break at s0), interface and id. Every array is raw binary
 /// (Float32 and Int32) in one appended block, each preceded by its UInt64 byte count: 100 bytes
-/// a particle, against about 280 in ASCII, and no text formatting.
-pub fn vtp_bytes(solid: &mut Solid) -> Vec<u8> {
-    solid.update_interface();
+/// a particle, against about 280 in ASCII, and no text formatting. The interface flags are
+/// those of the last detection ([`write_vtp`] and [`Series::write`] detect first).
+pub fn vtp_bytes(solid: &Solid) -> Vec<u8> {
     let n = solid.len();
     assert!(n < i32::MAX as usize, "{n} particles do not fit Int32 ids");
     let stress: Vec<[f64; 6]> = (0..n).map(|c| solid.stress(c)).collect();
@@ -117,6 +117,7 @@ pub fn vtp_bytes(solid: &mut Solid) -> Vec<u8> {
 
 /// Writes [`vtp_bytes`] to `path` (under a temporary name, then renamed).
 pub fn write_vtp(solid: &mut Solid, path: &Path) -> std::io::Result<()> {
+    solid.update_interface();
     let bytes = vtp_bytes(solid);
     write_atomic(path, &bytes)
 }
@@ -138,6 +139,7 @@ impl Series {
 
     /// Writes the solid at `step`, time `t`, and updates the `.pvd`.
     pub fn write(&mut self, solid: &mut Solid, step: u64, t: f64) -> std::io::Result<PathBuf> {
+        solid.update_interface();
         self.pvd.write(step, t, "vtp", &vtp_bytes(solid))
     }
 }
@@ -214,7 +216,8 @@ mod tests {
             })
             .collect();
         solid.set_external_forces(&tractions);
-        let file = vtp_bytes(&mut solid);
+        solid.update_interface();
+        let file = vtp_bytes(&solid);
         assert!(file.ends_with(b"</VTKFile>\n"));
         let (ty, k, b) = read_array(&file, "Points");
         assert_eq!((ty.as_str(), k), ("Float32", 3));
