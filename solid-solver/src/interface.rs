@@ -26,9 +26,11 @@
 //! occupancy along the normal (Δs / 2 on a flat face and on crack faces;
 //! `Marker::surface_offset`).
 
+use crate::bond::CHUNK;
 use crate::schema::AreaRule;
 use crate::solid::Solid;
 use coupler_proto::messages::{MARKER_CRACK_SURFACE, MARKER_FORCED, Marker};
+use rayon::prelude::*;
 
 /// The 26 directions, in (z, y, x) order.
 pub fn directions() -> [[i32; 3]; 26] {
@@ -82,6 +84,15 @@ pub struct InterfaceState {
     /// outward normal (the 1/2 level of the smoothed occupancy; 1/2 on a flat face), for the
     /// particles of the initial surface.
     pub offset0: Vec<f64>,
+    /// The bond states at the last full detection (empty: not known, the next one scans every
+    /// particle): a detection re-examines only the chunks whose bytes changed since.
+    pub seen: Vec<u8>,
+    /// Whether each particle has a broken bond (the set `InterfaceProgress::cracked` lists).
+    pub is_cracked: Vec<bool>,
+    /// Scratch: the classification of each cracked particle.
+    pub classified: Vec<(bool, f64)>,
+    /// Scratch: the interface particles in index order (the markers' order).
+    pub on_list: Vec<u32>,
 }
 
 /// What a marker carries of its particle's surface (see [`Solid::interface_markers`]).
@@ -145,6 +156,10 @@ impl InterfaceState {
             faces,
             area0: vec![0.0; n],
             offset0: vec![0.5; n],
+            seen: vec![],
+            is_cracked: vec![],
+            classified: vec![],
+            on_list: vec![],
         };
         let on: Vec<bool> = (0..n).map(|c| st.classify(s, c).0).collect();
         // Outward normals of the particles on the surface (exposed faces or found by the
@@ -456,29 +471,73 @@ fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 impl Solid {
     /// Re-detects interface particles after bond breaking (all of them when bonds broke since
     /// the last call; else only those with broken bonds, whose gap moves with the motion).
+    ///
+    /// A particle whose bonds are all intact classifies as it did at set-up (its class depends
+    /// on its neighbours' sites alone), so only particles with a broken bond are classified,
+    /// in parallel (each writes its own entry: the same on any thread count). After bonds broke,
+    /// the new ones are found by comparing the bond states with those of the last detection,
+    /// chunk by chunk.
     pub fn update_interface(&mut self) {
-        let st = std::mem::take(&mut self.iface);
+        let pool = self.pool.clone();
+        pool.install(|| self.update_interface_on_pool());
+    }
+
+    fn update_interface_on_pool(&mut self) {
+        let mut st = std::mem::take(&mut self.iface);
         let mut pr = std::mem::take(&mut self.state.iface);
         if pr.dirty {
+            let n = self.len();
+            let intact = &self.state.intact;
+            if st.seen.len() != intact.len() {
+                // Not known: every particle's bonds.
+                let this = &*self;
+                st.is_cracked.resize(n, false);
+                st.is_cracked
+                    .par_iter_mut()
+                    .enumerate()
+                    .with_min_len(1024)
+                    .for_each(|(c, k)| {
+                        *k = (0..this.bonds.len())
+                            .any(|o| this.has_neighbour(c, o) && !this.is_intact(c, o))
+                    });
+                st.seen.clone_from(intact);
+            } else {
+                // Only the chunks whose bond states changed (bonds only break).
+                let per_chunk = CHUNK * self.bonds.len();
+                st.seen
+                    .par_chunks_mut(per_chunk)
+                    .zip(intact.par_chunks(per_chunk))
+                    .zip(st.is_cracked.par_chunks_mut(CHUNK))
+                    .for_each(|((seen, now), cracked)| {
+                        if seen == now {
+                            return;
+                        }
+                        for (i, (a, b)) in seen.iter().zip(now).enumerate() {
+                            if a != b {
+                                cracked[i % CHUNK] = true;
+                            }
+                        }
+                        seen.copy_from_slice(now);
+                    });
+            }
             pr.cracked.clear();
-            for c in 0..self.len() {
-                if (0..self.bonds.len()).any(|o| self.has_neighbour(c, o) && !self.is_intact(c, o))
-                {
-                    pr.cracked.push(c);
-                }
-                let (on, gap) = st.classify(self, c);
-                pr.on[c] = on;
-                pr.gap[c] = gap;
-            }
+            pr.cracked.extend((0..n).filter(|&c| st.is_cracked[c]));
             pr.dirty = false;
-        } else {
-            for i in 0..pr.cracked.len() {
-                let c = pr.cracked[i];
-                let (on, gap) = st.classify(self, c);
-                pr.on[c] = on;
-                pr.gap[c] = gap;
-            }
         }
+        let this = &*self;
+        let mut classified = std::mem::take(&mut st.classified);
+        classified.resize(pr.cracked.len(), (false, 0.0));
+        let str = &st;
+        classified
+            .par_iter_mut()
+            .zip(pr.cracked.par_iter())
+            .with_min_len(256)
+            .for_each(|(r, &c)| *r = str.classify(this, c));
+        for (&c, &(on, gap)) in pr.cracked.iter().zip(&classified) {
+            pr.on[c] = on;
+            pr.gap[c] = gap;
+        }
+        st.classified = classified;
         self.state.iface = pr;
         self.iface = st;
     }
@@ -533,47 +592,58 @@ impl Solid {
     /// normal pointing into the solid, A_h, its vector area and pressure point, dV_h = A_h Δf,
     /// the surface offset, id = particle index, and the flags: `MARKER_CRACK_SURFACE` for
     /// particles exposed by a crack, and `MARKER_FORCED` unless a crack face has opened by less
-    /// than gap_factor · Δf.
+    /// than gap_factor · Δf. Built in parallel, in particle order (the same on any thread count).
     pub fn interface_markers(&mut self, out: &mut Vec<Marker>) {
-        self.update_interface();
-        out.clear();
-        let dx = self.lat.spacing;
+        let pool = self.pool.clone();
+        pool.install(|| {
+            self.update_interface_on_pool();
+            let mut list = std::mem::take(&mut self.iface.on_list);
+            list.clear();
+            list.extend((0..self.len() as u32).filter(|&c| self.state.iface.on[c as usize]));
+            out.clear();
+            out.resize(list.len(), Marker::default());
+            let this = &*self;
+            out.par_iter_mut()
+                .zip(list.par_iter())
+                .with_min_len(256)
+                .for_each(|(m, &c)| *m = this.marker(c as usize));
+            self.iface.on_list = list;
+        });
+    }
+
+    /// The marker of interface particle `c`.
+    fn marker(&self, c: usize) -> Marker {
         let df = if self.terms.fluid_spacing > 0.0 {
             self.terms.fluid_spacing
         } else {
-            dx
+            self.lat.spacing
         };
         let gap_min = self.terms.gap_factor * df;
-        for c in 0..self.len() {
-            if !self.state.iface.on[c] {
-                continue;
-            }
-            let crack = !self.iface.initial[c];
-            let [n, t, b] = frame(self, c);
-            let mut flags = 0;
-            if crack {
-                flags |= MARKER_CRACK_SURFACE;
-            }
-            if !crack || self.state.iface.gap[c] > gap_min {
-                flags |= MARKER_FORCED;
-            }
-            let sh = self.marker_surface(c, n, crack);
-            out.push(Marker {
-                position: self.position(c),
-                velocity: self.marker_velocity(c),
-                acceleration: self.marker_acceleration(c),
-                normal: n,
-                tangent: t,
-                binormal: b,
-                area_vector: sh.area_vector,
-                pressure_point: sh.pressure_point,
-                area: sh.area,
-                volume: sh.area * df,
-                surface_offset: sh.offset,
-                id: c as u64,
-                flags,
-                _pad: 0,
-            });
+        let crack = !self.iface.initial[c];
+        let [n, t, b] = frame(self, c);
+        let mut flags = 0;
+        if crack {
+            flags |= MARKER_CRACK_SURFACE;
+        }
+        if !crack || self.state.iface.gap[c] > gap_min {
+            flags |= MARKER_FORCED;
+        }
+        let sh = self.marker_surface(c, n, crack);
+        Marker {
+            position: self.position(c),
+            velocity: self.marker_velocity(c),
+            acceleration: self.marker_acceleration(c),
+            normal: n,
+            tangent: t,
+            binormal: b,
+            area_vector: sh.area_vector,
+            pressure_point: sh.pressure_point,
+            area: sh.area,
+            volume: sh.area * df,
+            surface_offset: sh.offset,
+            id: c as u64,
+            flags,
+            _pad: 0,
         }
     }
 }

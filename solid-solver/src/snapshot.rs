@@ -59,6 +59,8 @@ impl Solid {
         }
         self.state = s.state;
         self.work.damage_max = None;
+        // The detection's record of the bond states is of another state: the next one scans all.
+        self.iface.seen.clear();
         self.work.keff_stale = true;
         self.work.forces_stale = true;
         self.sync_padded();

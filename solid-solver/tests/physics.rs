@@ -253,6 +253,61 @@ fn markers(s: &mut Solid) -> Vec<Marker> {
     m
 }
 
+/// After bonds break, the interface detection re-examines only the chunks of bond states that
+/// changed since the last one. A block of three chunks (24 x 10 x 10, 2400 particles) expands
+/// along x and is cut across at x = 12, then 6, then 18, twenty steps apart: at every step a
+/// full detection (a restored copy of the same solid scans every particle) gives the same
+/// markers, the later cuts' crack faces included, and 1 and 2 threads give the same bits.
+#[test]
+fn the_incremental_interface_detection_matches_a_full_one() {
+    let mut per_threads = Vec::new();
+    for threads in [1, 2] {
+        let sec = block([24, 10, 10], "pmb", &format!("threads = {threads}"));
+        let mut s = Solid::new(&sec).unwrap();
+        let mut check = Solid::new(&sec).unwrap();
+        for c in 0..s.len() {
+            let x = s.reference_position(c);
+            s.set_state(c, [0.0; 3], [0.05 * (x[0] - 12.0) / 12.0, 0.0, 0.0]);
+        }
+        let dt = s.stable_dt();
+        let mut crack_markers = Vec::new();
+        let mut last = Vec::new();
+        for step in 0..60 {
+            if step % 20 == 0 {
+                assert!(s.cut(0, [12.0, 6.0, 18.0][step / 20]) > 0);
+            }
+            s.advance(dt).unwrap();
+            let incremental = markers(&mut s);
+            check.restore(s.snapshot()).unwrap();
+            assert_eq!(
+                check.cut(0, -100.0),
+                0,
+                "a cut outside the body breaks nothing"
+            );
+            let full = markers(&mut check);
+            assert!(incremental == full, "step {step}: the detections differ");
+            if step % 20 == 19 {
+                crack_markers.push(
+                    incremental
+                        .iter()
+                        .filter(|m| m.flags & MARKER_CRACK_SURFACE != 0)
+                        .count(),
+                );
+            }
+            last = incremental;
+        }
+        // Each cut's faces open and join the interface.
+        assert!(
+            crack_markers[0] > 0
+                && crack_markers[1] > crack_markers[0]
+                && crack_markers[2] > crack_markers[1],
+            "crack-face markers after each cut: {crack_markers:?}"
+        );
+        per_threads.push(last);
+    }
+    assert!(per_threads[0] == per_threads[1], "1 and 2 threads differ");
+}
+
 #[test]
 fn interface_particles_of_a_cube_and_a_sphere() {
     // Cube 10^3: interface = the outer layer exactly.
