@@ -124,6 +124,10 @@ pub struct CoupledSolid {
     log: String,
     /// The phase applied so far (None before the first step).
     fixed: Option<bool>,
+    /// `markers` are those of the solid as it is now held fixed: a held solid does not change,
+    /// so the next fixed step sends them again without building them (the thesis block's
+    /// 117,739 markers take about 50 ms to build at 2 threads).
+    markers_held: bool,
     case_hash: u64,
 }
 
@@ -161,6 +165,7 @@ impl CoupledSolid {
                  u_x,u_y,u_z,x_c,y_c,z_c\n",
             ),
             fixed: None,
+            markers_held: false,
             case_hash: checkpoint::case_hash(case),
         };
         s.solid.interface_markers(&mut s.markers);
@@ -238,7 +243,10 @@ impl Participant for CoupledSolid {
             self.solid.set_fracture(fracture);
             tracing::info!(step = s.step, fracture, "fracture switched");
         }
-        self.solid.interface_markers(&mut self.markers);
+        if !(want_fixed && self.markers_held) {
+            self.solid.interface_markers(&mut self.markers);
+            self.markers_held = want_fixed;
+        }
         edge.send_markers(&s, &self.markers)?;
         edge.recv_tractions(&s, &mut self.tractions)?;
         if self.tractions.len() != self.markers.len() {
@@ -326,6 +334,7 @@ impl Participant for CoupledSolid {
         self.fixed = state.fixed;
         self.series.pvd.set_entries(state.series);
         self.solid.interface_markers(&mut self.markers);
+        self.markers_held = false;
         Ok(step)
     }
 

@@ -308,6 +308,40 @@ fn the_incremental_interface_detection_matches_a_full_one() {
     assert!(per_threads[0] == per_threads[1], "1 and 2 threads differ");
 }
 
+/// A solid held fixed does not change: after steps under a load, with fracture switched on,
+/// its markers are bit for bit those it had when it was first held. The coupled solid relies
+/// on it to send a held solid's markers again without building them.
+#[test]
+fn a_held_solid_keeps_its_markers_bit_for_bit() {
+    let mut sec = block([10, 6, 5], "pmb", "");
+    sec.material.s0 = Some(1e-3);
+    let mut s = Solid::new(&sec).unwrap();
+    s.track_step_means();
+    for c in 0..s.len() {
+        let x = s.reference_position(c);
+        s.set_state(c, [0.0; 3], [0.01 * x[1], -0.02 * x[0], 0.005]);
+    }
+    let dt = s.stable_dt();
+    for _ in 0..5 {
+        s.advance(dt).unwrap();
+    }
+    s.set_fixed(true);
+    let held = markers(&mut s);
+    let load: Vec<coupler_proto::messages::Traction> = held
+        .iter()
+        .map(|m| coupler_proto::messages::Traction {
+            force: [1.0, -0.5, 0.25],
+            id: m.id,
+            ..Default::default()
+        })
+        .collect();
+    s.set_external_forces(&load);
+    s.advance(dt).unwrap();
+    s.set_fracture(true);
+    s.advance(3.0 * dt).unwrap();
+    assert!(markers(&mut s) == held);
+}
+
 #[test]
 fn interface_particles_of_a_cube_and_a_sphere() {
     // Cube 10^3: interface = the outer layer exactly.
