@@ -84,9 +84,9 @@ impl From<WallGradient> for ProbeRule {
 fn interpolate_difference(st: &Stencil, f: &[f64], plus: usize, minus: usize, inv_d: f64) -> f64 {
     let mut s = 0.0;
     for q in 0..POINTS {
-        if st.weight[q] != 0.0 {
-            let i = st.index[q];
-            s += st.weight[q] * (f[i + plus] - f[i - minus]);
+        if st.weight(q) != 0.0 {
+            let i = st.index(q);
+            s += st.weight(q) * (f[i + plus] - f[i - minus]);
         }
     }
     s * inv_d
@@ -138,14 +138,14 @@ pub fn velocity_laplacian(grid: &Grid, vel: &Velocity, x: [f64; 3]) -> [f64; 3] 
         let d = &f.data;
         let mut s = 0.0;
         for q in 0..POINTS {
-            if st.weight[q] != 0.0 {
-                let i = st.index[q];
+            if st.weight(q) != 0.0 {
+                let i = st.index(q);
                 let mut l = 0.0;
                 for b in 0..3 {
                     let h = grid.inv_d[b] * grid.inv_d[b];
                     l += (d[i + stride[b]] - 2.0 * d[i] + d[i - stride[b]]) * h;
                 }
-                s += st.weight[q] * l;
+                s += st.weight(q) * l;
             }
         }
         s

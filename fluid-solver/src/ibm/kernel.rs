@@ -1,9 +1,12 @@
 //! The three-point regularised delta of Roma, Peskin & Berger (1999) and the per-marker stencils
 //! built from it (SPEC §3).
 //!
-//! A [`Stencil`] holds, for one Lagrangian point and one grid location, the 27 linear indices of
-//! the grid points within the kernel support and their weights. It is built once per substep (the
-//! markers do not move within a step) and reused by interpolation and spreading.
+//! A [`Stencil`] holds, for one Lagrangian point and one grid location, the kernel's three points
+//! along each axis (their share of the linear index and their weights), from which the 27 grid
+//! points of the support and their weights follow. It is built once per substep (the markers do
+//! not move within a step) and reused by interpolation and spreading. Stored per axis it is 148
+//! bytes against 436 for the 27 indices and weights: interpolation and spreading with 10^5
+//! markers read the stencils from memory at every forcing iteration.
 
 use crate::grid::{Grid, Location};
 
@@ -31,28 +34,21 @@ pub const POINTS: usize = 27;
 
 /// The kernel footprint of one Lagrangian point on one staggered location.
 ///
-/// `weight[q]` is phi(rx) phi(ry) phi(rz) (the kernel times dx dy dz), so interpolation is
-/// `sum_q weight[q] f[index[q]]`. Points outside the stored range (beyond the ghost layer of a
-/// wall) get weight 0. Bit `q` of `unknown` is set where the point is an unknown of the solver
-/// (interior, not a boundary face or ghost): only those receive spread forces.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Point q = i + 3 j + 9 k (i, j, k the kernel points along x, y, z) has the weight
+/// [`Stencil::weight`]`(q)` = phi(rx) phi(ry) phi(rz) (the kernel times dx dy dz) and the linear
+/// index [`Stencil::index`]`(q)`, so interpolation is `sum_q weight(q) f[index(q)]`. Points
+/// outside the stored range (beyond the ghost layer of a wall) get weight 0. Bit `q` of
+/// `unknown` is set where the point is an unknown of the solver (interior, not a boundary face or
+/// ghost): only those receive spread forces.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Stencil {
-    /// Linear indices into a field ([`Grid::idx`]).
-    pub index: [usize; POINTS],
-    /// Interpolation weights (sum to 1 when no point is cut off).
-    pub weight: [f64; POINTS],
+    /// Per axis, each kernel point's share of the linear index ([`Grid::idx`]: i + 1,
+    /// s_x (j + 1), s_x s_y (k + 1)); 0 for a point outside the stored range.
+    part: [[usize; 3]; 3],
+    /// Per axis, each kernel point's phi (0 outside the stored range).
+    w: [[f64; 3]; 3],
     /// Bit set of the points that are solver unknowns.
     pub unknown: u32,
-}
-
-impl Default for Stencil {
-    fn default() -> Self {
-        Stencil {
-            index: [0; POINTS],
-            weight: [0.0; POINTS],
-            unknown: 0,
-        }
-    }
 }
 
 /// One axis of a stencil: three stored indices (or `None` when out of range), their weights and
@@ -115,23 +111,34 @@ impl Stencil {
     ) -> Stencil {
         let ax: [Axis1; 3] =
             std::array::from_fn(|a| axis_points(grid, a, x[a], offset[a], face[a], reach[a]));
+        let s = grid.stored();
+        let stride = [1, s[0], s[0] * s[1]];
         let mut st = Stencil::default();
+        for a in 0..3 {
+            for q in 0..3 {
+                if ax[a].valid[q] {
+                    st.part[a][q] = (ax[a].i[q] + 1) as usize * stride[a];
+                    st.w[a][q] = ax[a].w[q];
+                }
+            }
+        }
         let mut q = 0;
         for k in 0..3 {
             for j in 0..3 {
                 for i in 0..3 {
                     let valid = ax[0].valid[i] && ax[1].valid[j] && ax[2].valid[k];
-                    if valid {
-                        st.index[q] = grid.idx(ax[0].i[i], ax[1].i[j], ax[2].i[k]);
-                        st.weight[q] = ax[0].w[i] * ax[1].w[j] * ax[2].w[k];
-                        if ax[0].unknown[i] && ax[1].unknown[j] && ax[2].unknown[k] {
-                            st.unknown |= 1 << q;
-                        }
+                    if valid && ax[0].unknown[i] && ax[1].unknown[j] && ax[2].unknown[k] {
+                        st.unknown |= 1 << q;
                     }
                     q += 1;
                 }
             }
         }
+        debug_assert!((0..POINTS).all(|q| st.weight(q) == 0.0
+            || st.index(q) == {
+                let (i, j, k) = (q % 3, q / 3 % 3, q / 9);
+                grid.idx(ax[0].i[i], ax[1].i[j], ax[2].i[k])
+            }));
         st
     }
 
@@ -146,12 +153,31 @@ impl Stencil {
         Stencil::at_offset(grid, x, loc.offset(), face, [[0, 0]; 3])
     }
 
-    /// Interpolates `f` (stored values of a field) to the point: `sum_q weight_q f_q`.
+    /// The linear index of point `q` (any in-range index where its weight is 0).
+    #[inline]
+    pub fn index(&self, q: usize) -> usize {
+        self.part[0][q % 3] + self.part[1][q / 3 % 3] + self.part[2][q / 9]
+    }
+
+    /// The weight of point `q`: phi(rx) phi(ry) phi(rz), multiplied in that order.
+    #[inline]
+    pub fn weight(&self, q: usize) -> f64 {
+        self.w[0][q % 3] * self.w[1][q / 3 % 3] * self.w[2][q / 9]
+    }
+
+    /// Interpolates `f` (stored values of a field) to the point: `sum_q weight_q f_q`, in the
+    /// order of q.
     #[inline]
     pub fn interpolate(&self, f: &[f64]) -> f64 {
         let mut s = 0.0;
-        for q in 0..POINTS {
-            s += self.weight[q] * f[self.index[q]];
+        for k in 0..3 {
+            for j in 0..3 {
+                let (row, wjk) = (self.part[1][j] + self.part[2][k], self.w[2][k]);
+                let wy = self.w[1][j];
+                for i in 0..3 {
+                    s += self.w[0][i] * wy * wjk * f[self.part[0][i] + row];
+                }
+            }
         }
         s
     }
@@ -162,7 +188,7 @@ impl Stencil {
     pub fn spread(&self, value: f64, f: &mut [f64]) {
         for q in 0..POINTS {
             if self.unknown & (1 << q) != 0 {
-                f[self.index[q]] += value * self.weight[q];
+                f[self.index(q)] += value * self.weight(q);
             }
         }
     }
@@ -176,7 +202,7 @@ impl Stencil {
     pub unsafe fn spread_raw(&self, value: f64, f: *mut f64) {
         for q in 0..POINTS {
             if self.unknown & (1 << q) != 0 {
-                unsafe { *f.add(self.index[q]) += value * self.weight[q] };
+                unsafe { *f.add(self.index(q)) += value * self.weight(q) };
             }
         }
     }
@@ -185,7 +211,7 @@ impl Stencil {
     pub fn spread_weight(&self) -> f64 {
         (0..POINTS)
             .filter(|&q| self.unknown & (1 << q) != 0)
-            .map(|q| self.weight[q])
+            .map(|q| self.weight(q))
             .sum()
     }
 }

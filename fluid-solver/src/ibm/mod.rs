@@ -812,7 +812,7 @@ mod tests {
                         let st = &ibm.stencils[h as usize][c];
                         for q in 0..kernel::POINTS {
                             if st.unknown & (1 << q) != 0 {
-                                let prev = owner.insert((c, st.index[q]), sl);
+                                let prev = owner.insert((c, st.index(q)), sl);
                                 assert!(
                                     prev.is_none() || prev == Some(sl),
                                     "slabs {prev:?} and {sl} of one colour share a point"
