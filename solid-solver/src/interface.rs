@@ -84,8 +84,8 @@ pub struct InterfaceState {
     /// outward normal (the 1/2 level of the smoothed occupancy; 1/2 on a flat face), for the
     /// particles of the initial surface.
     pub offset0: Vec<f64>,
-    /// The bond states at the last full detection (empty: not known, the next one scans every
-    /// particle): a detection re-examines only the chunks whose bytes changed since.
+    /// The bond states at the last detection after breaks (empty: not known, the next one scans
+    /// every particle): a detection re-examines only the chunks whose bytes changed since.
     pub seen: Vec<u8>,
     /// Whether each particle has a broken bond (the set `InterfaceProgress::cracked` lists).
     pub is_cracked: Vec<bool>,
@@ -114,8 +114,9 @@ const FACE_DIRECTIONS: [[i32; 3]; 6] = [
 ];
 
 impl InterfaceState {
-    /// Sector tables and the initial detection (the particles on the interface at start).
-    pub fn new(s: &Solid) -> (InterfaceState, Vec<bool>) {
+    /// Sector tables and the initial detection, with the progress it starts from (the
+    /// particles on the interface at start, no gaps, nothing cracked).
+    pub fn new(s: &Solid) -> (InterfaceState, InterfaceProgress) {
         let dirs = directions();
         let unit = |d: [i32; 3]| {
             let v = d.map(|x| x as f64);
@@ -182,7 +183,13 @@ impl InterfaceState {
         }
         st.initial = on.clone();
         st.n_initial = on.iter().filter(|&&b| b).count();
-        (st, on)
+        let progress = InterfaceProgress {
+            gap: vec![0.0; n],
+            on,
+            cracked: vec![],
+            dirty: false,
+        };
+        (st, progress)
     }
 
     /// The vector sums (in faces) of particle `c`'s faces whose neighbour site is empty, and of

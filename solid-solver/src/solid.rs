@@ -514,14 +514,7 @@ impl Solid {
                 cfl_max: solid.dt_limit * cs / dx,
             });
         }
-        let (iface, on) = crate::interface::InterfaceState::new(&solid);
-        solid.iface = iface;
-        solid.state.iface = crate::interface::InterfaceProgress {
-            gap: vec![0.0; on.len()],
-            on,
-            cracked: vec![],
-            dirty: false,
-        };
+        (solid.iface, solid.state.iface) = crate::interface::InterfaceState::new(&solid);
         // Pre-cracks after the interface detection: their faces are crack surfaces.
         for c in &sec.precrack {
             solid.pre_crack(c.axis, c.at, c.min, c.max);

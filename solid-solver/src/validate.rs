@@ -274,6 +274,8 @@ pub struct CrackedPlate {
     pub a: f64,
     /// The crack's plane, z = H.
     pub h: f64,
+    /// The plate's mid-thickness (y).
+    yc: f64,
     /// The applied traction over E.
     pub sigma: f64,
     /// ω_1.
@@ -331,6 +333,7 @@ impl CrackedPlate {
             w: wf,
             a,
             h,
+            yc: 0.5 * ny as f64,
             sigma: 0.0,
             omega1,
             tips,
@@ -360,10 +363,10 @@ impl CrackedPlate {
     /// rest, and loads it so: only the crack's disturbance is left to relax.
     pub fn set_uniform(&mut self, sigma: f64) {
         let nu = self.solid.constants().nu;
-        let yc = 0.5 * (self.w / 10.0).floor().max(2.0);
         for c in 0..self.solid.len() {
             let x = self.solid.reference_position(c);
-            let u = [-nu * (x[0] - self.w), -nu * (x[1] - yc), x[2] - self.h].map(|v| sigma * v);
+            let u =
+                [-nu * (x[0] - self.w), -nu * (x[1] - self.yc), x[2] - self.h].map(|v| sigma * v);
             self.solid.set_state(c, u, [0.0; 3]);
         }
         self.load(sigma);
