@@ -19,7 +19,9 @@
 //! The scratch is built at set-up; a step allocates nothing.
 
 use crate::bond::CHUNK;
-use crate::solid::Solid;
+use crate::model::Model;
+use crate::solid::{State, Work};
+use rayon::ThreadPool;
 use rayon::prelude::*;
 
 /// Cell-list scratch.
@@ -132,71 +134,101 @@ fn offset_in(table: &[u16], reach: i32, a: [i64; 3], b: [i64; 3]) -> Option<usiz
     (o != u16::MAX).then_some(o as usize)
 }
 
-impl Solid {
+/// What the contact pass reads: the model, the state and the pool.
+struct Ctx<'a> {
+    model: &'a Model,
+    state: &'a State,
+    pool: &'a ThreadPool,
+}
+
+/// Adds the contact force densities C_h; `broke`: bonds broke in this sub-step's force
+/// pass (the list must take their pairs).
+pub(crate) fn add_contact(
+    model: &Model,
+    state: &State,
+    work: &mut Work,
+    pool: &ThreadPool,
+    broke: bool,
+) {
+    let mut cl = work
+        .contact
+        .take()
+        .expect("contact scratch exists when contact is on");
+    let ctx = Ctx { model, state, pool };
+    let rc = ctx.model.terms.contact_radius;
+    let n = ctx.len();
+    for c in 0..n {
+        cl.x[c] = ctx.position(c);
+    }
+    let half_skin2 = (0.5 * SKIN * rc) * (0.5 * SKIN * rc);
+    let moved = cl.x.iter().zip(&cl.x_built).any(|(a, b)| {
+        let d: [f64; 3] = std::array::from_fn(|k| a[k] - b[k]);
+        d[0] * d[0] + d[1] * d[1] + d[2] * d[2] > half_skin2
+    });
+    if moved || broke || !cl.listed {
+        ctx.build_candidates(&mut cl, rc * (1.0 + SKIN));
+    }
+    if cl.listed && cl.total == 0 {
+        // No unbonded pair within reach (an intact body): no contact force.
+        work.contact = Some(cl);
+        return;
+    }
+    if cl.listed {
+        ctx.contact_from_list(&mut cl);
+    } else {
+        ctx.contact_by_cells(&mut cl);
+    }
+    for d in 0..3 {
+        for c in 0..n {
+            work.force[d][c] += cl.f[d][c];
+        }
+    }
+    work.contact = Some(cl);
+}
+
+impl Ctx<'_> {
+    fn len(&self) -> usize {
+        self.model.x0.len()
+    }
+
+    fn position(&self, c: usize) -> [f64; 3] {
+        std::array::from_fn(|d| self.model.x0[c][d] + self.state.u[d][c])
+    }
+
+    fn is_intact(&self, c: usize, o: usize) -> bool {
+        self.state.intact[self.model.layout.state_index(c, o)] != 0
+    }
+
     /// Whether particles `h` and `l` are joined by an intact bond (the stencil offset found
     /// in constant time through an offset table).
     fn bonded(&self, table: &[u16], reach: i32, h: usize, l: usize) -> bool {
-        offset_in(table, reach, self.lat.sites[h], self.lat.sites[l])
-            .is_some_and(|o| self.is_intact(h, o))
-    }
-
-    /// Adds the contact force densities C_h; `broke`: bonds broke in this sub-step's force
-    /// pass (the list must take their pairs).
-    pub(crate) fn add_contact(&mut self, broke: bool) {
-        let mut cl = self
-            .work
-            .contact
-            .take()
-            .expect("contact scratch exists when contact is on");
-        let rc = self.terms.contact_radius;
-        let n = self.len();
-        for c in 0..n {
-            cl.x[c] = self.position(c);
-        }
-        let half_skin2 = (0.5 * SKIN * rc) * (0.5 * SKIN * rc);
-        let moved = cl.x.iter().zip(&cl.x_built).any(|(a, b)| {
-            let d: [f64; 3] = std::array::from_fn(|k| a[k] - b[k]);
-            d[0] * d[0] + d[1] * d[1] + d[2] * d[2] > half_skin2
-        });
-        if moved || broke || !cl.listed {
-            self.build_candidates(&mut cl, rc * (1.0 + SKIN));
-        }
-        if cl.listed && cl.total == 0 {
-            // No unbonded pair within reach (an intact body): no contact force.
-            self.work.contact = Some(cl);
-            return;
-        }
-        if cl.listed {
-            self.contact_from_list(&mut cl);
-        } else {
-            self.contact_by_cells(&mut cl);
-        }
-        for d in 0..3 {
-            for c in 0..n {
-                self.work.force[d][c] += cl.f[d][c];
-            }
-        }
-        self.work.contact = Some(cl);
+        offset_in(
+            table,
+            reach,
+            self.model.lat.sites[h],
+            self.model.lat.sites[l],
+        )
+        .is_some_and(|o| self.is_intact(h, o))
     }
 
     /// The contact force of the pair (h at `xh`, l at `xl`) on h, added to `acc`, if they are
     /// closer than r_c and not joined by an intact bond.
     #[inline]
     fn pair_contact(&self, cl: &CellList, h: usize, l: usize, acc: &mut [f64; 3]) {
-        let rc = self.terms.contact_radius;
+        let rc = self.model.terms.contact_radius;
         let (xh, xl) = (cl.x[h], cl.x[l]);
         let d: [f64; 3] = std::array::from_fn(|k| xh[k] - xl[k]);
         let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
         if r2 >= rc * rc || r2 == 0.0 {
             return;
         }
-        if !self.terms.contact_bonded && self.bonded(&cl.offset_of, cl.reach, h, l) {
+        if !self.model.terms.contact_bonded && self.bonded(&cl.offset_of, cl.reach, h, l) {
             return;
         }
-        let kc = self.terms.contact_stiffness;
-        let nc = self.terms.contact_exponent;
+        let kc = self.model.terms.contact_stiffness;
+        let nc = self.model.terms.contact_exponent;
         let r = r2.sqrt();
-        let mag = (kc * ((rc / r).powf(nc) - 1.0)).max(0.0) * self.dv / r;
+        let mag = (kc * ((rc / r).powf(nc) - 1.0)).max(0.0) * self.model.dv / r;
         for k in 0..3 {
             acc[k] += mag * d[k];
         }
@@ -262,7 +294,7 @@ impl Solid {
     fn build_candidates(&self, cl: &mut CellList, rl: f64) {
         Self::fill_cells(cl, rl);
         let rl2 = rl * rl;
-        let with_bonded = self.terms.contact_bonded;
+        let with_bonded = self.model.terms.contact_bonded;
         let (table, reach) = (&cl.offset_of[..], cl.reach);
         let mut cand = std::mem::take(&mut cl.cand);
         let mut ncand = std::mem::take(&mut cl.ncand);
@@ -342,7 +374,7 @@ impl Solid {
 
     /// C_h by a search of the cells of size r_c (when the list overflowed).
     fn contact_by_cells(&self, cl: &mut CellList) {
-        let rc = self.terms.contact_radius;
+        let rc = self.model.terms.contact_radius;
         Self::fill_cells(cl, rc);
         self.gather_contact(cl, |cl, h| {
             let mut acc = [0.0; 3];
@@ -357,6 +389,7 @@ impl Solid {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::Solid;
 
     #[test]
     fn the_offset_table_finds_what_a_scan_of_the_stencil_finds() {
@@ -414,18 +447,24 @@ mod tests {
             for c in 0..n {
                 cl.x[c] = s.position(c);
             }
-            let rc = s.terms.contact_radius;
+            let rc = s.model.terms.contact_radius;
             let moved = cl.x.iter().zip(&cl.x_built).any(|(a, b)| {
                 (0..3).map(|q| (a[q] - b[q]).powi(2)).sum::<f64>() > (0.5 * SKIN * rc).powi(2)
             });
+            let pool = s.pool.clone();
+            let ctx = Ctx {
+                model: &s.model,
+                state: &s.state,
+                pool: &pool,
+            };
             if moved || !cl.listed {
-                s.build_candidates(&mut cl, rc * (1.0 + SKIN));
+                ctx.build_candidates(&mut cl, rc * (1.0 + SKIN));
             }
             assert!(cl.listed, "the list fits");
-            s.contact_from_list(&mut cl);
+            ctx.contact_from_list(&mut cl);
             let listed = cl.f.clone();
             let (built, builds) = (cl.x_built.clone(), cl.builds);
-            s.contact_by_cells(&mut cl);
+            ctx.contact_by_cells(&mut cl);
             for d in 0..3 {
                 for c in 0..n {
                     fmax = fmax.max(cl.f[d][c].abs());
@@ -469,26 +508,29 @@ mod tests {
             cl.f.iter_mut().for_each(|f| f.fill(0.0));
             s.work.contact = Some(cl);
             let before = s.work.force[0][1];
-            s.add_contact(broke);
+            let pool = s.pool.clone();
+            add_contact(&s.model, &s.state, &mut s.work, &pool, broke);
             s.work.force[0][1] - before
         };
         assert_eq!(contact_force(&mut s, false), 0.0);
         // Break the bond both ways (as the kernel and its mirror pass do).
         for (c, l) in [(0usize, 1usize), (1, 0)] {
-            let o = (0..s.bonds.len())
+            let o = (0..s.model.bonds.len())
                 .find(|&o| {
                     s.has_neighbour(c, o)
-                        && s.occ[(s.lat.pad_of[c] as isize + s.bonds[o].delta) as usize] == l as u32
+                        && s.model.occ
+                            [(s.model.lat.pad_of[c] as isize + s.model.bonds[o].delta) as usize]
+                            == l as u32
                 })
                 .unwrap();
-            let i = s.layout.state_index(c, o);
+            let i = s.model.layout.state_index(c, o);
             s.state.intact[i] = 0;
         }
         s.work.keff_stale = true;
         // Without the rebuild the list would miss the pair; with it, particle 1 is pushed
         // to +x by 15 c0 (1/0.8 - 1) dV.
         let f = contact_force(&mut s, true);
-        let want = 15.0 * s.mat.c0 * (1.0 / 0.8 - 1.0) * s.dv;
+        let want = 15.0 * s.model.mat.c0 * (1.0 / 0.8 - 1.0) * s.model.dv;
         assert!((f / want - 1.0).abs() < 1e-12, "{f} vs {want}");
     }
 }

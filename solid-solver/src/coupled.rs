@@ -203,9 +203,7 @@ impl CoupledSolid {
             return Ok(());
         }
         if step.is_multiple_of(hs.sample_every) {
-            for p in 0..self.solid.len() {
-                self.histograms.sample(&self.solid, p);
-            }
+            self.histograms.sample(&self.solid);
         }
         if step.is_multiple_of(hs.window) {
             self.histograms.write_window(&self.out, step / hs.window)?;

@@ -29,6 +29,7 @@
 use crate::bond::CHUNK;
 use crate::schema::AreaRule;
 use crate::solid::Solid;
+use crate::view::View;
 use coupler_proto::messages::{MARKER_CRACK_SURFACE, MARKER_FORCED, Marker};
 use rayon::prelude::*;
 
@@ -116,7 +117,7 @@ const FACE_DIRECTIONS: [[i32; 3]; 6] = [
 impl InterfaceState {
     /// Sector tables and the initial detection, with the progress it starts from (the
     /// particles on the interface at start, no gaps, nothing cracked).
-    pub fn new(s: &Solid) -> (InterfaceState, InterfaceProgress) {
+    pub fn new(s: View<'_>) -> (InterfaceState, InterfaceProgress) {
         let dirs = directions();
         let unit = |d: [i32; 3]| {
             let v = d.map(|x| x as f64);
@@ -124,6 +125,7 @@ impl InterfaceState {
             v.map(|x| x / n)
         };
         let sector_of = s
+            .model
             .stencil
             .iter()
             .map(|o| {
@@ -147,7 +149,7 @@ impl InterfaceState {
                 }
             }
         }
-        let faces = FACE_DIRECTIONS.map(|f| s.stencil.iter().position(|o| o.d == f));
+        let faces = FACE_DIRECTIONS.map(|f| s.model.stencil.iter().position(|o| o.d == f));
         let n = s.len();
         let mut st = InterfaceState {
             sector_of,
@@ -194,7 +196,7 @@ impl InterfaceState {
 
     /// The vector sums (in faces) of particle `c`'s faces whose neighbour site is empty, and of
     /// those whose bond is broken.
-    pub fn face_vectors(&self, s: &Solid, c: usize) -> ([f64; 3], [f64; 3]) {
+    pub fn face_vectors(&self, s: View<'_>, c: usize) -> ([f64; 3], [f64; 3]) {
         let (mut empty, mut broken) = ([0.0; 3], [0.0; 3]);
         for (f, o) in self.faces.iter().enumerate() {
             let e = FACE_DIRECTIONS[f].map(|x| x as f64);
@@ -213,13 +215,13 @@ impl InterfaceState {
     }
 
     /// (on the interface, crack opening) of particle `c` now.
-    pub fn classify(&self, s: &Solid, c: usize) -> (bool, f64) {
+    pub fn classify(&self, s: View<'_>, c: usize) -> (bool, f64) {
         let mut intact = [0u32; 26];
         let mut broken = [0u32; 26];
         let mut dist = [0.0f64; 26];
         let mut refd = [0.0f64; 26];
         let xh = s.position(c);
-        for o in 0..s.bonds.len() {
+        for o in 0..s.model.bonds.len() {
             let Some(l) = s.neighbour(c, o) else { continue };
             let k = self.sector_of[o] as usize;
             if s.is_intact(c, o) {
@@ -228,10 +230,10 @@ impl InterfaceState {
                 broken[k] += 1;
                 let xl = s.position(l);
                 dist[k] += (0..3).map(|d| (xl[d] - xh[d]).powi(2)).sum::<f64>().sqrt();
-                refd[k] += s.bonds[o].len;
+                refd[k] += s.model.bonds[o].len;
             }
         }
-        let r_thr = s.terms.r_thr;
+        let r_thr = s.model.terms.r_thr;
         let mut empty = 0u32;
         let mut gap = 0.0f64;
         for k in 0..26 {
@@ -267,7 +269,7 @@ impl InterfaceState {
             best = best.max(patch.count_ones());
             left &= !patch;
         }
-        (best as usize >= s.terms.empty_sectors, gap)
+        (best as usize >= s.model.terms.empty_sectors, gap)
     }
 }
 
@@ -283,7 +285,7 @@ impl InterfaceState {
 /// outward normal (set wherever `empty[c]` is not zero).
 fn initial_face_areas(
     st: &InterfaceState,
-    s: &Solid,
+    s: View<'_>,
     empty: &[[f64; 3]],
     normal: &[[f64; 3]],
 ) -> Vec<f64> {
@@ -365,7 +367,7 @@ fn roma(r: f64) -> f64 {
 /// spacings, relative to the site of particle `c`). It is 1/2 exactly on a flat face (the kernel
 /// is a partition of unity with phi(1/2) = 1/2, phi(3/2) = 0) and follows a curved body's
 /// smooth surface rather than its staircase.
-fn smoothed_occupancy(s: &Solid, c: usize, q: [f64; 3]) -> f64 {
+fn smoothed_occupancy(s: View<'_>, c: usize, q: [f64; 3]) -> f64 {
     let site = s.site(c);
     let lo = q.map(|x| (x - 1.5).ceil() as i64);
     let mut sum = 0.0;
@@ -396,7 +398,7 @@ fn smoothed_occupancy(s: &Solid, c: usize, q: [f64; 3]) -> f64 {
 /// Distance / Δs from particle `c` to the 1/2 level of the smoothed occupancy along `n_out`
 /// (bisection between the centre and the first point outside; 1/2 when the centre itself is
 /// below the level, as on a body thinner than the kernel).
-fn surface_distance(s: &Solid, c: usize, n_out: [f64; 3]) -> f64 {
+fn surface_distance(s: View<'_>, c: usize, n_out: [f64; 3]) -> f64 {
     let level = |t: f64| smoothed_occupancy(s, c, n_out.map(|x| t * x)) - 0.5;
     if level(0.0) <= 0.0 {
         return 0.5;
@@ -433,24 +435,24 @@ fn inverse3(m: [[f64; 3]; 3]) -> [[f64; 3]; 3] {
 
 /// Unit inward normal n_in = η/|η|, η = Σ_l (X_l − X_h) λ Γ dV / Σ_l λ Γ dV, and a frame
 /// (t, b = n_in × t). A particle with no intact bond gets n_in = −e_z.
-pub fn frame(s: &Solid, c: usize) -> [[f64; 3]; 3] {
+pub fn frame(s: View<'_>, c: usize) -> [[f64; 3]; 3] {
     let xh = s.position(c);
     let mut eta = [0.0; 3];
     let mut w = 0.0;
-    for o in 0..s.bonds.len() {
+    for o in 0..s.model.bonds.len() {
         if !s.is_intact(c, o) {
             continue;
         }
         let Some(l) = s.neighbour(c, o) else { continue };
         let xl = s.position(l);
-        let g = s.bonds[o].gamma_dv;
+        let g = s.model.bonds[o].gamma_dv;
         for d in 0..3 {
             eta[d] += (xl[d] - xh[d]) * g;
         }
         w += g;
     }
     let norm = (eta[0] * eta[0] + eta[1] * eta[1] + eta[2] * eta[2]).sqrt();
-    let n = if w > 0.0 && norm > 1e-12 * s.lat.spacing * w {
+    let n = if w > 0.0 && norm > 1e-12 * s.model.lat.spacing * w {
         eta.map(|x| x / norm)
     } else {
         [0.0, 0.0, -1.0]
@@ -504,13 +506,13 @@ impl Solid {
                     .enumerate()
                     .with_min_len(1024)
                     .for_each(|(c, k)| {
-                        *k = (0..this.bonds.len())
+                        *k = (0..this.model.bonds.len())
                             .any(|o| this.has_neighbour(c, o) && !this.is_intact(c, o))
                     });
                 st.seen.clone_from(intact);
             } else {
                 // Only the chunks whose bond states changed (bonds only break).
-                let per_chunk = CHUNK * self.bonds.len();
+                let per_chunk = CHUNK * self.model.bonds.len();
                 st.seen
                     .par_chunks_mut(per_chunk)
                     .zip(intact.par_chunks(per_chunk))
@@ -539,7 +541,7 @@ impl Solid {
             .par_iter_mut()
             .zip(pr.cracked.par_iter())
             .with_min_len(256)
-            .for_each(|(r, &c)| *r = str.classify(this, c));
+            .for_each(|(r, &c)| *r = str.classify(this.view(), c));
         for (&c, &(on, gap)) in pr.cracked.iter().zip(&classified) {
             pr.on[c] = on;
             pr.gap[c] = gap;
@@ -552,46 +554,6 @@ impl Solid {
     /// Whether particle `c` is an interface particle (as of the last detection).
     pub fn is_interface(&self, c: usize) -> bool {
         self.state.iface.on[c]
-    }
-
-    /// The surface share of interface particle `c` (inward normal `n_in`): its area A_h, the
-    /// vector area and the point the pressure acts at, and the distance from its centre to the
-    /// material surface, by the case's rule (`interface.area`).
-    ///
-    /// `"faces"`: A_h = A0_h + |b_h| Δs², the vector area (a_h + b_h) Δs² (exposed and broken
-    /// faces), the pressure point X_h + (a_h + b_h) Δs / 2, i.e. half the sum of the open
-    /// faces' unit vectors: the face's centre for one face, the cube's edge or corner where two
-    /// or three meet. That makes a linear pressure's load along its gradient exact, face by
-    /// face, for any particle without two opposite open faces. The other rules: A_h n on the
-    /// material surface.
-    fn marker_surface(&self, c: usize, n_in: [f64; 3], crack: bool) -> MarkerSurface {
-        let dx = self.lat.spacing;
-        let x = self.position(c);
-        let offset = if crack { 0.5 } else { self.iface.offset0[c] } * dx;
-        let on_surface = |area: f64| MarkerSurface {
-            area,
-            area_vector: n_in.map(|v| -area * v),
-            pressure_point: std::array::from_fn(|d| x[d] - offset * n_in[d]),
-            offset,
-        };
-        match &self.terms.area {
-            AreaRule::Total(a) if !crack && self.iface.n_initial > 0 => {
-                on_surface(a / self.iface.n_initial as f64)
-            }
-            AreaRule::Keyword(w) if w == "faces" => {
-                let (e, b) = self.iface.face_vectors(self, c);
-                let open: [f64; 3] = std::array::from_fn(|d| e[d] + b[d]);
-                MarkerSurface {
-                    area: (self.iface.area0[c] + (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt())
-                        * dx
-                        * dx,
-                    area_vector: open.map(|v| v * dx * dx),
-                    pressure_point: std::array::from_fn(|d| x[d] + 0.5 * open[d] * dx),
-                    offset,
-                }
-            }
-            _ => on_surface(dx * dx),
-        }
     }
 
     /// Fills `out` with one marker per interface particle at the current state: X_h, V_h,
@@ -613,44 +575,90 @@ impl Solid {
             out.par_iter_mut()
                 .zip(list.par_iter())
                 .with_min_len(256)
-                .for_each(|(m, &c)| *m = this.marker(c as usize));
+                .for_each(|(m, &c)| *m = marker(this.view(), &this.iface, c as usize));
             self.iface.on_list = list;
         });
     }
+}
 
-    /// The marker of interface particle `c`.
-    fn marker(&self, c: usize) -> Marker {
-        let df = if self.terms.fluid_spacing > 0.0 {
-            self.terms.fluid_spacing
-        } else {
-            self.lat.spacing
-        };
-        let gap_min = self.terms.gap_factor * df;
-        let crack = !self.iface.initial[c];
-        let [n, t, b] = frame(self, c);
-        let mut flags = 0;
-        if crack {
-            flags |= MARKER_CRACK_SURFACE;
+/// The surface share of interface particle `c` (inward normal `n_in`): its area A_h, the
+/// vector area and the point the pressure acts at, and the distance from its centre to the
+/// material surface, by the case's rule (`interface.area`).
+///
+/// `"faces"`: A_h = A0_h + |b_h| Δs², the vector area (a_h + b_h) Δs² (exposed and broken
+/// faces), the pressure point X_h + (a_h + b_h) Δs / 2, i.e. half the sum of the open
+/// faces' unit vectors: the face's centre for one face, the cube's edge or corner where two
+/// or three meet. That makes a linear pressure's load along its gradient exact, face by
+/// face, for any particle without two opposite open faces. The other rules: A_h n on the
+/// material surface.
+fn marker_surface(
+    v: View<'_>,
+    tables: &InterfaceState,
+    c: usize,
+    n_in: [f64; 3],
+    crack: bool,
+) -> MarkerSurface {
+    let dx = v.model.lat.spacing;
+    let x = v.position(c);
+    let offset = if crack { 0.5 } else { tables.offset0[c] } * dx;
+    let on_surface = |area: f64| MarkerSurface {
+        area,
+        area_vector: n_in.map(|v| -area * v),
+        pressure_point: std::array::from_fn(|d| x[d] - offset * n_in[d]),
+        offset,
+    };
+    match &v.model.terms.area {
+        AreaRule::Total(a) if !crack && tables.n_initial > 0 => {
+            on_surface(a / tables.n_initial as f64)
         }
-        if !crack || self.state.iface.gap[c] > gap_min {
-            flags |= MARKER_FORCED;
+        AreaRule::Keyword(w) if w == "faces" => {
+            let (e, b) = tables.face_vectors(v, c);
+            let open: [f64; 3] = std::array::from_fn(|d| e[d] + b[d]);
+            MarkerSurface {
+                area: (tables.area0[c] + (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt())
+                    * dx
+                    * dx,
+                area_vector: open.map(|v| v * dx * dx),
+                pressure_point: std::array::from_fn(|d| x[d] + 0.5 * open[d] * dx),
+                offset,
+            }
         }
-        let sh = self.marker_surface(c, n, crack);
-        Marker {
-            position: self.position(c),
-            velocity: self.marker_velocity(c),
-            acceleration: self.marker_acceleration(c),
-            normal: n,
-            tangent: t,
-            binormal: b,
-            area_vector: sh.area_vector,
-            pressure_point: sh.pressure_point,
-            area: sh.area,
-            volume: sh.area * df,
-            surface_offset: sh.offset,
-            id: c as u64,
-            flags,
-            _pad: 0,
-        }
+        _ => on_surface(dx * dx),
+    }
+}
+
+/// The marker of interface particle `c`.
+fn marker(v: View<'_>, tables: &InterfaceState, c: usize) -> Marker {
+    let df = if v.model.terms.fluid_spacing > 0.0 {
+        v.model.terms.fluid_spacing
+    } else {
+        v.model.lat.spacing
+    };
+    let gap_min = v.model.terms.gap_factor * df;
+    let crack = !tables.initial[c];
+    let [n, t, b] = frame(v, c);
+    let mut flags = 0;
+    if crack {
+        flags |= MARKER_CRACK_SURFACE;
+    }
+    if !crack || v.state.iface.gap[c] > gap_min {
+        flags |= MARKER_FORCED;
+    }
+    let sh = marker_surface(v, tables, c, n, crack);
+    Marker {
+        position: v.position(c),
+        velocity: v.marker_velocity(c),
+        acceleration: v.marker_acceleration(c),
+        normal: n,
+        tangent: t,
+        binormal: b,
+        area_vector: sh.area_vector,
+        pressure_point: sh.pressure_point,
+        area: sh.area,
+        volume: sh.area * df,
+        surface_offset: sh.offset,
+        id: c as u64,
+        flags,
+        _pad: 0,
     }
 }

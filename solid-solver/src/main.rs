@@ -71,8 +71,7 @@ enum Cmd {
         #[arg(long, default_value_t = 1)]
         threads: usize,
         /// PMB kernel: default (the solid's choice: compact for porous bodies, half
-        /// otherwise), half (each pair once on the padded lattice), half-rsqrt (same, 1/|ζ| by
-        /// refined f32 rsqrt), compact (each pair once over per-particle bond lists) or full
+        /// otherwise), half (each pair once on the padded lattice), compact (each pair once over per-particle bond lists) or full
         /// (each pair from both ends).
         #[arg(long, default_value = "default")]
         kernel: String,
@@ -159,12 +158,11 @@ fn main() -> anyhow::Result<()> {
             let kernel = match kernel.as_str() {
                 "default" => None,
                 "half" => Some(solid_solver::PmbKernel::Half),
-                "half-rsqrt" => Some(solid_solver::PmbKernel::HalfRsqrt),
                 "compact" => Some(solid_solver::PmbKernel::Compact),
                 "full" => Some(solid_solver::PmbKernel::Full),
                 other => {
                     anyhow::bail!(
-                        "bench --kernel: got {other:?}, expected default, half, half-rsqrt, compact or full"
+                        "bench --kernel: got {other:?}, expected default, half, compact or full"
                     )
                 }
             };

@@ -141,9 +141,7 @@ pub fn run(dir: &Path, case: &SolidCase) -> Result<Summary, RunError> {
         }
         if hs.enabled {
             if step % hs.sample_every == 0 {
-                for c in 0..solid.len() {
-                    histograms.sample(&solid, c);
-                }
+                histograms.sample(&solid);
             }
             if step % hs.window == 0 {
                 histograms

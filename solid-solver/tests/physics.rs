@@ -749,12 +749,10 @@ fn half_and_full_agree(sec: &SolidSection, x_mid: f64) {
         Solid::new(sec).unwrap(),
         Solid::new(sec).unwrap(),
         Solid::new(sec).unwrap(),
-        Solid::new(sec).unwrap(),
     ];
     s[0].set_pmb_kernel(PmbKernel::Half);
     s[1].set_pmb_kernel(PmbKernel::Full);
-    s[2].set_pmb_kernel(PmbKernel::HalfRsqrt);
-    s[3].set_pmb_kernel(PmbKernel::Compact);
+    s[2].set_pmb_kernel(PmbKernel::Compact);
     for k in &mut s {
         for c in 0..k.len() {
             let x = k.reference_position(c);
@@ -772,9 +770,9 @@ fn half_and_full_agree(sec: &SolidSection, x_mid: f64) {
         .flat_map(|c| s[1].force_density(c))
         .fold(0.0f64, |m, v| m.max(v.abs()));
     assert!(fmax > 0.0);
-    // Round-off only: the sums run in another order (and 1/|ζ| comes from a refined estimate
-    // in the rsqrt variant, a few ulp off); at this strain (~1e-3) that is ~1e-13 of the force.
-    for k in [0, 2, 3] {
+    // Round-off only: the sums run in another order; at this strain (~1e-3) that is ~1e-13 of
+    // the force.
+    for k in [0, 2] {
         for c in 0..n {
             let (a, b) = (s[k].force_density(c), s[1].force_density(c));
             for d in 0..3 {
@@ -786,7 +784,7 @@ fn half_and_full_agree(sec: &SolidSection, x_mid: f64) {
         }
     }
     let dt = s[0].stable_dt();
-    let mut broken = [0, 0, 0, 0];
+    let mut broken = [0, 0, 0];
     for _ in 0..40 {
         for (k, b) in s.iter_mut().zip(&mut broken) {
             *b = k.advance(dt).unwrap().broken_total;
@@ -795,8 +793,7 @@ fn half_and_full_agree(sec: &SolidSection, x_mid: f64) {
     assert!(broken[0] > 0, "the test should break bonds");
     assert_eq!(broken[0], broken[1]);
     assert_eq!(broken[2], broken[1]);
-    assert_eq!(broken[3], broken[1]);
-    for k in [0, 2, 3] {
+    for k in [0, 2] {
         for c in 0..n {
             assert_eq!(s[k].damage(c).to_bits(), s[1].damage(c).to_bits(), "c={c}");
             let (a, b) = (s[k].position(c), s[1].position(c));

@@ -11,6 +11,21 @@
 
 use crate::bond::{BondConst, CHUNK, Piece};
 
+/// The PMB pair force per unit length of ζ: f_hl Γ dV = `pair_scale(k λ, 1/|ξ|, |ζ|²)` ζ with
+/// k = c0 g_hl Γ dV, since s / |ζ| = 1/|ξ| − 1/|ζ|. The one definition of the bond force: the
+/// kernels (full, half, compact) and the stress take it, and the energy k s² |ξ| / 4 is the
+/// potential whose gradient it is.
+#[inline(always)]
+pub fn pair_scale(k: f64, inv_len: f64, r2: f64) -> f64 {
+    k * (inv_len - 1.0 / r2.sqrt())
+}
+
+/// The stretch s = (|ζ| − |ξ|) / |ξ| of a bond of reference length `len` from |ζ|².
+#[inline(always)]
+pub fn stretch(len: f64, inv_len: f64, r2: f64) -> f64 {
+    (r2.sqrt() - len) * inv_len
+}
+
 /// Inputs shared by all chunks.
 pub struct PmbInput<'a> {
     /// Padded displacements.
@@ -83,9 +98,9 @@ fn block<const FRACTURE: bool>(
             zza[i] = zz;
             r2a[i] = r2;
         }
-        let ir: [f64; B] = std::array::from_fn(|i| 1.0 / r2a[i].sqrt());
+        let c: [f64; B] = std::array::from_fn(|i| pair_scale(w[i], inv_len, r2a[i]));
         for i in 0..B {
-            let s = w[i] * (inv_len - ir[i]);
+            let s = c[i];
             ax[i] += s * zxa[i];
             ay[i] += s * zya[i];
             az[i] += s * zza[i];
@@ -121,7 +136,7 @@ fn single<const FRACTURE: bool>(
             lam = keep;
         }
         let w = stiff[o * CHUNK + l] as f64 * (lam & 1) as f64;
-        let s = w * (b.inv_len - 1.0 / r2.sqrt());
+        let s = pair_scale(w, b.inv_len, r2);
         acc[0] += s * zx;
         acc[1] += s * zy;
         acc[2] += s * zz;

@@ -172,7 +172,7 @@ unsafe fn slab_impl(
                     }
                 }
             }
-            let c = w * (b.inv_len - 1.0 / r2.sqrt());
+            let c = super::pmb::pair_scale(w, b.inv_len, r2);
             let f = [c * zx, c * zy, c * zz];
             for d in 0..3 {
                 acc[d] += f[d];

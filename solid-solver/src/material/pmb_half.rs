@@ -30,8 +30,6 @@ pub struct HalfBond {
     pub xi: [f64; 3],
     /// 1 / |ξ|.
     pub inv_len: f64,
-    /// 1 / |ξ|².
-    pub inv_len2: f64,
     /// (|ξ| (1 + s0))².
     pub break_len2: f64,
     /// `o · CHUNK`: this offset's place inside a chunk's state block.
@@ -112,7 +110,6 @@ impl HalfPlan {
                 delta: b.delta as usize,
                 xi: b.xi,
                 inv_len: b.inv_len,
-                inv_len2: b.inv_len * b.inv_len,
                 break_len2: b.break_len2,
                 soff: o * CHUNK,
             })
@@ -263,9 +260,6 @@ pub struct HalfInput<'a> {
     pub plan: &'a HalfPlan,
     /// Whether bonds may break.
     pub fracture: bool,
-    /// 1/|ζ| from the f32 reciprocal square root refined in f64 (AVX2 only) instead of a
-    /// square root and a division.
-    pub rsqrt: bool,
 }
 
 #[inline(always)]
@@ -282,7 +276,7 @@ unsafe fn st4(p: *mut f64, v: [f64; BLOCK]) {
 /// `skip` were done by the previous, overlapping block and contribute nothing. Returns the
 /// pairs broken among lanes `skip..`.
 #[inline(always)]
-unsafe fn block<const FRACTURE: bool, const FAST: bool, const TAIL: bool>(
+unsafe fn block<const FRACTURE: bool, const TAIL: bool>(
     inp: &HalfInput,
     sh: Shared,
     p: usize,
@@ -356,18 +350,7 @@ unsafe fn block<const FRACTURE: bool, const FAST: bool, const TAIL: bool>(
                 }
             }
         }
-        let ir: [f64; B] = if FAST {
-            let x: [f64; B] = std::array::from_fn(|i| r2a[i] * b.inv_len2);
-            let mut y = [0.0; B];
-            for k in 0..B / 4 {
-                let xk: [f64; 4] = x[4 * k..4 * k + 4].try_into().unwrap();
-                y[4 * k..4 * k + 4].copy_from_slice(&unsafe { rsqrt4(xk) });
-            }
-            std::array::from_fn(|i| y[i] * b.inv_len)
-        } else {
-            std::array::from_fn(|i| 1.0 / r2a[i].sqrt())
-        };
-        let c: [f64; B] = std::array::from_fn(|i| w[i] * (b.inv_len - ir[i]));
+        let c: [f64; B] = std::array::from_fn(|i| super::pmb::pair_scale(w[i], b.inv_len, r2a[i]));
         for i in 0..B {
             ax[i] = c[i].mul_add(zxa[i], ax[i]);
             ay[i] = c[i].mul_add(zya[i], ay[i]);
@@ -395,39 +378,6 @@ unsafe fn block<const FRACTURE: bool, const FAST: bool, const TAIL: bool>(
         }
     }
     nb
-}
-
-/// 1/sqrt(x) for x near 1 (the squared stretch ratio (|ζ|/|ξ|)², so that the f32 start never
-/// under- or overflows): the f32 estimate (relative error below 1.5 · 2⁻¹²), one third-order
-/// step y (1 + e/2 + 3e²/8) with e = 1 − x y² (error ≈ 5e³/16 < 2e-10), then one Newton step
-/// y + (y/2) e (error ≈ 3e²/8, below the f64 rounding): within a few ulp of 1/sqrt(x).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-#[inline]
-unsafe fn rsqrt4(x: [f64; 4]) -> [f64; 4] {
-    use std::arch::x86_64::*;
-    unsafe {
-        let xv = _mm256_loadu_pd(x.as_ptr());
-        let one = _mm256_set1_pd(1.0);
-        let y0 = _mm256_cvtps_pd(_mm_rsqrt_ps(_mm256_cvtpd_ps(xv)));
-        let e = _mm256_fnmadd_pd(_mm256_mul_pd(xv, y0), y0, one);
-        let g = _mm256_mul_pd(
-            e,
-            _mm256_fmadd_pd(e, _mm256_set1_pd(0.375), _mm256_set1_pd(0.5)),
-        );
-        let y1 = _mm256_fmadd_pd(y0, g, y0);
-        let e = _mm256_fnmadd_pd(_mm256_mul_pd(xv, y1), y1, one);
-        let y2 = _mm256_fmadd_pd(_mm256_mul_pd(y1, _mm256_set1_pd(0.5)), e, y1);
-        let mut out = [0.0; 4];
-        _mm256_storeu_pd(out.as_mut_ptr(), y2);
-        out
-    }
-}
-
-#[cfg(not(target_arch = "x86_64"))]
-#[inline(always)]
-unsafe fn rsqrt4(x: [f64; 4]) -> [f64; 4] {
-    x.map(|v| 1.0 / v.sqrt())
 }
 
 /// One particle (rows shorter than a block); the same arithmetic per pair.
@@ -464,7 +414,7 @@ unsafe fn single<const FRACTURE: bool>(
                 w = 0.0;
             }
         }
-        let c = w * (b.inv_len - 1.0 / r2.sqrt());
+        let c = super::pmb::pair_scale(w, b.inv_len, r2);
         let f = [c * zx, c * zy, c * zz];
         for d in 0..3 {
             acc[d] += f[d];
@@ -478,7 +428,7 @@ unsafe fn single<const FRACTURE: bool>(
 }
 
 #[inline(always)]
-unsafe fn slab_impl<const FRACTURE: bool, const FAST: bool>(
+unsafe fn slab_impl<const FRACTURE: bool>(
     inp: &HalfInput,
     sh: Shared,
     slab: usize,
@@ -499,9 +449,9 @@ unsafe fn slab_impl<const FRACTURE: bool, const FAST: bool>(
             if u.single {
                 single::<FRACTURE>(inp, sh, u.pad, u.state, offs)
             } else if u.skip == 0 {
-                block::<FRACTURE, FAST, false>(inp, sh, u.pad, u.state, 0, offs)
+                block::<FRACTURE, false>(inp, sh, u.pad, u.state, 0, offs)
             } else {
-                block::<FRACTURE, FAST, true>(inp, sh, u.pad, u.state, u.skip as usize, offs)
+                block::<FRACTURE, true>(inp, sh, u.pad, u.state, u.skip as usize, offs)
             }
         };
         broken += nb as u64;
@@ -517,11 +467,7 @@ unsafe fn slab_avx2<const FRACTURE: bool>(
     slab: usize,
     zero: bool,
 ) -> u64 {
-    if inp.rsqrt {
-        unsafe { slab_impl::<FRACTURE, true>(inp, sh, slab, zero) }
-    } else {
-        unsafe { slab_impl::<FRACTURE, false>(inp, sh, slab, zero) }
-    }
+    unsafe { slab_impl::<FRACTURE>(inp, sh, slab, zero) }
 }
 
 /// The pairs of slab `slab`, added into the padded forces (zeroing its particles' entries
@@ -545,9 +491,9 @@ pub unsafe fn slab(inp: &HalfInput, sh: Shared, slab: usize, zero: bool) -> u64 
     }
     unsafe {
         if inp.fracture {
-            slab_impl::<true, false>(inp, sh, slab, zero)
+            slab_impl::<true>(inp, sh, slab, zero)
         } else {
-            slab_impl::<false, false>(inp, sh, slab, zero)
+            slab_impl::<false>(inp, sh, slab, zero)
         }
     }
 }

@@ -128,14 +128,18 @@ impl Histograms {
         }
     }
 
-    /// Adds the samples of particle `c` of `solid`: its bonds' stretches and its von Mises
+    /// Adds the samples of every particle of `solid`: its bonds' stretches and its von Mises
     /// stress.
-    pub fn sample(&mut self, solid: &crate::Solid, c: usize) {
-        let h = &mut self.stretch;
-        solid.for_each_stretch(c, |x| h.add(x));
-        let vm = crate::stress::von_mises(&solid.stress(c));
-        for h in &mut self.von_mises {
-            h.add(vm);
+    pub fn sample(&mut self, solid: &crate::Solid) {
+        let v = solid.view();
+        let fields = crate::view::Fields::of(v);
+        for c in 0..v.len() {
+            let h = &mut self.stretch;
+            v.for_each_stretch(c, |x| h.add(x));
+            let vm = crate::stress::von_mises(&v.stress(c, &fields));
+            for h in &mut self.von_mises {
+                h.add(vm);
+            }
         }
     }
 

@@ -68,7 +68,7 @@ impl Array {
 pub fn vtp_bytes(solid: &Solid) -> Vec<u8> {
     let n = solid.len();
     assert!(n < i32::MAX as usize, "{n} particles do not fit Int32 ids");
-    let stress: Vec<[f64; 6]> = (0..n).map(|c| solid.stress(c)).collect();
+    let stress = solid.stresses();
     let points = Array::f32s("Points", n, |c| solid.position(c));
     let data = [
         Array::f32s("displacement", n, |c| solid.displacement(c)),

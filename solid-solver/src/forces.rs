@@ -1,0 +1,383 @@
+//! The force terms of a sub-step, each a function of the [`Model`] and the [`State`] writing
+//! into the [`Work`]: the bond forces (PMB by the half-stencil or compact kernel, or the full
+//! gather kept as the test oracle; LPS in two passes), pair damping, contact, the fluid's load,
+//! body force, global damping and prescribed tractions; and what the sub-step does around them
+//! (ghost motion, the padded mirrors). The bond passes are the only ones that write the state:
+//! the bonds they break.
+
+use crate::bond::CHUNK;
+use crate::material::{lps, pmb, pmb_half};
+use crate::model::Model;
+use crate::schema::Model as Law;
+use crate::solid::{Motion, PmbKernel, State, Work};
+use rayon::ThreadPool;
+use rayon::prelude::*;
+
+/// Whether a sub-step's forces read the padded mirrors of u and v (every model and kernel
+/// but the compact PMB kernel without pair damping), so that they must be synced each
+/// sub-step rather than once a step.
+pub(crate) fn pads_each_substep(model: &Model) -> bool {
+    !(model.mat.model == Law::Pmb
+        && model.kernel == PmbKernel::Compact
+        && model.terms.pair_damping == 0.0)
+}
+
+/// Copies u (and v when damping is on) into their padded mirrors.
+pub(crate) fn sync_padded(model: &Model, state: &State, work: &mut Work) {
+    for d in 0..3 {
+        for sg in &model.lat.segments {
+            let (a, n) = (sg.start, sg.len);
+            copy_run(
+                &mut work.u_pad[d][sg.pad_start..][..n],
+                &state.u[d][a..][..n],
+            );
+            if !work.v_pad[d].is_empty() {
+                copy_run(
+                    &mut work.v_pad[d][sg.pad_start..][..n],
+                    &state.v[d][a..][..n],
+                );
+            }
+        }
+    }
+}
+
+/// Ramp factor min(t / ramp, 1) (1 when ramp = 0).
+fn ramp_factor(t: f64, ramp: f64) -> f64 {
+    if ramp > 0.0 { (t / ramp).min(1.0) } else { 1.0 }
+}
+
+/// Puts the ghost particles where their boundary region prescribes at time `t`.
+pub(crate) fn apply_ghosts(model: &Model, state: &mut State, t: f64) {
+    for i in 0..model.ghosts.len() {
+        let c = model.ghosts[i];
+        if let Motion::Ghost(r) = model.motion[c] {
+            let b = &model.terms.boundary[r];
+            let (u, v) = match (b.displacement, b.velocity) {
+                (Some(d), _) => {
+                    // Smooth ramp u = d (1 − cos(π t/T))/2 for t < T: starts at rest.
+                    let (f, rate) = if b.ramp_time > 0.0 && t < b.ramp_time {
+                        let w = std::f64::consts::PI / b.ramp_time;
+                        (0.5 * (1.0 - (w * t).cos()), 0.5 * w * (w * t).sin())
+                    } else {
+                        (1.0, 0.0)
+                    };
+                    (d.map(|x| x * f), d.map(|x| x * rate))
+                }
+                (None, Some(vel)) => (vel.map(|x| x * t), vel),
+                (None, None) => ([0.0; 3], [0.0; 3]),
+            };
+            for d in 0..3 {
+                state.u[d][c] = u[d];
+                state.v[d][c] = v[d];
+            }
+        }
+    }
+}
+
+/// Evaluates all force densities at the current (synced) state and sets a = F / ρ.
+/// Returns the bonds broken (only when `may_break` and fracture is on).
+pub(crate) fn compute_forces(
+    model: &Model,
+    state: &mut State,
+    work: &mut Work,
+    ext: &[Vec<f64>; 3],
+    pool: &ThreadPool,
+    may_break: bool,
+) -> u64 {
+    let fracture = may_break && state.fracture;
+    let broken = internal_forces(model, state, work, pool, fracture);
+    if model.terms.pair_damping > 0.0 {
+        crate::damping::add_damping(model, state, work, pool);
+    }
+    if work.contact.is_some() {
+        crate::contact::add_contact(model, state, work, pool, broken > 0);
+    }
+    let t = state.time;
+    let b = model.terms.body_force;
+    let gd = model.terms.global_damping;
+    for d in 0..3 {
+        let (f, e, v) = (&mut work.force[d], &ext[d], &state.v[d]);
+        for c in 0..f.len() {
+            f[c] += e[c] + b[d] - gd * v[c];
+        }
+    }
+    for &(c, tr, ramp) in &model.loads {
+        let r = ramp_factor(t, ramp);
+        for d in 0..3 {
+            work.force[d][c] += tr[d] * r;
+        }
+    }
+    let inv_rho = 1.0 / model.mat.rho;
+    for d in 0..3 {
+        let (a, f) = (&mut state.a[d], &work.force[d]);
+        if model.ghosts.is_empty() {
+            for c in 0..a.len() {
+                a[c] = f[c] * inv_rho;
+            }
+        } else {
+            for c in 0..a.len() {
+                a[c] = if model.motion[c] == Motion::Free {
+                    f[c] * inv_rho
+                } else {
+                    0.0
+                };
+            }
+        }
+    }
+    work.forces_stale = false;
+    broken
+}
+
+/// Bond forces of the model into `work.force`; returns bonds broken.
+pub(crate) fn internal_forces(
+    model: &Model,
+    state: &mut State,
+    work: &mut Work,
+    pool: &ThreadPool,
+    fracture: bool,
+) -> u64 {
+    let state_chunk = CHUNK * model.layout.n_off;
+    let layout = &model.layout;
+    let [fx, fy, fz] = &mut work.force;
+    match model.mat.model {
+        Law::Pmb if model.kernel == PmbKernel::Compact => {
+            compact_pass(model, state, work, pool, fracture)
+        }
+        Law::Pmb if model.kernel != PmbKernel::Full => {
+            half_pass(model, state, work, pool, fracture)
+        }
+        Law::Pmb => {
+            work.keff_stale = true;
+            let inp = pmb::PmbInput {
+                u: [&work.u_pad[0], &work.u_pad[1], &work.u_pad[2]],
+                bonds: &model.bonds,
+                fracture,
+            };
+            let intact = &mut state.intact;
+            let stiff = &model.stiff;
+            pool.install(|| {
+                fx.par_chunks_mut(CHUNK)
+                    .zip(fy.par_chunks_mut(CHUNK))
+                    .zip(fz.par_chunks_mut(CHUNK))
+                    .zip(intact.par_chunks_mut(state_chunk))
+                    .zip(stiff.par_chunks(state_chunk))
+                    .enumerate()
+                    .map(|(ch, ((((fx, fy), fz), st), k))| {
+                        pmb::chunk(&inp, layout.chunk_pieces(ch), k, st, [fx, fy, fz])
+                    })
+                    .sum::<u64>()
+            })
+        }
+        Law::Lps => {
+            let inp = lps::LpsInput {
+                fracture,
+                ..crate::view::lps_input(model, &work.u_pad, &[], &[])
+            };
+            let (intact, dev) = (&mut state.intact, &model.dev_factor);
+            let (theta, q) = (&mut work.theta, &mut work.lps_q);
+            let broken = pool.install(|| {
+                theta
+                    .par_chunks_mut(CHUNK)
+                    .zip(q.par_chunks_mut(CHUNK))
+                    .zip(intact.par_chunks_mut(state_chunk))
+                    .zip(dev.par_chunks(state_chunk))
+                    .enumerate()
+                    .map(|(ch, (((th, q), st), g))| {
+                        lps::dilatation_chunk(&inp, layout.chunk_pieces(ch), st, g, th, q)
+                    })
+                    .sum::<u64>()
+            });
+            for (c, &p) in model.lat.pad_of.iter().enumerate() {
+                work.theta_pad[p] = work.theta[c];
+                work.lps_q_pad[p] = work.lps_q[c];
+            }
+            let inp = lps::LpsInput {
+                theta: &work.theta_pad,
+                q: &work.lps_q_pad,
+                ..inp
+            };
+            let (intact, dev) = (&state.intact, &model.dev_factor);
+            pool.install(|| {
+                fx.par_chunks_mut(CHUNK)
+                    .zip(fy.par_chunks_mut(CHUNK))
+                    .zip(fz.par_chunks_mut(CHUNK))
+                    .zip(intact.par_chunks(state_chunk))
+                    .zip(dev.par_chunks(state_chunk))
+                    .enumerate()
+                    .for_each(|(ch, ((((fx, fy), fz), st), g))| {
+                        lps::force_chunk(&inp, layout.chunk_pieces(ch), st, g, [fx, fy, fz])
+                    })
+            });
+            broken
+        }
+    }
+}
+
+/// The half-stencil PMB pass: even slabs, then odd slabs, then the padded sums into
+/// `work.force`; after breaks, the mirror pass. Returns directed bonds broken.
+/// Rebuilds `keff` from `stiff` and `intact` when they changed outside the PMB kernels.
+fn refresh_keff(model: &Model, state: &State, work: &mut Work, pool: &ThreadPool) {
+    if work.keff_stale {
+        let (keff, stiff, intact) = (&mut work.keff, &model.stiff, &state.intact);
+        pool.install(|| {
+            keff.par_chunks_mut(CHUNK)
+                .zip(stiff.par_chunks(CHUNK))
+                .zip(intact.par_chunks(CHUNK))
+                .for_each(|((k, s), st)| {
+                    for i in 0..k.len() {
+                        k[i] = if st[i] & 1 == 1 { s[i] } else { 0.0 };
+                    }
+                })
+        });
+        work.keff_stale = false;
+        work.kb_stale = true;
+    }
+}
+
+/// The compact kernel's pass (see `pmb_compact`); forces straight into `work.force`.
+fn compact_pass(
+    model: &Model,
+    state: &mut State,
+    work: &mut Work,
+    pool: &ThreadPool,
+    fracture: bool,
+) -> u64 {
+    use crate::material::pmb_compact;
+    refresh_keff(model, state, work, pool);
+    if work.compact.is_none() {
+        work.compact = Some(pmb_compact::CompactPlan::new(
+            &model.lat,
+            &model.bonds,
+            &model.layout,
+            &model.occ,
+        ));
+        work.kb_stale = true;
+    }
+    let plan = work.compact.as_ref().expect("built above");
+    if work.kb_stale {
+        work.kb.clear();
+        work.kb
+            .extend(plan.sidx.iter().map(|&s| work.keff[s as usize]));
+        work.kb_stale = false;
+    }
+    for f in work.force.iter_mut() {
+        f.fill(0.0);
+    }
+    let [a, b, c] = &mut work.force;
+    let sh = pmb_compact::Shared {
+        f: [a.as_mut_ptr(), b.as_mut_ptr(), c.as_mut_ptr()],
+        st: state.intact.as_mut_ptr(),
+        keff: work.keff.as_mut_ptr(),
+        kb: work.kb.as_mut_ptr(),
+    };
+    let u = [&state.u[0][..], &state.u[1][..], &state.u[2][..]];
+    let bonds = &model.bonds[..];
+    by_colour(pool, &mut work.slab_broken, |s, _| {
+        // SAFETY: slabs of one colour touch disjoint particles and bonds (slab s writes only
+        // slabs s and s + 1); the arrays outlive the pass.
+        unsafe { pmb_compact::slab(plan, bonds, u, sh, s, fracture) }
+    });
+    let broken: u64 = work.slab_broken.iter().sum();
+    if broken > 0 {
+        mirror_broken(model, state, work, pool);
+    }
+    2 * broken
+}
+
+/// After a pass that broke bonds: copies each pair's state to the lower-half entry of its
+/// upper end, in the slabs that broke bonds and the ones after them (see
+/// `pmb_half::mirror`), so the full state stays symmetric.
+fn mirror_broken(model: &Model, state: &mut State, work: &Work, pool: &ThreadPool) {
+    let half = work.half.as_ref().expect("PMB solids have a plan");
+    let (occ, layout, counts) = (&model.occ, &model.layout, &work.slab_broken);
+    let st = SendState(state.intact.as_mut_ptr());
+    pool.install(|| {
+        (0..counts.len())
+            .into_par_iter()
+            .filter(|&s| counts[s] > 0 || (s > 0 && counts[s - 1] > 0))
+            .for_each(|s| {
+                #[allow(clippy::redundant_locals)]
+                let st = st;
+                // SAFETY: the mirror writes only slab s's lower-half entries and reads
+                // upper-half entries, which no task writes now.
+                unsafe { pmb_half::mirror(half, occ, layout, st.0, s) }
+            })
+    });
+}
+
+fn half_pass(
+    model: &Model,
+    state: &mut State,
+    work: &mut Work,
+    pool: &ThreadPool,
+    fracture: bool,
+) -> u64 {
+    refresh_keff(model, state, work, pool);
+    let plan = work.half.as_ref().expect("PMB solids have a plan");
+    let inp = pmb_half::HalfInput {
+        u: [&work.u_pad[0], &work.u_pad[1], &work.u_pad[2]],
+        plan,
+        fracture,
+    };
+    let [a, b, c] = &mut work.f_pad;
+    let sh = pmb_half::Shared {
+        f: [a.as_mut_ptr(), b.as_mut_ptr(), c.as_mut_ptr()],
+        st: state.intact.as_mut_ptr(),
+        keff: work.keff.as_mut_ptr(),
+    };
+    by_colour(pool, &mut work.slab_broken, |s, first| {
+        // SAFETY: slabs of one colour touch disjoint particles (slab s writes only slabs s
+        // and s + 1); the arrays outlive the pass.
+        unsafe { pmb_half::slab(&inp, sh, s, first) }
+    });
+    let broken: u64 = work.slab_broken.iter().sum();
+    if broken > 0 {
+        mirror_broken(model, state, work, pool);
+    }
+    for d in 0..3 {
+        let (f, fp) = (&mut work.force[d], &work.f_pad[d]);
+        for sg in &model.lat.segments {
+            copy_run(&mut f[sg.start..][..sg.len], &fp[sg.pad_start..][..sg.len]);
+        }
+    }
+    2 * broken
+}
+
+/// Copies a run of a particle array: a plain loop for the short runs of a porous body (a
+/// `memcpy` call per run of three costs more than the copy), `copy_from_slice` for long ones.
+#[inline]
+fn copy_run(dst: &mut [f64], src: &[f64]) {
+    if dst.len() < 16 {
+        for (d, s) in dst.iter_mut().zip(src) {
+            *d = *s;
+        }
+    } else {
+        dst.copy_from_slice(src);
+    }
+}
+
+/// Runs `slab(s, first_colour)` for every z-slab of the PMB kernels into `counts[s]`: the even
+/// slabs in parallel, then the odd ones, so that every particle receives its contributions in
+/// a fixed sequence whatever the thread count.
+fn by_colour(
+    pool: &rayon::ThreadPool,
+    counts: &mut [u64],
+    slab: impl Fn(usize, bool) -> u64 + Sync,
+) {
+    pool.install(|| {
+        for colour in 0..2 {
+            counts
+                .par_iter_mut()
+                .enumerate()
+                .filter(|(s, _)| s % 2 == colour)
+                .for_each(|(s, nb)| *nb = slab(s, colour == 0));
+        }
+    });
+}
+
+/// The bond state pointer, for the mirror pass of the compact kernel.
+#[derive(Clone, Copy)]
+struct SendState(*mut u8);
+// SAFETY: the mirror tasks write disjoint entries (see `pmb_half::mirror`).
+unsafe impl Send for SendState {}
+unsafe impl Sync for SendState {}
