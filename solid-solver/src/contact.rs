@@ -20,7 +20,7 @@
 
 use crate::bond::CHUNK;
 use crate::model::Model;
-use crate::solid::{State, Work};
+use crate::state::State;
 use rayon::ThreadPool;
 use rayon::prelude::*;
 
@@ -146,14 +146,11 @@ struct Ctx<'a> {
 pub(crate) fn add_contact(
     model: &Model,
     state: &State,
-    work: &mut Work,
+    cl: &mut CellList,
+    force: &mut [Vec<f64>; 3],
     pool: &ThreadPool,
     broke: bool,
 ) {
-    let mut cl = work
-        .contact
-        .take()
-        .expect("contact scratch exists when contact is on");
     let ctx = Ctx { model, state, pool };
     let rc = ctx.model.terms.contact_radius;
     let n = ctx.len();
@@ -166,24 +163,22 @@ pub(crate) fn add_contact(
         d[0] * d[0] + d[1] * d[1] + d[2] * d[2] > half_skin2
     });
     if moved || broke || !cl.listed {
-        ctx.build_candidates(&mut cl, rc * (1.0 + SKIN));
+        ctx.build_candidates(cl, rc * (1.0 + SKIN));
     }
     if cl.listed && cl.total == 0 {
         // No unbonded pair within reach (an intact body): no contact force.
-        work.contact = Some(cl);
         return;
     }
     if cl.listed {
-        ctx.contact_from_list(&mut cl);
+        ctx.contact_from_list(cl);
     } else {
-        ctx.contact_by_cells(&mut cl);
+        ctx.contact_by_cells(cl);
     }
     for d in 0..3 {
         for c in 0..n {
-            work.force[d][c] += cl.f[d][c];
+            force[d][c] += cl.f[d][c];
         }
     }
-    work.contact = Some(cl);
 }
 
 impl Ctx<'_> {
@@ -509,7 +504,9 @@ mod tests {
             s.work.contact = Some(cl);
             let before = s.work.force[0][1];
             let pool = s.pool.clone();
-            add_contact(&s.model, &s.state, &mut s.work, &pool, broke);
+            let mut cl = s.work.contact.take().unwrap();
+            add_contact(&s.model, &s.state, &mut cl, &mut s.work.force, &pool, broke);
+            s.work.contact = Some(cl);
             s.work.force[0][1] - before
         };
         assert_eq!(contact_force(&mut s, false), 0.0);

@@ -5,7 +5,8 @@
 
 use crate::bond::{CHUNK, Piece};
 use crate::model::Model;
-use crate::solid::{State, Work};
+use crate::state::State;
+use crate::work::Work;
 use rayon::ThreadPool;
 use rayon::prelude::*;
 

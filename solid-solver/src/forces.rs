@@ -8,8 +8,10 @@
 use crate::bond::CHUNK;
 use crate::material::{lps, pmb, pmb_half};
 use crate::model::Model;
+use crate::model::{Motion, PmbKernel};
 use crate::schema::Model as Law;
-use crate::solid::{Motion, PmbKernel, State, Work};
+use crate::state::State;
+use crate::work::Work;
 use rayon::ThreadPool;
 use rayon::prelude::*;
 
@@ -89,8 +91,8 @@ pub(crate) fn compute_forces(
     if model.terms.pair_damping > 0.0 {
         crate::damping::add_damping(model, state, work, pool);
     }
-    if work.contact.is_some() {
-        crate::contact::add_contact(model, state, work, pool, broken > 0);
+    if let Some(cl) = &mut work.contact {
+        crate::contact::add_contact(model, state, cl, &mut work.force, pool, broken > 0);
     }
     let t = state.time;
     let b = model.terms.body_force;

@@ -26,12 +26,8 @@
 //! occupancy along the normal (Δs / 2 on a flat face and on crack faces;
 //! `Marker::surface_offset`).
 
-use crate::bond::CHUNK;
-use crate::schema::AreaRule;
-use crate::solid::Solid;
+use crate::state::InterfaceProgress;
 use crate::view::View;
-use coupler_proto::messages::{MARKER_CRACK_SURFACE, MARKER_FORCED, Marker};
-use rayon::prelude::*;
 
 /// The 26 directions, in (z, y, x) order.
 pub fn directions() -> [[i32; 3]; 26] {
@@ -48,20 +44,6 @@ pub fn directions() -> [[i32; 3]; 26] {
         }
     }
     out
-}
-
-/// What the interface detection has found so far: part of the solid's [`crate::solid::State`]
-/// (a checkpoint holds it).
-#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct InterfaceProgress {
-    /// On the interface now.
-    pub on: Vec<bool>,
-    /// Crack opening of particles exposed by broken bonds (0 otherwise).
-    pub gap: Vec<f64>,
-    /// Particles with at least one broken bond (re-checked at every call).
-    pub cracked: Vec<usize>,
-    /// Bonds broke since the last full detection.
-    pub dirty: bool,
 }
 
 /// The interface detection's tables and what it found at set-up (its progress since is in
@@ -94,14 +76,6 @@ pub struct InterfaceState {
     pub classified: Vec<(bool, f64)>,
     /// Scratch: the interface particles in index order (the markers' order).
     pub on_list: Vec<u32>,
-}
-
-/// What a marker carries of its particle's surface (see [`Solid::interface_markers`]).
-struct MarkerSurface {
-    area: f64,
-    area_vector: [f64; 3],
-    pressure_point: [f64; 3],
-    offset: f64,
 }
 
 /// The unit vectors of the six faces, in the order of [`InterfaceState::faces`].
@@ -475,190 +449,4 @@ fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
         a[2] * b[0] - a[0] * b[2],
         a[0] * b[1] - a[1] * b[0],
     ]
-}
-
-impl Solid {
-    /// Re-detects interface particles after bond breaking (all of them when bonds broke since
-    /// the last call; else only those with broken bonds, whose gap moves with the motion).
-    ///
-    /// A particle whose bonds are all intact classifies as it did at set-up (its class depends
-    /// on its neighbours' sites alone), so only particles with a broken bond are classified,
-    /// in parallel (each writes its own entry: the same on any thread count). After bonds broke,
-    /// the new ones are found by comparing the bond states with those of the last detection,
-    /// chunk by chunk.
-    pub fn update_interface(&mut self) {
-        let pool = self.pool.clone();
-        pool.install(|| self.update_interface_on_pool());
-    }
-
-    fn update_interface_on_pool(&mut self) {
-        let mut st = std::mem::take(&mut self.iface);
-        let mut pr = std::mem::take(&mut self.state.iface);
-        if pr.dirty {
-            let n = self.len();
-            let intact = &self.state.intact;
-            if st.seen.len() != intact.len() {
-                // Not known: every particle's bonds.
-                let this = &*self;
-                st.is_cracked.resize(n, false);
-                st.is_cracked
-                    .par_iter_mut()
-                    .enumerate()
-                    .with_min_len(1024)
-                    .for_each(|(c, k)| {
-                        *k = (0..this.model.bonds.len())
-                            .any(|o| this.has_neighbour(c, o) && !this.is_intact(c, o))
-                    });
-                st.seen.clone_from(intact);
-            } else {
-                // Only the chunks whose bond states changed (bonds only break).
-                let per_chunk = CHUNK * self.model.bonds.len();
-                st.seen
-                    .par_chunks_mut(per_chunk)
-                    .zip(intact.par_chunks(per_chunk))
-                    .zip(st.is_cracked.par_chunks_mut(CHUNK))
-                    .for_each(|((seen, now), cracked)| {
-                        if seen == now {
-                            return;
-                        }
-                        for (i, (a, b)) in seen.iter().zip(now).enumerate() {
-                            if a != b {
-                                cracked[i % CHUNK] = true;
-                            }
-                        }
-                        seen.copy_from_slice(now);
-                    });
-            }
-            pr.cracked.clear();
-            pr.cracked.extend((0..n).filter(|&c| st.is_cracked[c]));
-            pr.dirty = false;
-        }
-        let this = &*self;
-        let mut classified = std::mem::take(&mut st.classified);
-        classified.resize(pr.cracked.len(), (false, 0.0));
-        let str = &st;
-        classified
-            .par_iter_mut()
-            .zip(pr.cracked.par_iter())
-            .with_min_len(256)
-            .for_each(|(r, &c)| *r = str.classify(this.view(), c));
-        for (&c, &(on, gap)) in pr.cracked.iter().zip(&classified) {
-            pr.on[c] = on;
-            pr.gap[c] = gap;
-        }
-        st.classified = classified;
-        self.state.iface = pr;
-        self.iface = st;
-    }
-
-    /// Whether particle `c` is an interface particle (as of the last detection).
-    pub fn is_interface(&self, c: usize) -> bool {
-        self.state.iface.on[c]
-    }
-
-    /// Fills `out` with one marker per interface particle at the current state: X_h, V_h,
-    /// dV_h/dt ([`Solid::marker_velocity`], [`Solid::marker_acceleration`]), the frame with the
-    /// normal pointing into the solid, A_h, its vector area and pressure point, dV_h = A_h Δf,
-    /// the surface offset, id = particle index, and the flags: `MARKER_CRACK_SURFACE` for
-    /// particles exposed by a crack, and `MARKER_FORCED` unless a crack face has opened by less
-    /// than gap_factor · Δf. Built in parallel, in particle order (the same on any thread count).
-    pub fn interface_markers(&mut self, out: &mut Vec<Marker>) {
-        let pool = self.pool.clone();
-        pool.install(|| {
-            self.update_interface_on_pool();
-            let mut list = std::mem::take(&mut self.iface.on_list);
-            list.clear();
-            list.extend((0..self.len() as u32).filter(|&c| self.state.iface.on[c as usize]));
-            out.clear();
-            out.resize(list.len(), Marker::default());
-            let this = &*self;
-            out.par_iter_mut()
-                .zip(list.par_iter())
-                .with_min_len(256)
-                .for_each(|(m, &c)| *m = marker(this.view(), &this.iface, c as usize));
-            self.iface.on_list = list;
-        });
-    }
-}
-
-/// The surface share of interface particle `c` (inward normal `n_in`): its area A_h, the
-/// vector area and the point the pressure acts at, and the distance from its centre to the
-/// material surface, by the case's rule (`interface.area`).
-///
-/// `"faces"`: A_h = A0_h + |b_h| Δs², the vector area (a_h + b_h) Δs² (exposed and broken
-/// faces), the pressure point X_h + (a_h + b_h) Δs / 2, i.e. half the sum of the open
-/// faces' unit vectors: the face's centre for one face, the cube's edge or corner where two
-/// or three meet. That makes a linear pressure's load along its gradient exact, face by
-/// face, for any particle without two opposite open faces. The other rules: A_h n on the
-/// material surface.
-fn marker_surface(
-    v: View<'_>,
-    tables: &InterfaceState,
-    c: usize,
-    n_in: [f64; 3],
-    crack: bool,
-) -> MarkerSurface {
-    let dx = v.model.lat.spacing;
-    let x = v.position(c);
-    let offset = if crack { 0.5 } else { tables.offset0[c] } * dx;
-    let on_surface = |area: f64| MarkerSurface {
-        area,
-        area_vector: n_in.map(|v| -area * v),
-        pressure_point: std::array::from_fn(|d| x[d] - offset * n_in[d]),
-        offset,
-    };
-    match &v.model.terms.area {
-        AreaRule::Total(a) if !crack && tables.n_initial > 0 => {
-            on_surface(a / tables.n_initial as f64)
-        }
-        AreaRule::Keyword(w) if w == "faces" => {
-            let (e, b) = tables.face_vectors(v, c);
-            let open: [f64; 3] = std::array::from_fn(|d| e[d] + b[d]);
-            MarkerSurface {
-                area: (tables.area0[c] + (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt())
-                    * dx
-                    * dx,
-                area_vector: open.map(|v| v * dx * dx),
-                pressure_point: std::array::from_fn(|d| x[d] + 0.5 * open[d] * dx),
-                offset,
-            }
-        }
-        _ => on_surface(dx * dx),
-    }
-}
-
-/// The marker of interface particle `c`.
-fn marker(v: View<'_>, tables: &InterfaceState, c: usize) -> Marker {
-    let df = if v.model.terms.fluid_spacing > 0.0 {
-        v.model.terms.fluid_spacing
-    } else {
-        v.model.lat.spacing
-    };
-    let gap_min = v.model.terms.gap_factor * df;
-    let crack = !tables.initial[c];
-    let [n, t, b] = frame(v, c);
-    let mut flags = 0;
-    if crack {
-        flags |= MARKER_CRACK_SURFACE;
-    }
-    if !crack || v.state.iface.gap[c] > gap_min {
-        flags |= MARKER_FORCED;
-    }
-    let sh = marker_surface(v, tables, c, n, crack);
-    Marker {
-        position: v.position(c),
-        velocity: v.marker_velocity(c),
-        acceleration: v.marker_acceleration(c),
-        normal: n,
-        tangent: t,
-        binormal: b,
-        area_vector: sh.area_vector,
-        pressure_point: sh.pressure_point,
-        area: sh.area,
-        volume: sh.area * df,
-        surface_offset: sh.offset,
-        id: c as u64,
-        flags,
-        _pad: 0,
-    }
 }

@@ -1,7 +1,7 @@
 //! A solid's [`Model`]: everything derived once from the case's `[solid]` section (lattice,
 //! bonds and their constants, stiffness and surface corrections, ghosts, loads, the step's
 //! coefficients, the stable sub-step), never changed by a step. The state a step changes is
-//! [`crate::solid::State`], its scratch [`crate::solid::Work`].
+//! [`crate::state::State`], its scratch `Work`.
 
 use crate::bond::{BondConst, Layout, inverse_factor};
 use crate::error::SetupError;
@@ -10,8 +10,40 @@ use crate::geometry;
 use crate::lattice::Lattice;
 use crate::material::{Constants, lps, pmb};
 use crate::schema::{Integrator, Model as Law, NoFail, SolidSection};
-use crate::solid::{Motion, PmbKernel, default_pmb_kernel};
 use std::path::Path;
+
+/// Whether a particle moves by the equation of motion or follows a prescribed motion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Motion {
+    /// Free particle.
+    Free,
+    /// Ghost particle of boundary region `usize`.
+    Ghost(usize),
+}
+
+/// Which PMB force kernel runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PmbKernel {
+    /// Half stencil: each pair once, added to both ends (default).
+    #[default]
+    Half,
+    /// Full stencil: each particle gathers over its whole family (each pair twice).
+    Full,
+    /// Each pair once, over per-particle lists of the bonds that exist, on the compact arrays
+    /// (`pmb_compact`): the default for porous bodies (under half of the lattice's box
+    /// occupied), where the padded kernel's rows are mostly empty and far apart.
+    Compact,
+}
+
+/// The PMB kernel a body gets by default: [`PmbKernel::Compact`] when its particles fill less
+/// than half of the lattice's box, [`PmbKernel::Half`] otherwise.
+pub fn default_pmb_kernel(particles: usize, box_sites: usize) -> PmbKernel {
+    if 2 * particles < box_sites {
+        PmbKernel::Compact
+    } else {
+        PmbKernel::Half
+    }
+}
 
 /// See the module documentation.
 #[derive(Debug)]
@@ -319,4 +351,9 @@ impl Terms {
             gap_factor: sec.interface.gap_factor,
         }
     }
+}
+
+/// `theta_b` as slices, or `None` when empty (no correction).
+pub(crate) fn weights_of(tb: &[Vec<f64>; 3]) -> Option<[&[f64]; 3]> {
+    (!tb[0].is_empty()).then(|| [tb[0].as_slice(), tb[1].as_slice(), tb[2].as_slice()])
 }

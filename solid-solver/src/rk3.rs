@@ -5,7 +5,9 @@
 
 use crate::forces::{apply_ghosts, compute_forces, pads_each_substep, sync_padded};
 use crate::model::Model;
-use crate::solid::{Motion, State, Work};
+use crate::model::Motion;
+use crate::state::State;
+use crate::work::Work;
 use rayon::ThreadPool;
 
 /// α_r.

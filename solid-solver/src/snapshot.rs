@@ -8,7 +8,8 @@
 //! next force evaluation rebuilds (padded mirrors, the half kernel's stiffness, contact
 //! cells, forces), so restoring marks those stale.
 
-use crate::solid::{Solid, State};
+use crate::solid::Solid;
+use crate::state::State;
 use serde::{Deserialize, Serialize};
 
 /// See the module documentation: the particle count (checked on restore) and the

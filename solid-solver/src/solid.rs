@@ -4,9 +4,12 @@
 use crate::error::{SetupError, StepError};
 use crate::forces;
 use crate::material::{Constants, pmb, pmb_half};
-use crate::model::Model;
+use crate::model::{Model, PmbKernel};
 use crate::schema::{Integrator, Model as Law, SolidSection};
-use crate::view::View;
+use crate::state::{State, StepStart};
+use crate::stress::Sym;
+use crate::view::{Fields, View};
+use crate::work::Work;
 use coupler_proto::messages::Traction;
 use rayon::prelude::*;
 use std::path::Path;
@@ -26,39 +29,6 @@ pub struct AdvanceReport {
     pub max_damage: f64,
 }
 
-/// Whether a particle moves by the equation of motion or follows a prescribed motion.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) enum Motion {
-    /// Free particle.
-    Free,
-    /// Ghost particle of boundary region `usize`.
-    Ghost(usize),
-}
-
-/// Which PMB force kernel runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum PmbKernel {
-    /// Half stencil: each pair once, added to both ends (default).
-    #[default]
-    Half,
-    /// Full stencil: each particle gathers over its whole family (each pair twice).
-    Full,
-    /// Each pair once, over per-particle lists of the bonds that exist, on the compact arrays
-    /// (`pmb_compact`): the default for porous bodies (under half of the lattice's box
-    /// occupied), where the padded kernel's rows are mostly empty and far apart.
-    Compact,
-}
-
-/// The PMB kernel a body gets by default: [`PmbKernel::Compact`] when its particles fill less
-/// than half of the lattice's box, [`PmbKernel::Half`] otherwise.
-pub fn default_pmb_kernel(particles: usize, box_sites: usize) -> PmbKernel {
-    if 2 * particles < box_sites {
-        PmbKernel::Compact
-    } else {
-        PmbKernel::Half
-    }
-}
-
 /// A peridynamic solid on a cubic lattice: its model (the fields set up once from the case:
 /// lattice, bonds and their constants, stiffness and surface corrections, ghosts, loads, the
 /// interface's tables, kernel plans), its [`State`] (what a checkpoint holds) and its [`Work`]
@@ -75,95 +45,6 @@ pub struct Solid {
     /// The interface detection's tables and initial surface (its progress is in the state).
     pub(crate) iface: crate::interface::InterfaceState,
     pub(crate) pool: std::sync::Arc<rayon::ThreadPool>,
-}
-
-/// A solid's scratch: mirrors and sums that a force evaluation rebuilds from the model and the
-/// [`State`], with the flags that say when they must be. Nothing here is saved in a checkpoint;
-/// a restore marks it stale.
-#[derive(Debug)]
-pub(crate) struct Work {
-    /// Padded mirrors of u (and v when damping is on).
-    pub(crate) u_pad: [Vec<f64>; 3],
-    pub(crate) v_pad: [Vec<f64>; 3],
-    /// Padded θ (LPS).
-    pub(crate) theta_pad: Vec<f64>,
-    pub(crate) theta: Vec<f64>,
-    /// Q_h of the corrected LPS force state, compact and padded (see `lps::force_state`).
-    pub(crate) lps_q: Vec<f64>,
-    pub(crate) lps_q_pad: Vec<f64>,
-    /// Total force density (internal + damping + contact + external).
-    pub(crate) force: [Vec<f64>; 3],
-    /// RK3 scratch: previous right-hand sides of u and v.
-    pub(crate) rk_prev: [Vec<f64>; 6],
-    /// Contact's cell list and candidate pairs.
-    pub(crate) contact: Option<crate::contact::CellList>,
-    /// The half kernel's padded force sums.
-    pub(crate) f_pad: [Vec<f64>; 3],
-    /// The half kernel's effective stiffness c0 g Γ dV λ (state layout; 0 where broken or
-    /// absent) and whether it must be rebuilt from `stiff` and `intact` (they changed outside
-    /// the half kernel).
-    pub(crate) keff: Vec<f32>,
-    pub(crate) keff_stale: bool,
-    /// The compact kernel's copy of `keff` in list order, and whether it must be refreshed
-    /// from `keff`.
-    pub(crate) kb: Vec<f32>,
-    pub(crate) kb_stale: bool,
-    /// The half-stencil plan (PMB: the half kernel's units and slabs, and the mirror pass of
-    /// both pair kernels).
-    pub(crate) half: Option<pmb_half::HalfPlan>,
-    /// The compact kernel's bond lists (built when that kernel first runs).
-    pub(crate) compact: Option<crate::material::pmb_compact::CompactPlan>,
-    /// Pairs broken per slab in the last half-stencil pass.
-    pub(crate) slab_broken: Vec<u64>,
-    /// max_h φ_h and the broken-bond count it was taken at: damage changes only when a bond
-    /// breaks, so a step that broke none reports it without the pass over every family.
-    pub(crate) damage_max: Option<(u64, f64)>,
-    /// The forces are not those of the state (it changed since they were taken).
-    pub(crate) forces_stale: bool,
-}
-
-/// What changes as a solid runs, and so exactly what a checkpoint holds (`Snapshot`): time and
-/// sub-steps, the phase, the motion, every bond's state and the interface detection's
-/// progress. Everything else in a [`Solid`] is its model (set up once from the case: lattice,
-/// bonds, stiffness, ghosts, loads) or work that the next force evaluation rebuilds (padded
-/// mirrors, kernel plans and their stiffness copies, contact lists, forces).
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct State {
-    /// t.
-    pub time: f64,
-    /// Sub-steps taken.
-    pub substeps: u64,
-    /// Held fixed (the coupled run's first phase).
-    pub fixed: bool,
-    /// Bond breaking on.
-    pub fracture: bool,
-    /// Directed bonds broken so far (pre-cracks included).
-    pub broken_total: u64,
-    /// Displacement (compact, SoA).
-    pub u: [Vec<f64>; 3],
-    /// Velocity.
-    pub v: [Vec<f64>; 3],
-    /// Acceleration.
-    pub a: [Vec<f64>; 3],
-    /// Bond states (see [`crate::bond`]).
-    pub intact: Vec<u8>,
-    /// The interface detection's progress.
-    pub iface: crate::interface::InterfaceProgress,
-    /// The start of the last [`Solid::advance`] of a moving solid, when the markers report
-    /// step means (see [`Solid::track_step_means`]).
-    pub step_start: Option<StepStart>,
-}
-
-/// Displacement and velocity at the start of the last step, and that step's length: what the
-/// step-mean velocity and acceleration of a particle are taken from.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct StepStart {
-    /// Displacement at the start of the step.
-    pub u: [Vec<f64>; 3],
-    /// Velocity at the start of the step.
-    pub v: [Vec<f64>; 3],
-    /// The step's length; 0 before the first step of a moving solid.
-    pub dt: f64,
 }
 
 impl Solid {
@@ -771,7 +652,30 @@ impl Solid {
     }
 }
 
-/// `theta_b` as slices, or `None` when empty (no correction).
-pub(crate) fn weights_of(tb: &[Vec<f64>; 3]) -> Option<[&[f64]; 3]> {
-    (!tb[0].is_empty()).then(|| [tb[0].as_slice(), tb[1].as_slice(), tb[2].as_slice()])
+/// Stress and stretch, read through the [`View`].
+impl Solid {
+    /// σ_h of particle `c` at the state (LPS: θ and Q taken from the state for this one call;
+    /// [`Solid::stresses`] takes them once for all).
+    pub fn stress(&self, c: usize) -> Sym {
+        let v = self.view();
+        v.stress(c, &Fields::of(v))
+    }
+
+    /// σ_h of every particle at the state.
+    pub fn stresses(&self) -> Vec<Sym> {
+        let v = self.view();
+        let f = Fields::of(v);
+        (0..self.len()).map(|c| v.stress(c, &f)).collect()
+    }
+
+    /// The largest stretch among the intact bonds of particle `c` at the state (0 when none
+    /// is intact): what a bond must reach to break is s0 (`[solid.material]`).
+    pub fn max_stretch(&self, c: usize) -> f64 {
+        self.view().max_stretch(c)
+    }
+
+    /// Stretch of every intact bond of particle `c` (for histograms).
+    pub fn for_each_stretch(&self, c: usize, f: impl FnMut(f64)) {
+        self.view().for_each_stretch(c, f)
+    }
 }

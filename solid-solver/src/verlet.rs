@@ -5,7 +5,8 @@
 
 use crate::forces::{apply_ghosts, compute_forces, pads_each_substep, sync_padded};
 use crate::model::Model;
-use crate::solid::{State, Work};
+use crate::state::State;
+use crate::work::Work;
 use rayon::ThreadPool;
 
 /// One Verlet substep t → t + dt; returns the bonds broken.

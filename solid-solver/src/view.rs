@@ -10,8 +10,9 @@
 use crate::bond::CHUNK;
 use crate::material::{lps, pmb};
 use crate::model::Model;
+use crate::model::weights_of;
 use crate::schema::Model as Law;
-use crate::solid::{State, weights_of};
+use crate::state::State;
 use crate::stress::Sym;
 
 /// A solid's model and state, read together (cheap to copy).

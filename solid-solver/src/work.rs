@@ -1,0 +1,48 @@
+//! A solid's [`Work`]: the scratch a force evaluation rebuilds from the model and the state.
+
+use crate::material::pmb_half;
+
+/// A solid's scratch: mirrors and sums that a force evaluation rebuilds from the model and the
+/// [`State`], with the flags that say when they must be. Nothing here is saved in a checkpoint;
+/// a restore marks it stale.
+#[derive(Debug)]
+pub(crate) struct Work {
+    /// Padded mirrors of u (and v when damping is on).
+    pub(crate) u_pad: [Vec<f64>; 3],
+    pub(crate) v_pad: [Vec<f64>; 3],
+    /// Padded θ (LPS).
+    pub(crate) theta_pad: Vec<f64>,
+    pub(crate) theta: Vec<f64>,
+    /// Q_h of the corrected LPS force state, compact and padded (see `lps::force_state`).
+    pub(crate) lps_q: Vec<f64>,
+    pub(crate) lps_q_pad: Vec<f64>,
+    /// Total force density (internal + damping + contact + external).
+    pub(crate) force: [Vec<f64>; 3],
+    /// RK3 scratch: previous right-hand sides of u and v.
+    pub(crate) rk_prev: [Vec<f64>; 6],
+    /// Contact's cell list and candidate pairs.
+    pub(crate) contact: Option<crate::contact::CellList>,
+    /// The half kernel's padded force sums.
+    pub(crate) f_pad: [Vec<f64>; 3],
+    /// The half kernel's effective stiffness c0 g Γ dV λ (state layout; 0 where broken or
+    /// absent) and whether it must be rebuilt from `stiff` and `intact` (they changed outside
+    /// the half kernel).
+    pub(crate) keff: Vec<f32>,
+    pub(crate) keff_stale: bool,
+    /// The compact kernel's copy of `keff` in list order, and whether it must be refreshed
+    /// from `keff`.
+    pub(crate) kb: Vec<f32>,
+    pub(crate) kb_stale: bool,
+    /// The half-stencil plan (PMB: the half kernel's units and slabs, and the mirror pass of
+    /// both pair kernels).
+    pub(crate) half: Option<pmb_half::HalfPlan>,
+    /// The compact kernel's bond lists (built when that kernel first runs).
+    pub(crate) compact: Option<crate::material::pmb_compact::CompactPlan>,
+    /// Pairs broken per slab in the last half-stencil pass.
+    pub(crate) slab_broken: Vec<u64>,
+    /// max_h φ_h and the broken-bond count it was taken at: damage changes only when a bond
+    /// breaks, so a step that broke none reports it without the pass over every family.
+    pub(crate) damage_max: Option<(u64, f64)>,
+    /// The forces are not those of the state (it changed since they were taken).
+    pub(crate) forces_stale: bool,
+}
