@@ -19,6 +19,7 @@
 pub mod alloc_count;
 pub mod case;
 pub mod checkpoint;
+pub mod cli;
 pub mod coupling;
 pub mod facts;
 pub mod files;

@@ -2,6 +2,7 @@
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
+use coupler_proto::cli::{CheckArgs, CoupledArgs};
 use fluid_solver::forcing::NoForcing;
 use fluid_solver::output::VtkSeries;
 use fluid_solver::schema::FluidCase;
@@ -24,16 +25,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Cmd {
     /// One end of a coupled run, started by `launcher start` (not meant to be run by hand).
-    Coupled {
-        /// The case directory.
-        case: PathBuf,
-        /// The run id the launcher made (16 hex digits).
-        #[arg(long)]
-        run_id: String,
-        /// A checkpoint folder to restore the state from before READY (`launcher resume`).
-        #[arg(long)]
-        restore: Option<PathBuf>,
-    },
+    Coupled(CoupledArgs),
     /// Runs a fluid-only case: CASE_DIR/case.toml, output into CASE_DIR/<run.output_dir>.
     Run {
         /// The case directory (or case file).
@@ -43,13 +35,7 @@ enum Cmd {
         quiet: bool,
     },
     /// Validates a case file and exits (non-zero on a bad file).
-    Check {
-        /// The case directory (or case file).
-        case: PathBuf,
-        /// Print the facts the launcher checks a coupled case with (docs/coupling.md), as TOML.
-        #[arg(long)]
-        facts: bool,
-    },
+    Check(CheckArgs),
     /// Prints the case with every default filled in.
     PrintConfig {
         /// The case directory (or case file).
@@ -195,16 +181,16 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.cmd {
         Cmd::Run { case, quiet } => run(case, quiet),
-        Cmd::Coupled {
+        Cmd::Coupled(CoupledArgs {
             case,
             run_id,
             restore,
-        } => fluid_solver::coupled::run_coupled(&case, &run_id, restore.as_deref()),
-        Cmd::Check { case, facts: true } => {
+        }) => fluid_solver::coupled::run_coupled(&case, &run_id, restore.as_deref()),
+        Cmd::Check(CheckArgs { case, facts: true }) => {
             print!("{}", fluid_solver::coupled::check_facts(&case)?.to_toml());
             Ok(())
         }
-        Cmd::Check { case, facts: false } => {
+        Cmd::Check(CheckArgs { case, facts: false }) => {
             load(&case)?;
             println!("{}: ok", case.display());
             Ok(())

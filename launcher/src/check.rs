@@ -197,9 +197,7 @@ fn start_check(prog: &Path, case_dir: &Path, role: &'static str) -> Result<Check
     use std::process::{Command, Stdio};
     let what = format!("`{} check {} --facts`", prog.display(), case_dir.display());
     let child = Command::new(prog)
-        .arg("check")
-        .arg(case_dir)
-        .arg("--facts")
+        .args(coupler_proto::cli::check_facts_argv(case_dir))
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())

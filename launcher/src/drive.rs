@@ -380,13 +380,7 @@ fn spawn(
     let err = out.try_clone()?;
     let mut cmd = Command::new(program);
     cmd.envs(env.iter().copied());
-    cmd.arg("coupled")
-        .arg(case_dir)
-        .arg("--run-id")
-        .arg(run.to_string());
-    if let Some(dir) = restore {
-        cmd.arg("--restore").arg(dir);
-    }
+    cmd.args(coupler_proto::cli::coupled_argv(case_dir, run, restore));
     cmd.args(args)
         .stdin(Stdio::null())
         .stdout(out)

@@ -2,6 +2,7 @@
 
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
+use coupler_proto::cli::{CheckArgs, CoupledArgs};
 use solid_solver::schema::Model;
 use solid_solver::schema::SolidCase;
 use solid_solver::{Solid, bench, standalone, validate};
@@ -21,16 +22,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Cmd {
     /// One end of a coupled run, started by `launcher start` (not meant to be run by hand).
-    Coupled {
-        /// The case directory.
-        case: PathBuf,
-        /// The run id the launcher made (16 hex digits).
-        #[arg(long)]
-        run_id: String,
-        /// A checkpoint folder to restore the state from before READY (`launcher resume`).
-        #[arg(long)]
-        restore: Option<PathBuf>,
-    },
+    Coupled(CoupledArgs),
     /// Runs a case. Only `--standalone` (solid-only, prescribed loads) exists in this binary yet.
     Run {
         /// Case folder (with case.toml) or the case file.
@@ -40,14 +32,7 @@ enum Cmd {
         standalone: bool,
     },
     /// Validates a case (schema, geometry, time step) without running it.
-    Check {
-        /// Case folder or file.
-        case: PathBuf,
-        /// Check only the `[solid]` section and print the facts the launcher checks a coupled
-        /// case with (docs/coupling.md), as TOML; no particle is placed.
-        #[arg(long)]
-        facts: bool,
-    },
+    Check(CheckArgs),
     /// Prints the case with every default filled in.
     PrintConfig {
         /// Case folder or file.
@@ -90,11 +75,11 @@ fn load(case: &Path) -> anyhow::Result<SolidCase> {
 fn main() -> anyhow::Result<()> {
     coupler_proto::logging::init();
     match Cli::parse().cmd {
-        Cmd::Coupled {
+        Cmd::Coupled(CoupledArgs {
             case,
             run_id,
             restore,
-        } => solid_solver::coupled::run_coupled(&case, &run_id, restore.as_deref())?,
+        }) => solid_solver::coupled::run_coupled(&case, &run_id, restore.as_deref())?,
         Cmd::Run {
             case,
             standalone: sa,
@@ -120,10 +105,10 @@ fn main() -> anyhow::Result<()> {
                 s.output_dir.display()
             );
         }
-        Cmd::Check { case, facts: true } => {
+        Cmd::Check(CheckArgs { case, facts: true }) => {
             print!("{}", solid_solver::coupled::check_facts(&case)?.to_toml());
         }
-        Cmd::Check { case, facts: false } => {
+        Cmd::Check(CheckArgs { case, facts: false }) => {
             let c = load(&case)?;
             let Some(sec) = &c.solid else {
                 bail!("{}: no [solid] table", case.display())

@@ -388,11 +388,15 @@ pub fn check_main(
     args: &[String],
     check: CheckFacts,
 ) -> Option<std::process::ExitCode> {
-    let a: Vec<&str> = args.iter().map(String::as_str).collect();
-    let ["check", dir, "--facts"] = a.as_slice() else {
+    use clap::Parser;
+    use coupler_proto::cli::{CheckArgs, ParticipantCommand};
+    let argv = std::iter::once(name).chain(args.iter().map(String::as_str));
+    let Ok(ParticipantCommand::Check(CheckArgs { case, facts: true })) =
+        ParticipantCommand::try_parse_from(argv)
+    else {
         return None;
     };
-    Some(match check(Path::new(dir)) {
+    Some(match check(&case) {
         Ok(f) => {
             print!("{}", f.to_toml());
             std::process::ExitCode::SUCCESS
@@ -405,29 +409,38 @@ pub fn check_main(
 }
 
 /// The `main` of a program that runs one solver's coupled end with the CLI of the real
-/// binaries' `coupled` subcommand: `NAME coupled CASE_DIR --run-id ID [--restore DIR]`, and
-/// their `check CASE_DIR --facts`.
+/// binaries ([`coupler_proto::cli`]): `NAME coupled CASE_DIR --run-id ID [--restore DIR]`, and
+/// `check CASE_DIR --facts`.
 pub fn coupled_main(
     name: &str,
     run_coupled: fn(&Path, &str, Option<&Path>) -> anyhow::Result<()>,
     check: CheckFacts,
 ) -> std::process::ExitCode {
+    use clap::Parser;
+    use coupler_proto::cli::{CoupledArgs, ParticipantCommand};
     use std::process::ExitCode;
     coupler_proto::logging::init();
     let args: Vec<String> = std::env::args().skip(1).collect();
     if let Some(code) = check_main(name, &args, check) {
         return code;
     }
-    let a: Vec<&str> = args.iter().map(String::as_str).collect();
-    let (dir, id, restore) = match a.as_slice() {
-        ["coupled", dir, "--run-id", id] => (dir, id, None),
-        ["coupled", dir, "--run-id", id, "--restore", r] => (dir, id, Some(Path::new(r))),
-        _ => {
-            eprintln!("usage: {name} coupled CASE_DIR --run-id ID [--restore DIR]");
+    let argv = std::iter::once(name).chain(args.iter().map(String::as_str));
+    let CoupledArgs {
+        case,
+        run_id,
+        restore,
+    } = match ParticipantCommand::try_parse_from(argv) {
+        Ok(ParticipantCommand::Coupled(a)) => a,
+        Ok(ParticipantCommand::Check(_)) => {
+            eprintln!("usage: {name} check CASE_DIR --facts");
+            return ExitCode::from(2);
+        }
+        Err(e) => {
+            eprintln!("{e}");
             return ExitCode::from(2);
         }
     };
-    match run_coupled(Path::new(dir), id, restore) {
+    match run_coupled(&case, &run_id, restore.as_deref()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("{name}: {e:#}");
