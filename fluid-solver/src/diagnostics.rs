@@ -21,7 +21,8 @@ pub fn interior_mean(grid: &Grid, f: &Field, slabs: &mut [f64]) -> f64 {
     slabs.iter().sum::<f64>() / grid.cells() as f64
 }
 
-/// max over interior faces of |u_c| / dx_c for each component c (NaN if any value is NaN).
+/// max over interior faces of |u_c| / dx_c for each component c (NaN if any value is NaN or
+/// infinite).
 pub fn max_rate(grid: &Grid, vel: &Velocity) -> [f64; 3] {
     let [nx, ny, nz] = grid.n;
     [0, 1, 2].map(|c| {
@@ -29,18 +30,12 @@ pub fn max_rate(grid: &Grid, vel: &Velocity) -> [f64; 3] {
         let m = (0..nz)
             .into_par_iter()
             .map(|k| {
-                let mut mx = 0.0f64;
+                let mut acc = MaxAbs::default();
                 for j in 0..ny {
                     let m0 = grid.idx(0, j as isize, k as isize);
-                    for &x in &d[m0..m0 + nx] {
-                        mx = if x.abs() > mx || x.is_nan() {
-                            x.abs()
-                        } else {
-                            mx
-                        };
-                    }
+                    acc.add(&d[m0..m0 + nx]);
                 }
-                mx
+                acc.value()
             })
             .reduce(
                 || 0.0,
@@ -56,6 +51,46 @@ pub fn max_rate(grid: &Grid, vel: &Velocity) -> [f64; 3] {
     })
 }
 
+/// Lanes of [`MaxAbs`].
+const LANES: usize = 8;
+
+/// A running max |x| over slices, in lanes the compiler turns into vector maxima, with a lane
+/// sum of x * 0 beside it that is 0 for finite values and NaN once any is NaN or infinite.
+/// (A scalar loop with a NaN test per value cost 8 % of the thesis case's fluid step.)
+#[derive(Default)]
+struct MaxAbs {
+    max: [f64; LANES],
+    zero: [f64; LANES],
+}
+
+impl MaxAbs {
+    #[inline]
+    fn add(&mut self, x: &[f64]) {
+        let mut chunks = x.chunks_exact(LANES);
+        for ch in &mut chunks {
+            for i in 0..LANES {
+                let a = ch[i].abs();
+                self.max[i] = if a > self.max[i] { a } else { self.max[i] };
+                self.zero[i] += ch[i] * 0.0;
+            }
+        }
+        for (i, &v) in chunks.remainder().iter().enumerate() {
+            let a = v.abs();
+            self.max[i] = if a > self.max[i] { a } else { self.max[i] };
+            self.zero[i] += v * 0.0;
+        }
+    }
+
+    /// The maximum, or NaN when a value was not finite.
+    fn value(&self) -> f64 {
+        if self.zero.iter().any(|z| z.is_nan()) {
+            f64::NAN
+        } else {
+            self.max.iter().fold(0.0, |a, &b| a.max(b))
+        }
+    }
+}
+
 /// Whether every interior value of the velocity and `p` is finite.
 pub fn all_finite(grid: &Grid, vel: &Velocity, p: &Field) -> bool {
     let r = max_rate(grid, vel);
@@ -63,4 +98,65 @@ pub fn all_finite(grid: &Grid, vel: &Velocity, p: &Field) -> bool {
         return false;
     }
     p.data.par_iter().all(|x| x.is_finite())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::SplitMix64;
+
+    /// The plain loop the lanes replace.
+    fn reference(grid: &Grid, vel: &Velocity) -> [f64; 3] {
+        let [nx, ny, nz] = grid.n;
+        [0, 1, 2].map(|c| {
+            let mut m = 0.0f64;
+            for k in 0..nz {
+                for j in 0..ny {
+                    let m0 = grid.idx(0, j as isize, k as isize);
+                    for &x in &vel.0[c].data[m0..m0 + nx] {
+                        if x.is_nan() || x.is_infinite() {
+                            return f64::NAN;
+                        }
+                        m = m.max(x.abs());
+                    }
+                }
+            }
+            m * grid.inv_d[c]
+        })
+    }
+
+    #[test]
+    fn the_lane_maximum_is_the_plain_one_and_sees_every_non_finite_value() {
+        // nx = 13: one chunk of 8 and a remainder of 5 per row.
+        let grid = Grid::new([13, 4, 3], [1.3, 0.4, 0.6], [true, true, false]);
+        let mut vel = Velocity::zeros(&grid);
+        let mut rng = SplitMix64::new(5);
+        for c in 0..3 {
+            for v in vel.0[c].data.iter_mut() {
+                *v = rng.uniform() - 0.5;
+            }
+        }
+        let r = max_rate(&grid, &vel);
+        assert_eq!(
+            r.map(f64::to_bits),
+            reference(&grid, &vel).map(f64::to_bits)
+        );
+        assert!(r.iter().all(|&x| x > 0.0));
+        // A NaN or an infinity at any interior point of a row (chunk or remainder).
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            for i in [0, 7, 8, 12] {
+                let mut v = vel.clone();
+                let m = grid.idx(i, 2, 1);
+                v.0[1].data[m] = bad;
+                let r = max_rate(&grid, &v);
+                assert!(r[1].is_nan(), "{bad} at i = {i}: {r:?}");
+                assert!(r[0].is_finite() && r[2].is_finite());
+                assert!(!all_finite(
+                    &grid,
+                    &v,
+                    &Field::zeros(&grid, crate::grid::Location::Center)
+                ));
+            }
+        }
+    }
 }

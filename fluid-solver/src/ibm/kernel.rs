@@ -32,6 +32,9 @@ pub fn phi(r: f64) -> f64 {
 /// Kernel points per marker and location (3 per axis).
 pub const POINTS: usize = 27;
 
+/// The `unknown` bit set with every point set.
+const ALL_POINTS: u32 = (1 << POINTS) - 1;
+
 /// The kernel footprint of one Lagrangian point on one staggered location.
 ///
 /// Point q = i + 3 j + 9 k (i, j, k the kernel points along x, y, z) has the weight
@@ -200,6 +203,26 @@ impl Stencil {
     /// may touch this stencil's points during the call.
     #[inline]
     pub unsafe fn spread_raw(&self, value: f64, f: *mut f64) {
+        if self.unknown == ALL_POINTS {
+            // Every point an unknown (a marker away from walls): the points axis by axis, in
+            // the order of q, with the same products as `weight(q)`, without the index
+            // arithmetic and the mask test per point.
+            for k in 0..3 {
+                for j in 0..3 {
+                    let (row, wy, wz) = (
+                        self.part[1][j] + self.part[2][k],
+                        self.w[1][j],
+                        self.w[2][k],
+                    );
+                    for i in 0..3 {
+                        unsafe {
+                            *f.add(self.part[0][i] + row) += value * (self.w[0][i] * wy * wz)
+                        };
+                    }
+                }
+            }
+            return;
+        }
         for q in 0..POINTS {
             if self.unknown & (1 << q) != 0 {
                 unsafe { *f.add(self.index(q)) += value * self.weight(q) };
@@ -292,6 +315,31 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn the_raw_spreading_gives_the_bits_of_the_general_one() {
+        // Periodic in x and y, walls in z: stencils by a wall have some points that are not
+        // unknowns (the general path), the others all 27 (the fast path).
+        let g = Grid::new([8, 8, 8], [1.0, 1.0, 1.0], [true, true, false]);
+        let (mut a, mut b) = (vec![0.0; g.len()], vec![0.0; g.len()]);
+        let mut s = 11;
+        let mut full = 0;
+        for _ in 0..200 {
+            let x = [lcg(&mut s), lcg(&mut s), lcg(&mut s)];
+            for loc in [Location::FaceX, Location::FaceZ] {
+                let st = Stencil::new(&g, loc, x);
+                full += (st.unknown == ALL_POINTS) as usize;
+                let v = lcg(&mut s) - 0.5;
+                st.spread(v, &mut a);
+                unsafe { st.spread_raw(v, b.as_mut_ptr()) };
+            }
+        }
+        assert!(full > 50 && full < 350, "both paths taken: {full} of 400 full");
+        assert_eq!(
+            a.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            b.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+        );
     }
 
     #[test]
