@@ -335,7 +335,10 @@ mod tests {
                 unsafe { st.spread_raw(v, b.as_mut_ptr()) };
             }
         }
-        assert!(full > 50 && full < 350, "both paths taken: {full} of 400 full");
+        assert!(
+            full > 50 && full < 350,
+            "both paths taken: {full} of 400 full"
+        );
         assert_eq!(
             a.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
             b.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
