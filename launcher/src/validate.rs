@@ -265,6 +265,9 @@ const SETTLING_RHO: f64 = 8.0;
 const SETTLING_NU: f64 = 0.05;
 const SETTLING_G: f64 = 0.28;
 const SETTLING_HEIGHT: f64 = 18.0;
+/// The box's width in D: 12, where Di Felice's factor and the measured width dependence agree
+/// (in the 8 D box the factor over-corrects by about 5 %, docs/ibm.md).
+const SETTLING_WIDTH: f64 = 12.0;
 const SETTLING_START: f64 = 16.5;
 /// `[solid.damping] pair` of the settling sphere (environment `SETTLING_PAIR`): without it the
 /// run blows up at D/dx 12 (docs/ibm.md).
@@ -412,23 +415,24 @@ fn settling_history(out: &Path) -> Result<Vec<(f64, f64, f64)>, String> {
 }
 
 /// `settling`: a stiff free PD sphere (D = 1, rho_s / rho_f = 8) settling from rest under
-/// gravity in a closed box (walls on every side), D/dx 8 / 12 / 16. The terminal velocity
-/// (the mean velocity of the particles, extrapolated from t = T/2, 3T/4 and T with Aitken's
+/// gravity in a closed box 12 x 12 x 18 D (walls on every side), D/dx 8 and 16. The terminal
+/// velocity (the mean velocity of the particles, extrapolated from t = T/2, 3T/4 and T with Aitken's
 /// delta-squared, T = 16 D/U, the centre still 2 D or more above the floor) against the drag-law
 /// prediction: the velocity at which (rho_s - rho_f) V_s g balances the drag of Schiller-Naumann
 /// or of Clift, Grace & Weber for the sphere of the particles' volume, times Di Felice's (1996)
 /// wall factor for a tube of the box's cross-section area. Goal: within 5 % of that band at
 /// D/dx 16. The sphere has `[solid.damping] pair = 3`: without it the forcing rule feeds its
 /// deformation modes of omega dt 2-4.5 and the run blows up at D/dx 12 (docs/ibm.md).
-/// Environment: `SETTLING_RES` (default `8,12,16`), `SETTLING_WIDTH` (box width in D, default
-/// 8), `SETTLING_T` (default 16), `SETTLING_LOAD` (`forcing`, the default, or `probes`),
+/// Environment: `SETTLING_RES` (default `8,16`: about 26 minutes on 2 cores), `SETTLING_WIDTH`
+/// (box width in D, default 12), `SETTLING_T` (default 16), `SETTLING_LOAD` (`forcing`, the
+/// default, or `probes`),
 /// `SETTLING_PAIR` (default 3), `SETTLING_DIFFUSION` (`explicit`, the default, or `implicit`),
 /// `SETTLING_FLUID_CFL` (the fixed dt's CFL number at 1.3 U, default 0.4; the explicit dt is
 /// also held under its viscous limit). The last line reads `settling: error=<e> goal=0.05 pass|fail`;
 /// a run that blows up stops the validation with the launcher's message.
 fn settling(out: &Path) -> Result<bool, String> {
-    let res_list: Vec<usize> = list("SETTLING_RES", &[8, 12, 16])?;
-    let width = list("SETTLING_WIDTH", &[8.0])?[0];
+    let res_list: Vec<usize> = list("SETTLING_RES", &[8, 16])?;
+    let width = list("SETTLING_WIDTH", &[SETTLING_WIDTH])?[0];
     let t_end = list("SETTLING_T", &[16.0])?[0];
     let pair = list("SETTLING_PAIR", &[SETTLING_PAIR])?[0];
     let load = std::env::var("SETTLING_LOAD").unwrap_or_else(|_| "forcing".into());

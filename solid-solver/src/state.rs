@@ -2,9 +2,9 @@
 
 /// What changes as a solid runs, and so exactly what a checkpoint holds (`Snapshot`): time and
 /// sub-steps, the phase, the motion, every bond's state and the interface detection's
-/// progress. Everything else in a [`Solid`] is its model (set up once from the case: lattice,
-/// bonds, stiffness, ghosts, loads) or work that the next force evaluation rebuilds (padded
-/// mirrors, kernel plans and their stiffness copies, contact lists, forces).
+/// progress. Everything else in a [`crate::Solid`] is its model (set up once from the case:
+/// lattice, bonds, stiffness, ghosts, loads) or work that the next force evaluation rebuilds
+/// (padded mirrors, kernel plans and their stiffness copies, contact lists, forces).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct State {
     /// t.
@@ -27,8 +27,8 @@ pub struct State {
     pub intact: Vec<u8>,
     /// The interface detection's progress.
     pub iface: InterfaceProgress,
-    /// The start of the last [`Solid::advance`] of a moving solid, when the markers report
-    /// step means (see [`Solid::track_step_means`]).
+    /// The start of the last [`crate::Solid::advance`] of a moving solid, when the markers
+    /// report step means (see [`crate::Solid::track_step_means`]).
     pub step_start: Option<StepStart>,
 }
 
