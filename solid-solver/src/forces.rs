@@ -27,19 +27,19 @@ pub(crate) fn pads_each_substep(model: &Model) -> bool {
 /// Copies u (and v when damping is on) into their padded mirrors.
 pub(crate) fn sync_padded(model: &Model, state: &State, work: &mut Work) {
     for d in 0..3 {
-        for sg in &model.lat.segments {
-            let (a, n) = (sg.start, sg.len);
-            copy_run(
-                &mut work.u_pad[d][sg.pad_start..][..n],
-                &state.u[d][a..][..n],
-            );
-            if !work.v_pad[d].is_empty() {
-                copy_run(
-                    &mut work.v_pad[d][sg.pad_start..][..n],
-                    &state.v[d][a..][..n],
-                );
-            }
+        pad_into(model, &state.u[d], &mut work.u_pad[d]);
+        if !work.v_pad[d].is_empty() {
+            pad_into(model, &state.v[d], &mut work.v_pad[d]);
         }
+    }
+}
+
+/// Copies a compact particle array into its padded mirror (run by run; the padding is left
+/// as it is).
+pub(crate) fn pad_into(model: &Model, compact: &[f64], padded: &mut [f64]) {
+    for sg in &model.lat.segments {
+        let (a, n) = (sg.start, sg.len);
+        copy_run(&mut padded[sg.pad_start..][..n], &compact[a..][..n]);
     }
 }
 
@@ -189,10 +189,8 @@ pub(crate) fn internal_forces(
                     })
                     .sum::<u64>()
             });
-            for (c, &p) in model.lat.pad_of.iter().enumerate() {
-                work.theta_pad[p] = work.theta[c];
-                work.lps_q_pad[p] = work.lps_q[c];
-            }
+            pad_into(model, &work.theta, &mut work.theta_pad);
+            pad_into(model, &work.lps_q, &mut work.lps_q_pad);
             let inp = lps::LpsInput {
                 theta: &work.theta_pad,
                 q: &work.lps_q_pad,

@@ -8,6 +8,7 @@
 //! an observer of every particle builds it once, see [`crate::Solid::stresses`]).
 
 use crate::bond::CHUNK;
+use crate::forces::pad_into;
 use crate::material::{lps, pmb};
 use crate::model::Model;
 use crate::model::weights_of;
@@ -42,9 +43,7 @@ impl Fields {
         let npad = m.inv_m_pad.len();
         let mut u_pad: [Vec<f64>; 3] = std::array::from_fn(|_| vec![0.0; npad]);
         for (d, u) in u_pad.iter_mut().enumerate() {
-            for (c, &p) in m.lat.pad_of.iter().enumerate() {
-                u[p] = v.state.u[d][c];
-            }
+            pad_into(m, &v.state.u[d], u);
         }
         let n = v.len();
         let (mut theta, mut q) = (vec![0.0; n], vec![0.0; n]);
@@ -68,10 +67,8 @@ impl Fields {
             );
         }
         let (mut theta_pad, mut q_pad) = (vec![0.0; npad], vec![0.0; npad]);
-        for (c, &p) in m.lat.pad_of.iter().enumerate() {
-            theta_pad[p] = theta[c];
-            q_pad[p] = q[c];
-        }
+        pad_into(m, &theta, &mut theta_pad);
+        pad_into(m, &q, &mut q_pad);
         Fields {
             u_pad,
             theta_pad,
