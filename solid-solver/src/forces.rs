@@ -15,17 +15,18 @@ use crate::work::Work;
 use rayon::ThreadPool;
 use rayon::prelude::*;
 
-/// Whether a sub-step's forces read the padded mirrors of u and v (every model and kernel
-/// but the compact PMB kernel without pair damping), so that they must be synced each
-/// sub-step rather than once a step.
-pub(crate) fn pads_each_substep(model: &Model) -> bool {
+/// Whether the forces read the padded mirrors of u and v (every model and kernel but the
+/// compact PMB kernel without pair damping). The mirrors are current only inside
+/// [`compute_forces`], which syncs them first where they are read; nothing else reads them
+/// (the observers build their own from the state, see `view`).
+pub(crate) fn reads_pads(model: &Model) -> bool {
     !(model.mat.model == Law::Pmb
         && model.kernel == PmbKernel::Compact
         && model.terms.pair_damping == 0.0)
 }
 
 /// Copies u (and v when damping is on) into their padded mirrors.
-pub(crate) fn sync_padded(model: &Model, state: &State, work: &mut Work) {
+fn sync_padded(model: &Model, state: &State, work: &mut Work) {
     for d in 0..3 {
         pad_into(model, &state.u[d], &mut work.u_pad[d]);
         if !work.v_pad[d].is_empty() {
@@ -85,7 +86,11 @@ pub(crate) fn compute_forces(
     ext: &[Vec<f64>; 3],
     pool: &ThreadPool,
     may_break: bool,
+    kick: Option<f64>,
 ) -> u64 {
+    if reads_pads(model) {
+        sync_padded(model, state, work);
+    }
     let fracture = may_break && state.fracture;
     let broken = internal_forces(model, state, work, pool, fracture);
     if model.terms.pair_damping > 0.0 {
@@ -94,40 +99,93 @@ pub(crate) fn compute_forces(
     if let Some(cl) = &mut work.contact {
         crate::contact::add_contact(model, state, cl, &mut work.force, pool, broken > 0);
     }
+    finish_accelerations(model, state, work, ext, pool, kick);
+    work.forces_stale = false;
+    broken
+}
+
+/// Particles per task of the element-wise passes over the particles.
+pub(crate) const PARTICLE_CHUNK: usize = 4096;
+
+/// The force density's other terms and the accelerations, in one pass over the particles in
+/// parallel (element-wise, so the same bits at any thread count): F += F_ext + b − c_g V, the
+/// tractions, A = F / ρ (0 off the free particles), and with `kick` = Some(h) Verlet's closing
+/// half kick V += h A.
+fn finish_accelerations(
+    model: &Model,
+    state: &mut State,
+    work: &mut Work,
+    ext: &[Vec<f64>; 3],
+    pool: &ThreadPool,
+    kick: Option<f64>,
+) {
+    const K: usize = PARTICLE_CHUNK;
     let t = state.time;
     let b = model.terms.body_force;
     let gd = model.terms.global_damping;
-    for d in 0..3 {
-        let (f, e, v) = (&mut work.force[d], &ext[d], &state.v[d]);
-        for c in 0..f.len() {
-            f[c] += e[c] + b[d] - gd * v[c];
+    let inv_rho = 1.0 / model.mat.rho;
+    let all_free = model.ghosts.is_empty();
+    let motion = &model.motion[..];
+    // The tractions come between the sum and the acceleration: with any, the kick waits.
+    let fused_kick = if model.loads.is_empty() { kick } else { None };
+    pool.install(|| {
+        for d in 0..3 {
+            let (f, e) = (&mut work.force[d], &ext[d]);
+            let (v, a) = (&mut state.v[d], &mut state.a[d]);
+            let bd = b[d];
+            f.par_chunks_mut(K)
+                .zip(a.par_chunks_mut(K))
+                .zip(v.par_chunks_mut(K))
+                .zip(e.par_chunks(K))
+                .enumerate()
+                .for_each(|(j, (((f, a), v), e))| {
+                    let m = &motion[j * K..][..f.len()];
+                    for i in 0..f.len() {
+                        f[i] += e[i] + bd - gd * v[i];
+                        a[i] = if all_free || m[i] == Motion::Free {
+                            f[i] * inv_rho
+                        } else {
+                            0.0
+                        };
+                        if let Some(h) = fused_kick {
+                            v[i] += h * a[i];
+                        }
+                    }
+                });
         }
+    });
+    if model.loads.is_empty() {
+        return;
     }
     for &(c, tr, ramp) in &model.loads {
         let r = ramp_factor(t, ramp);
         for d in 0..3 {
             work.force[d][c] += tr[d] * r;
+            state.a[d][c] = if all_free || motion[c] == Motion::Free {
+                work.force[d][c] * inv_rho
+            } else {
+                0.0
+            };
         }
     }
-    let inv_rho = 1.0 / model.mat.rho;
-    for d in 0..3 {
-        let (a, f) = (&mut state.a[d], &work.force[d]);
-        if model.ghosts.is_empty() {
-            for c in 0..a.len() {
-                a[c] = f[c] * inv_rho;
-            }
-        } else {
-            for c in 0..a.len() {
-                a[c] = if model.motion[c] == Motion::Free {
-                    f[c] * inv_rho
-                } else {
-                    0.0
-                };
-            }
-        }
+    if let Some(h) = kick {
+        half_kick(state, pool, h);
     }
-    work.forces_stale = false;
-    broken
+}
+
+/// V += h A over the particles, in parallel (element-wise).
+fn half_kick(state: &mut State, pool: &ThreadPool, h: f64) {
+    const K: usize = PARTICLE_CHUNK;
+    pool.install(|| {
+        for d in 0..3 {
+            let (v, a) = (&mut state.v[d], &state.a[d]);
+            v.par_chunks_mut(K).zip(a.par_chunks(K)).for_each(|(v, a)| {
+                for i in 0..v.len() {
+                    v[i] += h * a[i];
+                }
+            });
+        }
+    });
 }
 
 /// Bond forces of the model into `work.force`; returns bonds broken.
@@ -242,7 +300,8 @@ fn compact_pass(
     pool: &ThreadPool,
     fracture: bool,
 ) -> u64 {
-    use crate::material::pmb_compact;
+    use crate::material::pmb_compact::{self, P4};
+    const K: usize = PARTICLE_CHUNK;
     refresh_keff(model, state, work, pool);
     if work.compact.is_none() {
         work.compact = Some(pmb_compact::CompactPlan::new(
@@ -252,6 +311,8 @@ fn compact_pass(
             &model.occ,
         ));
         work.kb_stale = true;
+        work.u4 = vec![P4::default(); state.u[0].len()];
+        work.f4 = vec![P4::default(); state.u[0].len()];
     }
     let plan = work.compact.as_ref().expect("built above");
     if work.kb_stale {
@@ -260,22 +321,42 @@ fn compact_pass(
             .extend(plan.sidx.iter().map(|&s| work.keff[s as usize]));
         work.kb_stale = false;
     }
-    for f in work.force.iter_mut() {
-        f.fill(0.0);
-    }
-    let [a, b, c] = &mut work.force;
+    let [ux, uy, uz] = &state.u;
+    pool.install(|| {
+        work.u4.par_chunks_mut(K).enumerate().for_each(|(j, u4)| {
+            let (x, y, z) = (&ux[j * K..], &uy[j * K..], &uz[j * K..]);
+            for (i, p) in u4.iter_mut().enumerate() {
+                *p = P4([x[i], y[i], z[i], 0.0]);
+            }
+        })
+    });
     let sh = pmb_compact::Shared {
-        f: [a.as_mut_ptr(), b.as_mut_ptr(), c.as_mut_ptr()],
+        f: work.f4.as_mut_ptr(),
         st: state.intact.as_mut_ptr(),
         keff: work.keff.as_mut_ptr(),
         kb: work.kb.as_mut_ptr(),
     };
-    let u = [&state.u[0][..], &state.u[1][..], &state.u[2][..]];
-    let bonds = &model.bonds[..];
+    let (u4, portable) = (&work.u4[..], work.portable);
     by_colour(pool, &mut work.slab_broken, |s, _| {
         // SAFETY: slabs of one colour touch disjoint particles and bonds (slab s writes only
         // slabs s and s + 1); the arrays outlive the pass.
-        unsafe { pmb_compact::slab(plan, bonds, u, sh, s, fracture) }
+        unsafe { pmb_compact::slab(plan, u4, sh, s, fracture, portable) }
+    });
+    // The sums out into the force arrays, and back to zero for the next pass.
+    let [fx, fy, fz] = &mut work.force;
+    pool.install(|| {
+        work.f4
+            .par_chunks_mut(K)
+            .zip(fx.par_chunks_mut(K))
+            .zip(fy.par_chunks_mut(K))
+            .zip(fz.par_chunks_mut(K))
+            .for_each(|(((f4, x), y), z)| {
+                for i in 0..f4.len() {
+                    let [a, b, c, _] = f4[i].0;
+                    (x[i], y[i], z[i]) = (a, b, c);
+                    f4[i] = P4::default();
+                }
+            })
     });
     let broken: u64 = work.slab_broken.iter().sum();
     if broken > 0 {
@@ -343,16 +424,30 @@ fn half_pass(
     2 * broken
 }
 
-/// Copies a run of a particle array: a plain loop for the short runs of a porous body (a
+/// Copies a run of a particle array: fixed-size moves for the short runs of a porous body (a
 /// `memcpy` call per run of three costs more than the copy), `copy_from_slice` for long ones.
 #[inline]
 fn copy_run(dst: &mut [f64], src: &[f64]) {
-    if dst.len() < 16 {
-        for (d, s) in dst.iter_mut().zip(src) {
-            *d = *s;
+    let n = dst.len();
+    assert_eq!(n, src.len());
+    // Fixed-size copies of the run's ends, overlapping where the run is shorter than their sum
+    // (a loop here becomes a `memcpy` call again: the compiler recognises it).
+    match n {
+        0 => {}
+        1..4 => {
+            dst[0] = src[0];
+            dst[n / 2] = src[n / 2];
+            dst[n - 1] = src[n - 1];
         }
-    } else {
-        dst.copy_from_slice(src);
+        4..8 => {
+            dst[..4].copy_from_slice(&src[..4]);
+            dst[n - 4..].copy_from_slice(&src[n - 4..]);
+        }
+        8..16 => {
+            dst[..8].copy_from_slice(&src[..8]);
+            dst[n - 8..].copy_from_slice(&src[n - 8..]);
+        }
+        _ => dst.copy_from_slice(src),
     }
 }
 

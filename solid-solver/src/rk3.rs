@@ -3,7 +3,7 @@
 //! y^r = y^{r−1} + dt (α_r y'(y^{r−1}) + β_r y'(y^{r−2})),  α = 8/15, 5/12, 3/4,
 //! β = 0, −17/60, −5/12; stage r ends at t + (8/15, 2/3, 1) dt.
 
-use crate::forces::{apply_ghosts, compute_forces, pads_each_substep, sync_padded};
+use crate::forces::{apply_ghosts, compute_forces};
 use crate::model::Model;
 use crate::model::Motion;
 use crate::state::State;
@@ -51,10 +51,7 @@ pub(crate) fn step(
         }
         state.time = t0 + STAGE_END[r] * dt;
         apply_ghosts(model, state, state.time);
-        if pads_each_substep(model) {
-            sync_padded(model, state, work);
-        }
-        broken += compute_forces(model, state, work, ext, pool, true);
+        broken += compute_forces(model, state, work, ext, pool, true, None);
     }
     broken
 }

@@ -64,7 +64,6 @@ impl Solid {
         self.iface.seen.clear();
         self.work.keff_stale = true;
         self.work.forces_stale = true;
-        self.sync_padded();
         Ok(())
     }
 }

@@ -112,6 +112,9 @@ impl Solid {
             work: Work {
                 half,
                 compact: None,
+                u4: Vec::new(),
+                f4: Vec::new(),
+                portable: false,
                 f_pad,
                 keff: if m.model == Law::Pmb {
                     vec![0.0; state_len]
@@ -405,7 +408,6 @@ impl Solid {
         }
         let mut broken = 0;
         if self.work.forces_stale {
-            self.sync_padded();
             self.compute_forces(false);
         }
         // One entry into the pool per advance: the kernels' own `install` calls then run on its
@@ -426,11 +428,6 @@ impl Solid {
             // injector (which allocates from outside).
             self.cached_max_damage();
         });
-        if !self.pads_each_substep() {
-            // The sub-steps did without the padded mirrors; the readers after a step (stress,
-            // stretch, interface, output) use them.
-            self.sync_padded();
-        }
         if broken > 0 {
             self.state.iface.dirty = true;
         }
@@ -460,7 +457,6 @@ impl Solid {
     /// Recomputes every force density (and the acceleration) at the current state without
     /// breaking bonds; on return [`Solid::force_density`] and the energies are current.
     pub fn evaluate_forces(&mut self) {
-        self.sync_padded();
         self.compute_forces(false);
     }
 
@@ -514,6 +510,11 @@ impl Solid {
 
     /// Errors when any particle's state is NaN or infinite.
     pub fn check_finite(&self) -> Result<(), StepError> {
+        let arrays = || self.state.u.iter().chain(&self.state.v);
+        if self.pool.install(|| arrays().all(|x| all_finite(x))) {
+            return Ok(());
+        }
+        // Some value is not: find the first particle that has one.
         for c in 0..self.len() {
             if !(0..3).all(|d| self.state.u[d][c].is_finite() && self.state.v[d][c].is_finite()) {
                 return Err(StepError::NonFinite {
@@ -523,16 +524,6 @@ impl Solid {
             }
         }
         Ok(())
-    }
-
-    /// Whether a sub-step's forces read the padded mirrors (see [`forces::pads_each_substep`]).
-    pub(crate) fn pads_each_substep(&self) -> bool {
-        forces::pads_each_substep(&self.model)
-    }
-
-    /// Copies u (and v when damping is on) into their padded mirrors.
-    pub(crate) fn sync_padded(&mut self) {
-        forces::sync_padded(&self.model, &self.state, &mut self.work);
     }
 
     /// Puts the ghost particles where their boundary region prescribes at time `t`.
@@ -551,7 +542,15 @@ impl Solid {
             &self.ext,
             &pool,
             may_break,
+            None,
         )
+    }
+
+    /// Runs the compact PMB kernel's portable build even on a CPU with AVX2 (for the test that
+    /// both builds give the same bits).
+    #[doc(hidden)]
+    pub fn use_portable_kernel(&mut self) {
+        self.work.portable = true;
     }
 
     /// Chooses the PMB force kernel (the half stencil by default; the full one for
@@ -677,5 +676,44 @@ impl Solid {
     /// Stretch of every intact bond of particle `c` (for histograms).
     pub fn for_each_stretch(&self, c: usize, f: impl FnMut(f64)) {
         self.view().for_each_stretch(c, f)
+    }
+}
+
+/// Whether every value is finite: x · 0 is 0 for a finite x and NaN otherwise, summed in eight
+/// lanes (vectorised) over chunks in parallel.
+fn all_finite(xs: &[f64]) -> bool {
+    xs.par_chunks(forces::PARTICLE_CHUNK).all(|c| {
+        let mut lanes = [0.0f64; 8];
+        let mut it = c.chunks_exact(8);
+        for x in &mut it {
+            for i in 0..8 {
+                lanes[i] += x[i] * 0.0;
+            }
+        }
+        for (i, x) in it.remainder().iter().enumerate() {
+            lanes[i] += x * 0.0;
+        }
+        lanes.iter().all(|&l| l == 0.0)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::all_finite;
+
+    #[test]
+    fn the_finiteness_test_sees_every_non_finite_value() {
+        for n in [1, 5, 8, 13, 2 * crate::forces::PARTICLE_CHUNK + 3] {
+            let mut xs: Vec<f64> = (0..n).map(|i| (i as f64).sin() * 1e300).collect();
+            assert!(all_finite(&xs), "n={n}");
+            for p in [0, n / 2, n - 1] {
+                for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+                    let keep = xs[p];
+                    xs[p] = bad;
+                    assert!(!all_finite(&xs), "n={n} p={p} {bad}");
+                    xs[p] = keep;
+                }
+            }
+        }
     }
 }

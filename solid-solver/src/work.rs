@@ -38,6 +38,13 @@ pub(crate) struct Work {
     pub(crate) half: Option<pmb_half::HalfPlan>,
     /// The compact kernel's bond lists (built when that kernel first runs).
     pub(crate) compact: Option<crate::material::pmb_compact::CompactPlan>,
+    /// The compact kernel's u and force sums, a vector per particle (allocated with the
+    /// lists; the sums are zero between passes).
+    pub(crate) u4: Vec<crate::material::pmb_compact::P4>,
+    pub(crate) f4: Vec<crate::material::pmb_compact::P4>,
+    /// Run the compact kernel's portable build even where the CPU has the vector one (tests:
+    /// both give the same bits).
+    pub(crate) portable: bool,
     /// Pairs broken per slab in the last half-stencil pass.
     pub(crate) slab_broken: Vec<u64>,
     /// max_h φ_h and the broken-bond count it was taken at: damage changes only when a bond

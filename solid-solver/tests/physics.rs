@@ -743,6 +743,69 @@ fn half_compact_and_full_kernels_agree_on_a_fibre_block() {
     half_and_full_agree(&sec, 12.0);
 }
 
+/// A non-finite displacement or velocity stops the step, naming the first particle that has
+/// one.
+#[test]
+fn a_non_finite_value_is_reported_with_its_particle() {
+    let sec = section(
+        "spacing = 1.0\nthreads = 2\n[[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [6.0, 5.0, 4.0]\n[solid.material]\nmodel = \"pmb\"\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 1.0\nfracture = false\n",
+    );
+    let mut s = Solid::new(&sec).unwrap();
+    assert!(s.check_finite().is_ok());
+    let n = s.len();
+    for (c, u, v) in [
+        (n - 1, [0.0, f64::NAN, 0.0], [0.0; 3]),
+        (n / 2, [0.0; 3], [f64::INFINITY, 0.0, 0.0]),
+    ] {
+        s.set_state(c, u, v);
+        match s.check_finite() {
+            Err(solid_solver::StepError::NonFinite { particle, .. }) => assert_eq!(particle, c),
+            other => panic!("{other:?}"),
+        }
+    }
+}
+
+/// The compact kernel's vector (AVX2) build and its portable one do the same operations in
+/// the same order: the same forces, positions and broken bonds to the bit, on a fibre block
+/// that breaks bonds. (On a CPU without AVX2 both solids run the portable build.)
+#[test]
+fn the_compact_kernels_vector_and_portable_builds_give_the_same_bits() {
+    let sec = section(
+        "spacing = 1.0\nthreads = 2\n[[solid.geometry]]\nkind = \"fibres\"\nmin = [0.0, 0.0, 0.0]\nmax = [24.0, 20.0, 10.0]\ndiameter = 3.0\nlength = 14.0\nspread_deg = 10.0\nsolid_fraction = 0.12\nseed = 3\n[solid.material]\nmodel = \"pmb\"\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 0.004\n",
+    );
+    let mut s = [Solid::new(&sec).unwrap(), Solid::new(&sec).unwrap()];
+    s[1].use_portable_kernel();
+    for k in &mut s {
+        assert_eq!(k.pmb_kernel(), solid_solver::PmbKernel::Compact);
+        for c in 0..k.len() {
+            let x = k.reference_position(c);
+            let v = [
+                0.02 * (x[0] - 12.0).signum(),
+                0.01 * (0.7 * x[1]).sin(),
+                0.0,
+            ];
+            k.set_state(c, smooth(x, 0.004), v);
+        }
+    }
+    let dt = s[0].stable_dt();
+    let mut broken = [0, 0];
+    for _ in 0..40 {
+        for (k, b) in s.iter_mut().zip(&mut broken) {
+            *b = k.advance(dt).unwrap().broken_total;
+        }
+    }
+    assert!(broken[0] > 0, "the test should break bonds");
+    assert_eq!(broken[0], broken[1]);
+    for c in 0..s[0].len() {
+        let (a, b) = (s[0].force_density(c), s[1].force_density(c));
+        let (p, q) = (s[0].position(c), s[1].position(c));
+        for d in 0..3 {
+            assert_eq!(a[d].to_bits(), b[d].to_bits(), "force c={c} d={d}");
+            assert_eq!(p[d].to_bits(), q[d].to_bits(), "position c={c} d={d}");
+        }
+    }
+}
+
 fn half_and_full_agree(sec: &SolidSection, x_mid: f64) {
     use solid_solver::PmbKernel;
     let mut s = [

@@ -3,7 +3,14 @@
 //! lattice. For a porous body (SPEC §4's fibre block: 7 % of its box, runs of about 3 particles
 //! along x) the padded kernel's neighbour rows lie hundreds of kilobytes apart in six arrays that
 //! span the whole box, and most of its units are single particles; here the working set is the
-//! particles' own (u and the forces: 48 B per particle) and the bond list streams.
+//! particles' own (u and the forces: 64 B per particle) and the bond list streams.
+//!
+//! The particles' u and force sums are kept here as one 32-byte vector each, (x, y, z, 0)
+//! ([`P4`]), copied in from the state's arrays before the pass and out into the force arrays
+//! after it: a bond's ζ, its force and the two ends' sums are then one vector operation each
+//! instead of three scalar ones (the kernel ran out of instruction slots, not of memory: the
+//! same loop with every neighbour in L1 was no faster). |ζ|² is (ζx² + ζz²) + ζy², the order
+//! the vector's halves give, in both builds.
 //!
 //! Each particle h keeps the bonds to the neighbours l after it in lattice order (the upper half
 //! of its stencil), with the bond's stencil offset and its index in the state layout, and a copy
@@ -16,6 +23,23 @@
 use crate::bond::{BondConst, Layout};
 use crate::lattice::Lattice;
 use std::ops::Range;
+
+/// A particle's three components and a zero, one aligned 32-byte vector.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[repr(C, align(32))]
+pub struct P4(pub [f64; 4]);
+
+/// A stencil offset's constants as the kernel reads them, in one cache line.
+#[derive(Debug, Clone, Copy, Default)]
+#[repr(C, align(64))]
+pub struct OffsetConst {
+    /// (ξ, 0).
+    pub xi: P4,
+    /// 1 / |ξ|.
+    pub inv_len: f64,
+    /// (|ξ| (1 + s0))².
+    pub break_len2: f64,
+}
 
 /// The per-particle bond lists and the slab cut, built once at set-up.
 #[derive(Debug, Clone)]
@@ -30,6 +54,8 @@ pub struct CompactPlan {
     pub sidx: Vec<u32>,
     /// The particles of each slab (compact indices are in lattice order, z outermost).
     pub slabs: Vec<Range<usize>>,
+    /// The stencil's constants per offset (indexed by `off`).
+    pub consts: Vec<OffsetConst>,
 }
 
 impl CompactPlan {
@@ -73,12 +99,21 @@ impl CompactPlan {
             "stencil of {} offsets",
             bonds.len()
         );
+        let consts = bonds
+            .iter()
+            .map(|b| OffsetConst {
+                xi: P4([b.xi[0], b.xi[1], b.xi[2], 0.0]),
+                inv_len: b.inv_len,
+                break_len2: b.break_len2,
+            })
+            .collect();
         CompactPlan {
             start,
             nbr,
             off,
             sidx,
             slabs,
+            consts,
         }
     }
 }
@@ -86,8 +121,8 @@ impl CompactPlan {
 /// Raw views shared by the slab tasks; writes are disjoint by construction (see the module).
 #[derive(Clone, Copy)]
 pub struct Shared {
-    /// Compact force densities.
-    pub f: [*mut f64; 3],
+    /// Compact force densities, (x, y, z, 0) per particle.
+    pub f: *mut P4,
     /// Bond state (state layout).
     pub st: *mut u8,
     /// Effective stiffness, state layout.
@@ -101,86 +136,179 @@ unsafe impl Send for Shared {}
 unsafe impl Sync for Shared {}
 
 /// The pairs of slab `slab`, added into the compact forces (which the caller zeroed); returns
-/// the pairs broken. Runs an AVX2 + FMA build where the CPU has them (the same arithmetic:
-/// `mul_add` is a fused multiply-add in both builds, in hardware or in software).
+/// the pairs broken. Runs an AVX2 build where the CPU has it unless `portable` (the same
+/// arithmetic, in the same order, as the portable one: no fused operations in either, so the
+/// same bits).
 ///
 /// # Safety
-/// `sh` must point at the arrays of the plan's solid, and no other task may concurrently touch
-/// the particles of slabs `slab` and `slab + 1` or their bonds.
+/// `sh` must point at the arrays of the plan's solid, `u` must hold a vector per particle, and
+/// no other task may concurrently touch the particles of slabs `slab` and `slab + 1` or their
+/// bonds.
 pub unsafe fn slab(
     plan: &CompactPlan,
-    bonds: &[BondConst],
-    u: [&[f64]; 3],
+    u: &[P4],
     sh: Shared,
     slab: usize,
     fracture: bool,
+    portable: bool,
 ) -> u64 {
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+    if !portable && std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports the features the function was compiled for.
-        return unsafe { slab_avx2(plan, bonds, u, sh, slab, fracture) };
+        return unsafe {
+            if fracture {
+                slab_avx2::<true>(plan, u, sh, slab)
+            } else {
+                slab_avx2::<false>(plan, u, sh, slab)
+            }
+        };
     }
-    unsafe { slab_impl(plan, bonds, u, sh, slab, fracture) }
+    unsafe {
+        if fracture {
+            slab_portable::<true>(plan, u, sh, slab)
+        } else {
+            slab_portable::<false>(plan, u, sh, slab)
+        }
+    }
+}
+
+/// Breaks bond `i` of the lists (state index `sidx[i]`) if it is intact and not a no-fail
+/// one; returns whether it did.
+#[inline(always)]
+unsafe fn break_bond(plan: &CompactPlan, sh: Shared, i: usize) -> bool {
+    // SAFETY: i indexes the lists, its state index the state layout (see `slab`).
+    unsafe {
+        let s = *plan.sidx.get_unchecked(i) as usize;
+        if *sh.st.add(s) == 1 {
+            *sh.st.add(s) = 0;
+            *sh.keff.add(s) = 0.0;
+            *sh.kb.add(i) = 0.0;
+            true
+        } else {
+            false
+        }
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn slab_avx2(
+#[target_feature(enable = "avx2")]
+unsafe fn slab_avx2<const FRACTURE: bool>(
     plan: &CompactPlan,
-    bonds: &[BondConst],
-    u: [&[f64]; 3],
+    u: &[P4],
     sh: Shared,
     slab: usize,
-    fracture: bool,
 ) -> u64 {
-    unsafe { slab_impl(plan, bonds, u, sh, slab, fracture) }
+    use std::arch::x86_64::*;
+    let (start, nbr, off) = (plan.start.as_ptr(), plan.nbr.as_ptr(), plan.off.as_ptr());
+    let (consts, u, f, kb) = (plan.consts.as_ptr(), u.as_ptr(), sh.f, sh.kb);
+    let mut broken = 0;
+    // ζ, |ζ|² and the stiffness of bond i (0 once broken, breaking it here when past s0).
+    let bond = |i: usize, uh: __m256d, broken: &mut u64| {
+        // SAFETY: the lists index the particles, the offsets the constants (see `slab`).
+        unsafe {
+            let l = *nbr.add(i) as usize;
+            let b = &*consts.add(*off.add(i) as usize);
+            let ul = _mm256_load_pd(u.add(l) as *const f64);
+            let z = _mm256_add_pd(_mm256_load_pd(b.xi.0.as_ptr()), _mm256_sub_pd(ul, uh));
+            let q = _mm256_mul_pd(z, z);
+            // (ζx² + ζz², ζy² + 0), then the two added.
+            let s = _mm_add_pd(_mm256_castpd256_pd128(q), _mm256_extractf128_pd::<1>(q));
+            let r2 = _mm_add_sd(s, _mm_unpackhi_pd(s, s));
+            let mut w = *kb.add(i) as f64;
+            if FRACTURE && _mm_cvtsd_f64(r2) > b.break_len2 && break_bond(plan, sh, i) {
+                *broken += 1;
+                w = 0.0;
+            }
+            (l, z, r2, w, b.inv_len)
+        }
+    };
+    // SAFETY: as above; slab s's pairs write particles of slabs s and s + 1 only.
+    unsafe {
+        let one = _mm_set1_pd(1.0);
+        for h in plan.slabs[slab].clone() {
+            let uh = _mm256_load_pd(u.add(h) as *const f64);
+            let (mut acc, mut acc2) = (_mm256_setzero_pd(), _mm256_setzero_pd());
+            let (a, e) = (*start.add(h) as usize, *start.add(h + 1) as usize);
+            let mut i = a;
+            // Two bonds at a time: their 1 / |ζ| in one square root and one division.
+            while i + 1 < e {
+                let (la, za, r2a, wa, ila) = bond(i, uh, &mut broken);
+                let (lb, zb, r2b, wb, ilb) = bond(i + 1, uh, &mut broken);
+                let inv = _mm_div_pd(one, _mm_sqrt_pd(_mm_unpacklo_pd(r2a, r2b)));
+                let c = _mm_mul_pd(_mm_set_pd(wb, wa), _mm_sub_pd(_mm_set_pd(ilb, ila), inv));
+                let fa = _mm256_mul_pd(_mm256_broadcastsd_pd(c), za);
+                let fb = _mm256_mul_pd(
+                    _mm256_permute4x64_pd::<0b01_01_01_01>(_mm256_castpd128_pd256(c)),
+                    zb,
+                );
+                acc = _mm256_add_pd(acc, fa);
+                acc2 = _mm256_add_pd(acc2, fb);
+                let pa = f.add(la) as *mut f64;
+                _mm256_store_pd(pa, _mm256_sub_pd(_mm256_load_pd(pa), fa));
+                let pb = f.add(lb) as *mut f64;
+                _mm256_store_pd(pb, _mm256_sub_pd(_mm256_load_pd(pb), fb));
+                i += 2;
+            }
+            if i < e {
+                let (la, za, r2a, wa, ila) = bond(i, uh, &mut broken);
+                let c = super::pmb::pair_scale(wa, ila, _mm_cvtsd_f64(r2a));
+                let fa = _mm256_mul_pd(_mm256_set1_pd(c), za);
+                acc = _mm256_add_pd(acc, fa);
+                let pa = f.add(la) as *mut f64;
+                _mm256_store_pd(pa, _mm256_sub_pd(_mm256_load_pd(pa), fa));
+            }
+            let fh = f.add(h) as *mut f64;
+            _mm256_store_pd(
+                fh,
+                _mm256_add_pd(_mm256_load_pd(fh), _mm256_add_pd(acc, acc2)),
+            );
+        }
+    }
+    broken
 }
 
+/// The portable build of [`slab`]: the vector build's operations lane by lane, in its order
+/// (the bonds in twos, the even ones' sum and the odd ones' kept apart until the end).
 #[inline(always)]
-unsafe fn slab_impl(
+unsafe fn slab_portable<const FRACTURE: bool>(
     plan: &CompactPlan,
-    bonds: &[BondConst],
-    u: [&[f64]; 3],
+    u: &[P4],
     sh: Shared,
     slab: usize,
-    fracture: bool,
 ) -> u64 {
-    let [ux, uy, uz] = u;
     let mut broken = 0;
     for h in plan.slabs[slab].clone() {
-        let (uxh, uyh, uzh) = (ux[h], uy[h], uz[h]);
-        let mut acc = [0.0; 3];
-        let r = plan.start[h] as usize..plan.start[h + 1] as usize;
-        for i in r {
+        let uh = u[h].0;
+        let mut acc = [[0.0; 4]; 2];
+        let (a, e) = (plan.start[h] as usize, plan.start[h + 1] as usize);
+        for i in a..e {
             let l = plan.nbr[i] as usize;
-            let b = &bonds[plan.off[i] as usize];
-            let zx = b.xi[0] + (ux[l] - uxh);
-            let zy = b.xi[1] + (uy[l] - uyh);
-            let zz = b.xi[2] + (uz[l] - uzh);
-            let r2 = zx.mul_add(zx, zy.mul_add(zy, zz * zz));
-            // SAFETY: i indexes the list, its state index the state layout (see the caller).
+            let b = &plan.consts[plan.off[i] as usize];
+            let ul = u[l].0;
+            let z: [f64; 4] = std::array::from_fn(|d| b.xi.0[d] + (ul[d] - uh[d]));
+            let q = z.map(|x| x * x);
+            let r2 = (q[0] + q[2]) + (q[1] + q[3]);
+            // SAFETY: i indexes the lists (see `slab`).
             let mut w = unsafe { *sh.kb.add(i) } as f64;
-            if fracture && r2 > b.break_len2 {
-                let s = plan.sidx[i] as usize;
-                unsafe {
-                    if *sh.st.add(s) == 1 {
-                        *sh.st.add(s) = 0;
-                        *sh.keff.add(s) = 0.0;
-                        *sh.kb.add(i) = 0.0;
-                        broken += 1;
-                        w = 0.0;
-                    }
-                }
+            if FRACTURE && r2 > b.break_len2 && unsafe { break_bond(plan, sh, i) } {
+                broken += 1;
+                w = 0.0;
             }
             let c = super::pmb::pair_scale(w, b.inv_len, r2);
-            let f = [c * zx, c * zy, c * zz];
-            for d in 0..3 {
-                acc[d] += f[d];
-                unsafe { *sh.f[d].add(l) -= f[d] };
+            // The vector build's odd sum takes the second of each two; a lone last bond
+            // goes to the even one.
+            let k = (i - a) % 2;
+            // SAFETY: slab s's pairs write particles of slabs s and s + 1 only (see `slab`).
+            let fl = unsafe { &mut (*sh.f.add(l)).0 };
+            for d in 0..4 {
+                let fb = c * z[d];
+                acc[k][d] += fb;
+                fl[d] -= fb;
             }
         }
-        for d in 0..3 {
-            unsafe { *sh.f[d].add(h) += acc[d] };
+        let fh = unsafe { &mut (*sh.f.add(h)).0 };
+        for d in 0..4 {
+            fh[d] += acc[0][d] + acc[1][d];
         }
     }
     broken
