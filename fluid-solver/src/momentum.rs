@@ -280,16 +280,90 @@ fn row_avx2(out: &mut [f64], rhs: &mut [f64], r: &[&[f64]; 17], k: &RowCoefs, q:
     row_impl(out, rhs, r, k, q)
 }
 
-/// Dispatches to an AVX2 build of the row kernel where the CPU has it. Rust never fuses a
-/// multiply and an add on its own, so both builds give the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2")]
+fn row_avx512(out: &mut [f64], rhs: &mut [f64], r: &[&[f64]; 17], k: &RowCoefs, q: [f64; 3]) {
+    row_impl(out, rhs, r, k, q)
+}
+
+/// Dispatches to an AVX-512 or AVX2 build of the row kernel where the CPU has one. Rust never
+/// fuses a multiply and an add on its own and the row has no sums across points, so every
+/// build gives the same bits (test `every_build_of_the_row_kernel_gives_the_same_bits`).
 #[inline]
 fn row(out: &mut [f64], rhs: &mut [f64], r: &[&[f64]; 17], k: &RowCoefs, q: [f64; 3]) {
     #[cfg(target_arch = "x86_64")]
     {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F (checked just above).
+            return unsafe { row_avx512(out, rhs, r, k, q) };
+        }
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2 (checked just above).
             return unsafe { row_avx2(out, rhs, r, k, q) };
         }
     }
     row_impl(out, rhs, r, k, q)
+}
+
+#[cfg(test)]
+mod row_tests {
+    use super::*;
+
+    /// The portable, AVX2 and AVX-512 builds of the momentum row on the same 37 points (a
+    /// remainder after the vectors at every width): the same bits, where the CPU runs them.
+    #[test]
+    fn every_build_of_the_row_kernel_gives_the_same_bits() {
+        let n = 37;
+        let rows: Vec<Vec<f64>> = (0..17)
+            .map(|r| {
+                (0..n)
+                    .map(|i| ((r * 131 + i * 17) as f64 * 0.37).sin())
+                    .collect()
+            })
+            .collect();
+        let r: [&[f64]; 17] = std::array::from_fn(|i| &rows[i][..]);
+        let k = RowCoefs {
+            dt_alpha: 0.0123,
+            dt_beta: -0.0071,
+            visc: [0.3, 0.7, 1.1],
+            g: 0.25,
+            f: 1e-3,
+            ex: 1.0,
+            cn: 0.0,
+        };
+        let q = [0.9, 1.3, 0.4];
+        let run = |f: &dyn Fn(&mut [f64], &mut [f64])| {
+            let (mut out, mut rhs) = (
+                vec![0.0; n],
+                (0..n).map(|i| i as f64 * 0.01).collect::<Vec<_>>(),
+            );
+            f(&mut out, &mut rhs);
+            (out, rhs)
+        };
+        let plain = run(&|o, h| row_impl(o, h, &r, &k, q));
+        assert!(plain.0.iter().all(|x| x.is_finite() && *x != 0.0));
+        let mut builds = 0;
+        #[cfg(target_arch = "x86_64")]
+        {
+            let bits = |v: &(Vec<f64>, Vec<f64>)| {
+                v.0.iter()
+                    .chain(&v.1)
+                    .map(|x| x.to_bits())
+                    .collect::<Vec<_>>()
+            };
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2.
+                let v = run(&|o, h| unsafe { row_avx2(o, h, &r, &k, q) });
+                assert_eq!(bits(&v), bits(&plain), "AVX2");
+                builds += 1;
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F.
+                let v = run(&|o, h| unsafe { row_avx512(o, h, &r, &k, q) });
+                assert_eq!(bits(&v), bits(&plain), "AVX-512");
+                builds += 1;
+            }
+        }
+        eprintln!("vector builds compared: {builds}");
+    }
 }
