@@ -154,13 +154,24 @@ pub(crate) fn add_contact(
     let ctx = Ctx { model, state, pool };
     let rc = ctx.model.terms.contact_radius;
     let n = ctx.len();
-    for c in 0..n {
-        cl.x[c] = ctx.position(c);
-    }
     let half_skin2 = (0.5 * SKIN * rc) * (0.5 * SKIN * rc);
-    let moved = cl.x.iter().zip(&cl.x_built).any(|(a, b)| {
-        let d: [f64; 3] = std::array::from_fn(|k| a[k] - b[k]);
-        d[0] * d[0] + d[1] * d[1] + d[2] * d[2] > half_skin2
+    // The positions and whether any moved half a skin since the build, in one parallel pass
+    // (each sub-step, so it is most of contact's cost while the body is intact).
+    const K: usize = crate::forces::PARTICLE_CHUNK;
+    let moved = pool.install(|| {
+        cl.x.par_chunks_mut(K)
+            .zip(cl.x_built.par_chunks(K))
+            .enumerate()
+            .map(|(j, (x, built))| {
+                let mut moved = false;
+                for (i, (x, b)) in x.iter_mut().zip(built).enumerate() {
+                    *x = ctx.position(j * K + i);
+                    let d: [f64; 3] = std::array::from_fn(|k| x[k] - b[k]);
+                    moved |= d[0] * d[0] + d[1] * d[1] + d[2] * d[2] > half_skin2;
+                }
+                moved
+            })
+            .reduce(|| false, |a, b| a || b)
     });
     if moved || broke || !cl.listed {
         ctx.build_candidates(cl, rc * (1.0 + SKIN));
