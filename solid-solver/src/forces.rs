@@ -27,6 +27,14 @@ pub(crate) fn reads_pads(model: &Model) -> bool {
 
 /// Copies u (and v when damping is on) into their padded mirrors.
 fn sync_padded(model: &Model, state: &State, work: &mut Work) {
+    // Allocated on first use: a body whose terms never read them (the compact kernel without
+    // pair damping) never holds them (about 50 MB for the thesis case's fibre block).
+    let npad = model.lat.padded_len() + pmb::SLACK;
+    for d in 0..3 {
+        if work.u_pad[d].len() != npad {
+            work.u_pad[d] = vec![0.0; npad];
+        }
+    }
     for d in 0..3 {
         pad_into(model, &state.u[d], &mut work.u_pad[d]);
         if !work.v_pad[d].is_empty() {
@@ -394,6 +402,11 @@ fn half_pass(
     fracture: bool,
 ) -> u64 {
     refresh_keff(model, state, work, pool);
+    if work.f_pad[0].is_empty() {
+        // On the kernel's first pass (see `sync_padded`).
+        let npad = model.lat.padded_len() + pmb::SLACK;
+        work.f_pad = std::array::from_fn(|_| vec![0.0; npad]);
+    }
     let plan = work.half.as_ref().expect("PMB solids have a plan");
     let inp = pmb_half::HalfInput {
         u: [&work.u_pad[0], &work.u_pad[1], &work.u_pad[2]],

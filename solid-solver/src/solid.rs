@@ -88,11 +88,6 @@ impl Solid {
         let half = (m.model == Law::Pmb)
             .then(|| pmb_half::HalfPlan::new(&model.lat, &model.bonds, &model.layout, &model.occ));
         let n_slabs = half.as_ref().map_or(0, |h| h.slabs.len());
-        let f_pad = if half.is_some() {
-            [zp(), zp(), zp()]
-        } else {
-            [vec![], vec![], vec![]]
-        };
         let state_len = model.layout.state_len();
         let mut solid = Solid {
             model,
@@ -115,7 +110,8 @@ impl Solid {
                 u4: Vec::new(),
                 f4: Vec::new(),
                 portable: false,
-                f_pad,
+                // The padded mirrors and sums: on first use (see `forces::sync_padded`).
+                f_pad: [vec![], vec![], vec![]],
                 keff: if m.model == Law::Pmb {
                     vec![0.0; state_len]
                 } else {
@@ -125,7 +121,7 @@ impl Solid {
                 kb: Vec::new(),
                 kb_stale: true,
                 slab_broken: vec![0; n_slabs],
-                u_pad: [zp(), zp(), zp()],
+                u_pad: [vec![], vec![], vec![]],
                 v_pad: if damping {
                     [zp(), zp(), zp()]
                 } else {

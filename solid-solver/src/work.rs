@@ -7,7 +7,7 @@ use crate::material::pmb_half;
 /// a restore marks it stale.
 #[derive(Debug)]
 pub(crate) struct Work {
-    /// Padded mirrors of u (and v when damping is on).
+    /// Padded mirrors of u (and v when damping is on); u's allocated on first use.
     pub(crate) u_pad: [Vec<f64>; 3],
     pub(crate) v_pad: [Vec<f64>; 3],
     /// Padded θ (LPS).
@@ -22,7 +22,7 @@ pub(crate) struct Work {
     pub(crate) rk_prev: [Vec<f64>; 6],
     /// Contact's cell list and candidate pairs.
     pub(crate) contact: Option<crate::contact::CellList>,
-    /// The half kernel's padded force sums.
+    /// The half kernel's padded force sums (allocated on its first pass).
     pub(crate) f_pad: [Vec<f64>; 3],
     /// The half kernel's effective stiffness c0 g Γ dV λ (state layout; 0 where broken or
     /// absent) and whether it must be rebuilt from `stiff` and `intact` (they changed outside
