@@ -195,7 +195,7 @@ impl InterfaceState {
         let mut dist = [0.0f64; 26];
         let mut refd = [0.0f64; 26];
         let xh = s.position(c);
-        for o in 0..s.model.bonds.len() {
+        for o in s.family(c) {
             let Some(l) = s.neighbour(c, o) else { continue };
             let k = self.sector_of[o] as usize;
             if s.is_intact(c, o) {
@@ -413,7 +413,7 @@ pub fn frame(s: View<'_>, c: usize) -> [[f64; 3]; 3] {
     let xh = s.position(c);
     let mut eta = [0.0; 3];
     let mut w = 0.0;
-    for o in 0..s.model.bonds.len() {
+    for o in s.family(c) {
         if !s.is_intact(c, o) {
             continue;
         }
@@ -449,4 +449,66 @@ fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
         a[2] * b[0] - a[0] * b[2],
         a[0] * b[1] - a[1] * b[0],
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::schema::SolidCase;
+    use crate::solid::Solid;
+
+    /// The family walk by the neighbour mask visits exactly the offsets that have a neighbour,
+    /// in increasing order; so the frame summed over it gives the bits of the one that tests
+    /// every offset.
+    #[test]
+    fn the_family_walk_gives_the_frame_of_the_full_stencil_scan() {
+        let text = "version = 1\n[solid]\nspacing = 1.0\nthreads = 2\n[[solid.geometry]]\nkind = \"fibres\"\nmin = [0.0, 0.0, 0.0]\nmax = [24.0, 20.0, 10.0]\ndiameter = 3.0\nlength = 14.0\nspread_deg = 10.0\nsolid_fraction = 0.12\nseed = 3\n[solid.material]\nmodel = \"pmb\"\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 0.004\n";
+        let sec = SolidCase::from_toml_str(text, "t.toml".as_ref())
+            .unwrap()
+            .solid
+            .unwrap();
+        let mut s = Solid::new(&sec).unwrap();
+        for c in 0..s.len() {
+            let x = s.reference_position(c);
+            let u = [
+                1e-3 * (0.3 * x[1]).sin(),
+                2e-3 * (0.2 * x[2]).cos(),
+                1e-3 * (0.1 * x[0]).sin(),
+            ];
+            s.set_state(c, u, [0.0; 3]);
+        }
+        s.cut(0, 12.0);
+        let v = s.view();
+        let mut with_bonds = 0;
+        for c in 0..s.len() {
+            let all: Vec<usize> = (0..v.model.bonds.len())
+                .filter(|&o| v.neighbour(c, o).is_some())
+                .collect();
+            assert_eq!(v.family(c).collect::<Vec<_>>(), all, "c={c}");
+            // The frame's sums as they were taken over every offset.
+            let xh = v.position(c);
+            let (mut eta, mut w) = ([0.0f64; 3], 0.0);
+            for o in 0..v.model.bonds.len() {
+                let Some(l) = v.neighbour(c, o) else { continue };
+                if !v.is_intact(c, o) {
+                    continue;
+                }
+                let xl = v.position(l);
+                let g = v.model.bonds[o].gamma_dv;
+                for d in 0..3 {
+                    eta[d] += (xl[d] - xh[d]) * g;
+                }
+                w += g;
+            }
+            let norm = (eta[0] * eta[0] + eta[1] * eta[1] + eta[2] * eta[2]).sqrt();
+            if w > 0.0 && norm > 1e-12 * w {
+                with_bonds += 1;
+                let n = frame(v, c)[0];
+                for d in 0..3 {
+                    assert_eq!(n[d].to_bits(), (eta[d] / norm).to_bits(), "c={c} d={d}");
+                }
+            }
+        }
+        assert!(with_bonds > s.len() * 9 / 10, "{with_bonds} of {}", s.len());
+    }
 }

@@ -71,6 +71,12 @@ pub(crate) struct Model {
     pub(crate) theta_b: [Vec<f64>; 3],
     /// Padded particle index (u32::MAX where none).
     pub(crate) occ: Vec<u32>,
+    /// Per particle, `mask_words` words of bits: bit o set where the particle has a neighbour
+    /// at stencil offset o (reference configuration). The observers walk a particle's family
+    /// by it, in offset order, instead of testing every offset (on a porous body two thirds
+    /// of them are empty, in no pattern a branch predictor follows).
+    pub(crate) nbr_mask: Vec<u64>,
+    pub(crate) mask_words: usize,
     pub(crate) motion: Vec<Motion>,
     /// The ghost particles (those whose motion is not free), in index order.
     pub(crate) ghosts: Vec<usize>,
@@ -278,8 +284,20 @@ impl Model {
                 cfl_max: dt_limit * cs / dx,
             });
         }
+        let mask_words = bonds.len().div_ceil(64);
+        let mut nbr_mask = vec![0u64; np * mask_words];
+        for c in 0..np {
+            let p = lat.pad_of[c] as isize;
+            for (o, b) in bonds.iter().enumerate() {
+                if occ[(p + b.delta) as usize] != u32::MAX {
+                    nbr_mask[c * mask_words + o / 64] |= 1 << (o % 64);
+                }
+            }
+        }
         let model = Model {
             kernel: default_pmb_kernel(np, lat.n[0] * lat.n[1] * lat.n[2]),
+            nbr_mask,
+            mask_words,
             stencil,
             bonds,
             layout,

@@ -173,6 +173,25 @@ impl<'a> View<'a> {
         self.neighbour(c, o).is_some()
     }
 
+    /// The stencil offsets at which `c` has a neighbour, in increasing order (from the
+    /// model's neighbour mask: no test per empty offset).
+    pub(crate) fn family(&self, c: usize) -> impl Iterator<Item = usize> + '_ {
+        let nw = self.model.mask_words;
+        self.model.nbr_mask[c * nw..(c + 1) * nw]
+            .iter()
+            .enumerate()
+            .flat_map(|(k, &word)| {
+                let mut m = word;
+                std::iter::from_fn(move || {
+                    (m != 0).then(|| {
+                        let o = k * 64 + m.trailing_zeros() as usize;
+                        m &= m - 1;
+                        o
+                    })
+                })
+            })
+    }
+
     /// The neighbour of `c` at offset `o`, if any.
     pub(crate) fn neighbour(&self, c: usize, o: usize) -> Option<usize> {
         let m = self.model;
@@ -197,10 +216,11 @@ impl<'a> View<'a> {
     /// the neighbour, in stencil order.
     fn for_each_intact_bond(&self, c: usize, mut f: impl FnMut(usize, usize, [f64; 3], f64)) {
         let u = &self.state.u;
-        for (o, b) in self.model.bonds.iter().enumerate() {
+        for o in self.family(c) {
             if !self.is_intact(c, o) {
                 continue;
             }
+            let b = &self.model.bonds[o];
             let l = self
                 .neighbour(c, o)
                 .expect("an intact bond has a neighbour");
@@ -212,12 +232,11 @@ impl<'a> View<'a> {
     /// φ_h = 1 − Σ_l λ Γ dV / Σ_l Γ dV over the reference family.
     pub fn damage(&self, c: usize) -> f64 {
         let (mut all, mut kept) = (0.0, 0.0);
-        for (o, b) in self.model.bonds.iter().enumerate() {
-            if self.has_neighbour(c, o) {
-                all += b.gamma_dv;
-                if self.is_intact(c, o) {
-                    kept += b.gamma_dv;
-                }
+        for o in self.family(c) {
+            let g = self.model.bonds[o].gamma_dv;
+            all += g;
+            if self.is_intact(c, o) {
+                kept += g;
             }
         }
         if all > 0.0 { 1.0 - kept / all } else { 0.0 }
