@@ -29,7 +29,7 @@ pub(crate) fn reads_pads(model: &Model) -> bool {
 fn sync_padded(model: &Model, state: &State, work: &mut Work) {
     // Allocated on first use: a body whose terms never read them (the compact kernel without
     // pair damping) never holds them (about 50 MB for the thesis case's fibre block).
-    let npad = model.lat.padded_len() + pmb::SLACK;
+    let npad = pmb::padded_len(&model.lat);
     for d in 0..3 {
         if work.u_pad[d].len() != npad {
             work.u_pad[d] = vec![0.0; npad];
@@ -134,6 +134,14 @@ fn finish_accelerations(
     let inv_rho = 1.0 / model.mat.rho;
     let all_free = model.ghosts.is_empty();
     let motion = &model.motion[..];
+    // A = F / ρ on the free particles, 0 on the others.
+    let accel = |f: f64, m: Motion| {
+        if all_free || m == Motion::Free {
+            f * inv_rho
+        } else {
+            0.0
+        }
+    };
     // The tractions come between the sum and the acceleration: with any, the kick waits.
     let fused_kick = if model.loads.is_empty() { kick } else { None };
     pool.install(|| {
@@ -150,11 +158,7 @@ fn finish_accelerations(
                     let m = &motion[j * K..][..f.len()];
                     for i in 0..f.len() {
                         f[i] += e[i] + bd - gd * v[i];
-                        a[i] = if all_free || m[i] == Motion::Free {
-                            f[i] * inv_rho
-                        } else {
-                            0.0
-                        };
+                        a[i] = accel(f[i], m[i]);
                         if let Some(h) = fused_kick {
                             v[i] += h * a[i];
                         }
@@ -169,11 +173,7 @@ fn finish_accelerations(
         let r = ramp_factor(t, ramp);
         for d in 0..3 {
             work.force[d][c] += tr[d] * r;
-            state.a[d][c] = if all_free || motion[c] == Motion::Free {
-                work.force[d][c] * inv_rho
-            } else {
-                0.0
-            };
+            state.a[d][c] = accel(work.force[d][c], motion[c]);
         }
     }
     if let Some(h) = kick {
@@ -404,7 +404,7 @@ fn half_pass(
     refresh_keff(model, state, work, pool);
     if work.f_pad[0].is_empty() {
         // On the kernel's first pass (see `sync_padded`).
-        let npad = model.lat.padded_len() + pmb::SLACK;
+        let npad = pmb::padded_len(&model.lat);
         work.f_pad = std::array::from_fn(|_| vec![0.0; npad]);
     }
     let plan = work.half.as_ref().expect("PMB solids have a plan");

@@ -46,10 +46,7 @@ impl Solid {
                     .par_iter_mut()
                     .enumerate()
                     .with_min_len(1024)
-                    .for_each(|(c, k)| {
-                        *k = (0..this.model.bonds.len())
-                            .any(|o| this.has_neighbour(c, o) && !this.is_intact(c, o))
-                    });
+                    .for_each(|(c, k)| *k = this.view().family(c).any(|o| !this.is_intact(c, o)));
                 st.seen.clone_from(intact);
             } else {
                 // Only the chunks whose bond states changed (bonds only break).

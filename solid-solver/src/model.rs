@@ -130,15 +130,17 @@ impl Model {
         let layout = Layout::new(&lat, bonds.len());
         let occ = lat.occupancy();
         let np = lat.len();
-        // Slack after the end: a tail block of the PMB kernel reads up to BLOCK sites past it.
-        let npad = lat.padded_len() + pmb::SLACK;
-        // Bond state: 1 where the neighbour exists.
+        let npad = pmb::padded_len(&lat);
+        // Bond state: 1 where the neighbour exists; the neighbour mask: the same bits.
         let mut intact = vec![0u8; layout.state_len()];
+        let mask_words = bonds.len().div_ceil(64);
+        let mut nbr_mask = vec![0u64; np * mask_words];
         for c in 0..np {
             let p = lat.pad_of[c];
             for (o, b) in bonds.iter().enumerate() {
                 if occ[(p as isize + b.delta) as usize] != u32::MAX {
                     intact[layout.state_index(c, o)] = 1;
+                    nbr_mask[c * mask_words + o / 64] |= 1 << (o % 64);
                 }
             }
         }
@@ -283,16 +285,6 @@ impl Model {
                 limit: dt_limit,
                 cfl_max: dt_limit * cs / dx,
             });
-        }
-        let mask_words = bonds.len().div_ceil(64);
-        let mut nbr_mask = vec![0u64; np * mask_words];
-        for c in 0..np {
-            let p = lat.pad_of[c] as isize;
-            for (o, b) in bonds.iter().enumerate() {
-                if occ[(p + b.delta) as usize] != u32::MAX {
-                    nbr_mask[c * mask_words + o / 64] |= 1 << (o % 64);
-                }
-            }
         }
         let model = Model {
             kernel: default_pmb_kernel(np, lat.n[0] * lat.n[1] * lat.n[2]),

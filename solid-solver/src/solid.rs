@@ -61,7 +61,7 @@ impl Solid {
     pub fn with_base(sec: &SolidSection, base: &Path) -> Result<Solid, SetupError> {
         let (model, intact) = Model::new(sec, base)?;
         let np = model.lat.len();
-        let npad = model.lat.padded_len() + pmb::SLACK;
+        let npad = pmb::padded_len(&model.lat);
         let m = &sec.material;
         let threads = if sec.threads == 0 {
             rayon::current_num_threads()

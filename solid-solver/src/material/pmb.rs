@@ -42,6 +42,12 @@ pub const BLOCK: usize = 4;
 /// Slack (in sites) the padded arrays keep after their end (reads never pass it).
 pub const SLACK: usize = BLOCK;
 
+/// The length of a padded particle array of lattice `lat`: its padded box and the slack (a
+/// tail block of the kernel reads up to `BLOCK` sites past the end).
+pub fn padded_len(lat: &crate::lattice::Lattice) -> usize {
+    lat.padded_len() + SLACK
+}
+
 /// Force sums of the `BLOCK` consecutive particles at padded index `p`, chunk-local index `l`,
 /// and the bonds broken among lanes `skip..` (the first `skip` lanes were done by the previous,
 /// overlapping block: recomputing them gives the same bits and the breaking is idempotent).
