@@ -18,7 +18,7 @@ use crate::schema::ibm::IbmSection;
 use anyhow::{Context, Result};
 use coupler_proto::checkpoint;
 use coupler_proto::coupling::Coupling;
-use coupler_proto::messages::{Marker, Status, role};
+use coupler_proto::messages::{Status, role};
 use coupler_proto::participant::{Command, Participant, serve};
 use coupler_proto::transport::{Endpoint, EndpointOptions, RunId};
 use serde::{Deserialize, Serialize};
@@ -100,7 +100,6 @@ pub struct CoupledFluid {
     solver: Solver,
     ibm: Ibm,
     series: VtkSeries,
-    markers: Vec<Marker>,
     case_hash: u64,
 }
 
@@ -123,7 +122,6 @@ impl CoupledFluid {
             solver,
             ibm,
             series,
-            markers: Vec::new(),
             case_hash: checkpoint::case_hash(case),
         })
     }
@@ -174,15 +172,15 @@ impl Participant for CoupledFluid {
 
     fn step(&mut self, c: &Command, edge: &mut dyn Coupling) -> Result<Status> {
         let s = c.info;
-        edge.recv_markers(&s, &mut self.markers)?;
-        self.ibm.set_markers(self.solver.grid(), &self.markers);
+        self.ibm
+            .fill_markers(self.solver.grid(), |m| edge.recv_markers(&s, m))?;
         let r = self.solver.step_dt(s.dt, &mut self.ibm)?;
         // The limits before the tractions go: the solid's sub-steps then never overlap fluid
         // work, so that the launcher's fluid / solid / exchange split adds up.
         let limits = self.limits();
         edge.send_tractions(&s, &self.ibm.tractions)?;
         Ok(Status {
-            markers: self.markers.len() as u64,
+            markers: self.ibm.markers.len() as u64,
             health: [r.cfl, r.div.unwrap_or(0.0), r.drive_force[0], 0.0],
             load: self.ibm.loads[0].force_forcing,
             ..limits
@@ -220,6 +218,16 @@ impl Participant for CoupledFluid {
     }
 
     fn finish(&mut self) -> Result<()> {
+        let t = &self.ibm.timing;
+        if t.steps > 0 {
+            let [st, int, spr, loads] = t.per_step_ms();
+            tracing::info!(
+                steps = t.steps,
+                markers = self.ibm.markers.len(),
+                "immersed boundary per step: stencils {st:.1} ms, interpolation {int:.1} ms, \
+                 spreading {spr:.1} ms, loads {loads:.1} ms"
+            );
+        }
         Ok(())
     }
 }

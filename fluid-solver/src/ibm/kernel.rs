@@ -46,8 +46,10 @@ const ALL_POINTS: u32 = (1 << POINTS) - 1;
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Stencil {
     /// Per axis, each kernel point's share of the linear index ([`Grid::idx`]: i + 1,
-    /// s_x (j + 1), s_x s_y (k + 1)); 0 for a point outside the stored range.
-    part: [[usize; 3]; 3],
+    /// s_x (j + 1), s_x s_y (k + 1)); 0 for a point outside the stored range. In 32 bits
+    /// (the grid's stored length is checked to fit, [`check_index_range`]): the stencils are
+    /// read from memory at every forcing iteration, and this keeps them a quarter smaller.
+    part: [[u32; 3]; 3],
     /// Per axis, each kernel point's phi (0 outside the stored range).
     w: [[f64; 3]; 3],
     /// Bit set of the points that are solver unknowns.
@@ -69,8 +71,8 @@ struct Axis1 {
 #[inline]
 fn axis_points(grid: &Grid, a: usize, x: f64, o: f64, face: bool, reach: [isize; 2]) -> Axis1 {
     let n = grid.n[a] as isize;
-    let s = x * grid.inv_d[a] - o;
-    let i0 = (s + 0.5).floor() as isize;
+    let (i0, d) = axis_offset(grid, a, x, o);
+    let w = weights(d);
     let mut out = Axis1 {
         i: [0; 3],
         w: [0.0; 3],
@@ -79,17 +81,16 @@ fn axis_points(grid: &Grid, a: usize, x: f64, o: f64, face: bool, reach: [isize;
     };
     for q in 0..3 {
         let i = i0 + q as isize - 1;
-        let w = phi(s - i as f64);
         if grid.periodic[a] {
-            out.i[q] = i.rem_euclid(n);
-            out.w[q] = w;
+            out.i[q] = wrap(i, n);
+            out.w[q] = w[q];
             out.valid[q] = true;
             out.unknown[q] = true;
         } else {
             // Stored range -1..=n; a point needing neighbours i - reach[0] .. i + reach[1].
             let ok = i - reach[0] >= -1 && i + reach[1] <= n;
             out.i[q] = if ok { i } else { 0 };
-            out.w[q] = if ok { w } else { 0.0 };
+            out.w[q] = if ok { w[q] } else { 0.0 };
             out.valid[q] = ok;
             // Unknowns: centres 0..n-1; faces normal to this axis 0..n-2 (n-1 and -1 are the
             // boundary faces, fixed by the boundary condition).
@@ -98,6 +99,50 @@ fn axis_points(grid: &Grid, a: usize, x: f64, o: f64, face: bool, reach: [isize;
         }
     }
     out
+}
+
+/// The kernel's middle point along axis `a` for coordinate `x` of a location with offset `o`
+/// (cell units), and the point's offset from it in cells, in [-1/2, 1/2).
+#[inline]
+fn axis_offset(grid: &Grid, a: usize, x: f64, o: f64) -> (isize, f64) {
+    let s = x * grid.inv_d[a] - o;
+    let c = floor(s + 0.5);
+    (c as isize, s - c)
+}
+
+/// floor(v) for |v| < 2^63 (positions in cell units), without the library call that
+/// `f64::floor` is on CPUs the build does not assume SSE4.1 of.
+#[inline]
+fn floor(v: f64) -> f64 {
+    let t = v as i64 as f64;
+    if t > v { t - 1.0 } else { t }
+}
+
+/// `i` wrapped into 0..n, without a division for the points a period away or nearer.
+#[inline]
+fn wrap(i: isize, n: isize) -> isize {
+    if i < 0 {
+        if i >= -n { i + n } else { i.rem_euclid(n) }
+    } else if i >= n {
+        if i < 2 * n { i - n } else { i.rem_euclid(n) }
+    } else {
+        i
+    }
+}
+
+/// The kernel's three weights phi(d + 1), phi(d), phi(d - 1) at the points nearest a point
+/// `d` cells from the middle one, d in [-1/2, 1/2): with r = d the inner branch of [`phi`],
+/// with r = d ± 1 the outer one, and both hold the same root sqrt(1 - 3 d²), so one square
+/// root serves the three (they sum to 1 to round-off).
+#[inline]
+fn weights(d: f64) -> [f64; 3] {
+    let root = (1.0 - 3.0 * d * d).sqrt();
+    const SIXTH: f64 = 1.0 / 6.0;
+    [
+        (2.0 - 3.0 * d - root) * SIXTH,
+        (1.0 + root) * (2.0 * SIXTH),
+        (2.0 + 3.0 * d - root) * SIXTH,
+    ]
 }
 
 impl Stencil {
@@ -114,26 +159,45 @@ impl Stencil {
     ) -> Stencil {
         let ax: [Axis1; 3] =
             std::array::from_fn(|a| axis_points(grid, a, x[a], offset[a], face[a], reach[a]));
+        Stencil::from_axes(grid, &ax)
+    }
+
+    /// The stencils of the point `x` on the three face locations (x-, y- and z-faces), as
+    /// [`Stencil::new`] gives them one by one: along each axis a face is either staggered (the
+    /// face normal to it) or centred (the other two), so two sets of axis points serve all three.
+    pub fn faces(grid: &Grid, x: [f64; 3]) -> [Stencil; 3] {
+        let none = [0, 0];
+        let stag: [Axis1; 3] = std::array::from_fn(|a| axis_points(grid, a, x[a], 1.0, true, none));
+        let cent: [Axis1; 3] =
+            std::array::from_fn(|a| axis_points(grid, a, x[a], 0.5, false, none));
+        std::array::from_fn(|c| {
+            let ax: [Axis1; 3] = std::array::from_fn(|a| if a == c { stag[a] } else { cent[a] });
+            Stencil::from_axes(grid, &ax)
+        })
+    }
+
+    fn from_axes(grid: &Grid, ax: &[Axis1; 3]) -> Stencil {
+        check_index_range(grid);
         let s = grid.stored();
         let stride = [1, s[0], s[0] * s[1]];
         let mut st = Stencil::default();
+        let mut mask = [0u32; 3];
         for a in 0..3 {
             for q in 0..3 {
                 if ax[a].valid[q] {
-                    st.part[a][q] = (ax[a].i[q] + 1) as usize * stride[a];
+                    st.part[a][q] = ((ax[a].i[q] + 1) as usize * stride[a]) as u32;
                     st.w[a][q] = ax[a].w[q];
+                    if ax[a].unknown[q] {
+                        mask[a] |= 1 << q;
+                    }
                 }
             }
         }
-        let mut q = 0;
+        // Point q = i + 3 j + 9 k is an unknown where its three axis points are.
         for k in 0..3 {
             for j in 0..3 {
-                for i in 0..3 {
-                    let valid = ax[0].valid[i] && ax[1].valid[j] && ax[2].valid[k];
-                    if valid && ax[0].unknown[i] && ax[1].unknown[j] && ax[2].unknown[k] {
-                        st.unknown |= 1 << q;
-                    }
-                    q += 1;
+                if mask[2] & (1 << k) != 0 && mask[1] & (1 << j) != 0 {
+                    st.unknown |= mask[0] << (3 * j + 9 * k);
                 }
             }
         }
@@ -159,7 +223,7 @@ impl Stencil {
     /// The linear index of point `q` (any in-range index where its weight is 0).
     #[inline]
     pub fn index(&self, q: usize) -> usize {
-        self.part[0][q % 3] + self.part[1][q / 3 % 3] + self.part[2][q / 9]
+        (self.part[0][q % 3] + self.part[1][q / 3 % 3] + self.part[2][q / 9]) as usize
     }
 
     /// The weight of point `q`: phi(rx) phi(ry) phi(rz), multiplied in that order.
@@ -168,30 +232,75 @@ impl Stencil {
         self.w[0][q % 3] * self.w[1][q / 3 % 3] * self.w[2][q / 9]
     }
 
-    /// Interpolates `f` (stored values of a field) to the point: `sum_q weight_q f_q`, in the
-    /// order of q.
+    /// The largest linear index the stencil reaches (each axis's largest share).
+    #[inline]
+    fn max_index(&self) -> usize {
+        let m = |a: usize| self.part[a][0].max(self.part[a][1]).max(self.part[a][2]) as usize;
+        m(0) + m(1) + m(2)
+    }
+
+    /// Whether the three points along every axis are consecutive (none wrapped or cut).
+    #[cfg(test)]
+    fn runs(&self) -> bool {
+        (0..3).all(|a| {
+            let p = &self.part[a];
+            p[1] > p[0] && p[2] > p[1] && p[2] - p[1] == p[1] - p[0]
+        })
+    }
+
+    /// Interpolates `f` (stored values of a field) to the point, `sum_q weight_q f_q`, as the
+    /// tensor product it is: the nine rows summed along y then z for each of the three x
+    /// points, then those three along x (short chains of additions where the sum in the order
+    /// of q is one chain of 27).
+    ///
+    /// Panics when the stencil reaches beyond `f`.
     #[inline]
     pub fn interpolate(&self, f: &[f64]) -> f64 {
-        let mut s = 0.0;
+        assert!(
+            self.max_index() < f.len(),
+            "a stencil reaches beyond its field"
+        );
+        // SAFETY: every index is at most max_index, checked above.
+        unsafe { self.interpolate_unchecked(f.as_ptr()) }
+    }
+
+    /// [`Stencil::interpolate`] without the bounds check.
+    ///
+    /// # Safety
+    /// `f` must hold at least `max_index() + 1` values.
+    #[inline]
+    unsafe fn interpolate_unchecked(&self, f: *const f64) -> f64 {
+        let (p, w) = (&self.part, &self.w);
+        let mut u = [0.0; 3];
         for k in 0..3 {
+            let mut t = [0.0; 3];
             for j in 0..3 {
-                let (row, wjk) = (self.part[1][j] + self.part[2][k], self.w[2][k]);
-                let wy = self.w[1][j];
+                let row = p[1][j] + p[2][k];
                 for i in 0..3 {
-                    s += self.w[0][i] * wy * wjk * f[self.part[0][i] + row];
+                    t[i] += w[1][j] * unsafe { *f.add((p[0][i] + row) as usize) };
                 }
             }
+            for i in 0..3 {
+                u[i] += w[2][k] * t[i];
+            }
         }
-        s
+        (w[0][0] * u[0] + w[0][1] * u[1]) + w[0][2] * u[2]
+    }
+
+    /// What row (j, k) of the points receives per unit of phi along x: `value` phi_z phi_y.
+    #[inline]
+    fn row_value(&self, value: f64, j: usize, k: usize) -> f64 {
+        value * self.w[2][k] * self.w[1][j]
     }
 
     /// Adds `value * weight_q` to the unknown points of `f` (spreading; `value` already holds
-    /// the factor dV / (dx dy dz) that turns the weights into delta_D dV).
+    /// the factor dV / (dx dy dz) that turns the weights into delta_D dV), each point's share
+    /// as (value phi_z phi_y) phi_x.
     #[inline]
     pub fn spread(&self, value: f64, f: &mut [f64]) {
         for q in 0..POINTS {
             if self.unknown & (1 << q) != 0 {
-                f[self.index(q)] += value * self.weight(q);
+                f[self.index(q)] += self.row_value(value, q / 3 % 3, q / 9) * self.w[0][q % 3];
             }
         }
     }
@@ -204,20 +313,14 @@ impl Stencil {
     #[inline]
     pub unsafe fn spread_raw(&self, value: f64, f: *mut f64) {
         if self.unknown == ALL_POINTS {
-            // Every point an unknown (a marker away from walls): the points axis by axis, in
-            // the order of q, with the same products as `weight(q)`, without the index
+            // Every point an unknown (a marker away from walls): row by row, without the index
             // arithmetic and the mask test per point.
+            let (p, wx) = (&self.part, &self.w[0]);
             for k in 0..3 {
                 for j in 0..3 {
-                    let (row, wy, wz) = (
-                        self.part[1][j] + self.part[2][k],
-                        self.w[1][j],
-                        self.w[2][k],
-                    );
+                    let (row, v) = (p[1][j] + p[2][k], self.row_value(value, j, k));
                     for i in 0..3 {
-                        unsafe {
-                            *f.add(self.part[0][i] + row) += value * (self.w[0][i] * wy * wz)
-                        };
+                        unsafe { *f.add((p[0][i] + row) as usize) += v * wx[i] };
                     }
                 }
             }
@@ -225,18 +328,217 @@ impl Stencil {
         }
         for q in 0..POINTS {
             if self.unknown & (1 << q) != 0 {
-                unsafe { *f.add(self.index(q)) += value * self.weight(q) };
+                let v = self.row_value(value, q / 3 % 3, q / 9) * self.w[0][q % 3];
+                unsafe { *f.add(self.index(q)) += v };
             }
         }
     }
 
-    /// Sum of the weights of the points that receive spread values (1 away from walls).
+    /// Sum of the weights of the points that receive spread values (1 away from walls): the
+    /// unknown points are a product of a set along each axis, so the sum is the product of
+    /// the axes' sums.
     pub fn spread_weight(&self) -> f64 {
-        (0..POINTS)
-            .filter(|&q| self.unknown & (1 << q) != 0)
-            .map(|q| self.weight(q))
-            .sum()
+        let axis = |a: usize, bit: [u32; 3]| -> f64 {
+            (0..3)
+                .filter(|&q| self.unknown & bit[q] != 0)
+                .map(|q| self.w[a][q])
+                .sum()
+        };
+        if self.unknown == 0 {
+            return 0.0;
+        }
+        // Point q = i + 3 j + 9 k; the axes' sets are read off the points' bits: along x
+        // from the row (j, k) of the lowest unknown point, and so on.
+        let low = self.unknown.trailing_zeros();
+        let (j0, k0) = (low / 3 % 3, low / 9);
+        let x = axis(0, [0, 1, 2].map(|i| 1 << (i + 3 * j0 + 9 * k0)));
+        let y = axis(1, [0, 1, 2].map(|j| 1 << (low % 3 + 3 * j + 9 * k0)));
+        let z = axis(2, [0, 1, 2].map(|k| 1 << (low % 3 + 3 * j0 + 9 * k)));
+        x * y * z
     }
+}
+
+/// A marker's three face stencils in one cache line, for the sweeps over many markers
+/// (interpolation and spreading read them at every forcing iteration: 64 bytes a marker where
+/// three [`Stencil`]s are 336).
+///
+/// A *regular* marker has every point of its three stencils an unknown and no stencil
+/// wrapped across a periodic seam: each is a 3 x 3 x 3 block of the stored grid from a corner
+/// index, and its weights follow from the point's offset along each axis ([`weights`], one
+/// square root each). Along an axis the x-face stencil is staggered where the others are
+/// centred, and so on: two offsets per axis serve the three. Other markers (by walls, on the
+/// seams) keep their [`Stencil`]s in a table beside. The sweeps give the bits of the
+/// [`Stencil`] sums either way (`the_compact_sweeps_give_the_bits_of_the_stencils`).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Compact {
+    /// Per component: the linear index of the stencil's first point (regular markers).
+    corner: [u32; 3],
+    /// The marker's row in the table of irregular stencils; `REGULAR` for a regular marker.
+    irregular: u32,
+    /// Per axis: the offset of the centred points and of the staggered ones.
+    d: [[f64; 2]; 3],
+}
+
+/// `Compact::irregular` of a regular marker.
+const REGULAR: u32 = u32::MAX;
+
+/// The strides of the stored grid, for the sweeps.
+#[derive(Debug, Clone, Copy)]
+pub struct Strides {
+    y: usize,
+    z: usize,
+    len: usize,
+}
+
+impl Strides {
+    /// The strides of `grid`'s stored fields.
+    pub fn of(grid: &Grid) -> Strides {
+        let s = grid.stored();
+        Strides {
+            y: s[0],
+            z: s[0] * s[1],
+            len: grid.len(),
+        }
+    }
+}
+
+impl Compact {
+    /// The compact form of the point `x`'s face stencils and their spread weights, or `None`
+    /// where the marker is not regular (the caller keeps [`Stencil::faces`] for it).
+    pub fn regular(grid: &Grid, x: [f64; 3]) -> Option<(Compact, [f64; 3])> {
+        check_index_range(grid);
+        let s = grid.stored();
+        let stride = [1, s[0], s[0] * s[1]];
+        let mut c = Compact {
+            irregular: REGULAR,
+            ..Compact::default()
+        };
+        // Per axis and kind (0: centred, 1: staggered): the first point's share of the index
+        // and the sum of the three weights.
+        let mut part = [[0usize; 2]; 3];
+        let mut sum = [[0.0; 2]; 3];
+        for a in 0..3 {
+            let n = grid.n[a] as isize;
+            for kind in 0..2 {
+                let (i0, d) = axis_offset(grid, a, x[a], if kind == 1 { 1.0 } else { 0.5 });
+                // The unknowns along the axis: all of 0..n-1 where it is periodic (without
+                // wrapping), centres 0..n-1 and faces 0..n-2 between walls.
+                let last = if kind == 1 && !grid.periodic[a] {
+                    n - 2
+                } else {
+                    n - 1
+                };
+                if i0 - 1 < 0 || i0 + 1 > last {
+                    return None;
+                }
+                part[a][kind] = i0 as usize * stride[a];
+                c.d[a][kind] = d;
+                let w = weights(d);
+                // As `Stencil::spread_weight` sums an axis: (w0 + w1) + w2.
+                sum[a][kind] = (w[0] + w[1]) + w[2];
+            }
+        }
+        let mut sw = [0.0; 3];
+        for comp in 0..3 {
+            let k = |a: usize| (a == comp) as usize;
+            c.corner[comp] = (part[0][k(0)] + part[1][k(1)] + part[2][k(2)]) as u32;
+            sw[comp] = sum[0][k(0)] * sum[1][k(1)] * sum[2][k(2)];
+        }
+        Some((c, sw))
+    }
+
+    /// An irregular marker's entry: its stencils are row `row` of the table beside.
+    pub fn irregular(row: usize) -> Compact {
+        Compact {
+            irregular: row as u32,
+            ..Compact::default()
+        }
+    }
+
+    /// The row of the irregular table, for an irregular marker.
+    #[inline]
+    pub fn table_row(&self) -> Option<usize> {
+        (self.irregular != REGULAR).then_some(self.irregular as usize)
+    }
+
+    /// Per axis and kind, the three weights.
+    #[inline]
+    fn weights(&self) -> [[[f64; 3]; 2]; 3] {
+        std::array::from_fn(|a| std::array::from_fn(|kind| weights(self.d[a][kind])))
+    }
+
+    /// Component `comp`'s weights along each axis.
+    #[inline]
+    fn component(w: &[[[f64; 3]; 2]; 3], comp: usize) -> [[f64; 3]; 3] {
+        std::array::from_fn(|a| w[a][(a == comp) as usize])
+    }
+
+    /// Interpolates the three components `vel` to a regular marker, with the operations and
+    /// order of [`Stencil::interpolate`]. Panics when a stencil reaches beyond its component.
+    #[inline]
+    pub fn interpolate(&self, vel: [&[f64]; 3], st: Strides) -> [f64; 3] {
+        let w = self.weights();
+        std::array::from_fn(|comp| {
+            let f = vel[comp];
+            let base = self.corner[comp] as usize;
+            assert!(
+                f.len() == st.len && base + 2 + 2 * st.y + 2 * st.z < f.len(),
+                "a stencil reaches beyond its field"
+            );
+            let w = Compact::component(&w, comp);
+            let mut u = [0.0; 3];
+            for k in 0..3 {
+                let mut t = [0.0; 3];
+                for j in 0..3 {
+                    let row = base + j * st.y + k * st.z;
+                    for i in 0..3 {
+                        // SAFETY: row + i is at most the index checked above.
+                        t[i] += w[1][j] * unsafe { *f.get_unchecked(row + i) };
+                    }
+                }
+                for i in 0..3 {
+                    u[i] += w[2][k] * t[i];
+                }
+            }
+            (w[0][0] * u[0] + w[0][1] * u[1]) + w[0][2] * u[2]
+        })
+    }
+
+    /// Spreads `value[c]` from a regular marker onto component `c` of `vel`, with the
+    /// operations of [`Stencil::spread_raw`].
+    ///
+    /// # Safety
+    /// The pointers must be fields of the grid the marker was built on (of `st.len` values),
+    /// and no other thread may touch the marker's points during the call.
+    #[inline]
+    pub unsafe fn spread(&self, value: [f64; 3], vel: [*mut f64; 3], st: Strides) {
+        let w = self.weights();
+        for comp in 0..3 {
+            let w = Compact::component(&w, comp);
+            let base = self.corner[comp] as usize;
+            debug_assert!(base + 2 + 2 * st.y + 2 * st.z < st.len);
+            for k in 0..3 {
+                for j in 0..3 {
+                    let row = base + j * st.y + k * st.z;
+                    let v = value[comp] * w[2][k] * w[1][j];
+                    for i in 0..3 {
+                        unsafe { *vel[comp].add(row + i) += v * w[0][i] };
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Panics when a grid's stored length does not fit the stencils' 32-bit indices (2^32
+/// points a component, 34 GB: beyond any grid this solver runs).
+#[inline]
+fn check_index_range(grid: &Grid) {
+    assert!(
+        grid.len() <= u32::MAX as usize,
+        "the grid's {} stored points a component exceed the immersed boundary's 32-bit indices",
+        grid.len()
+    );
 }
 
 #[cfg(test)]
@@ -313,6 +615,154 @@ mod tests {
                     "{loc:?} at {x:?}: {v} vs {}",
                     lin(x)
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn the_compact_sweeps_give_the_bits_of_the_stencils() {
+        // Periodic x and y (seams), walls in z: regular markers and both kinds of irregular.
+        let g = Grid::new([12, 10, 9], [1.2, 1.0, 0.9], [true, true, false]);
+        let st = Strides::of(&g);
+        let mut s = 31;
+        let field = |s: &mut u64| (0..g.len()).map(|_| lcg(s) - 0.5).collect::<Vec<_>>();
+        let vel = [field(&mut s), field(&mut s), field(&mut s)];
+        let (mut regular, mut irregular) = (0, 0);
+        for _ in 0..2000 {
+            let x = [
+                1.4 * lcg(&mut s) - 0.1,
+                1.2 * lcg(&mut s) - 0.1,
+                0.9 * lcg(&mut s),
+            ];
+            let faces = Stencil::faces(&g, x);
+            let Some((c, sw)) = Compact::regular(&g, x) else {
+                irregular += 1;
+                // Irregular: some stencil cut by a wall or wrapped.
+                assert!(
+                    faces.iter().any(|f| f.unknown != ALL_POINTS || !f.runs()),
+                    "{x:?}"
+                );
+                continue;
+            };
+            regular += 1;
+            let u = c.interpolate([&vel[0], &vel[1], &vel[2]], st);
+            for comp in 0..3 {
+                assert_eq!(faces[comp].unknown, ALL_POINTS, "{x:?}");
+                assert_eq!(faces[comp].index(0), c.corner[comp] as usize, "{x:?}");
+                assert_eq!(
+                    sw[comp].to_bits(),
+                    faces[comp].spread_weight().to_bits(),
+                    "{x:?}"
+                );
+                let v = faces[comp].interpolate(&vel[comp]);
+                assert_eq!(u[comp].to_bits(), v.to_bits(), "{comp} at {x:?}");
+            }
+            // Spreading: the same bits onto two copies of the fields.
+            let value = [lcg(&mut s) - 0.5, lcg(&mut s) - 0.5, lcg(&mut s) - 0.5];
+            let (mut a, mut b) = (vel.clone(), vel.clone());
+            let ptrs = [a[0].as_mut_ptr(), a[1].as_mut_ptr(), a[2].as_mut_ptr()];
+            unsafe { c.spread(value, ptrs, st) };
+            for comp in 0..3 {
+                unsafe { faces[comp].spread_raw(value[comp], b[comp].as_mut_ptr()) };
+                assert!(
+                    a[comp]
+                        .iter()
+                        .zip(&b[comp])
+                        .all(|(p, q)| p.to_bits() == q.to_bits()),
+                    "{comp} at {x:?}"
+                );
+            }
+        }
+        assert!(
+            regular > 500 && irregular > 300,
+            "{regular} regular, {irregular} not"
+        );
+    }
+
+    #[test]
+    fn the_quick_floor_and_wrap_are_the_library_ones() {
+        let mut s = 29;
+        for t in 0..5000 {
+            let v = match t {
+                0 => -1.0,
+                1 => 0.0,
+                2 => -0.0,
+                3 => 3.0,
+                4 => -2.5,
+                _ => (lcg(&mut s) - 0.5) * 1e4,
+            };
+            assert_eq!(floor(v), v.floor(), "{v}");
+        }
+        for n in [1, 2, 7, 256] {
+            for i in -3 * n - 2..3 * n + 2 {
+                assert_eq!(wrap(i, n), i.rem_euclid(n), "{i} mod {n}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_weights_from_one_root_are_the_kernel() {
+        let mut s = 17;
+        for t in 0..2000 {
+            // Random offsets and the ends of the range.
+            let d = match t {
+                0 => -0.5,
+                1 => 0.5 - f64::EPSILON,
+                2 => 0.0,
+                _ => lcg(&mut s) - 0.5,
+            };
+            let w = weights(d);
+            let exact = [phi(d + 1.0), phi(d), phi(d - 1.0)];
+            for q in 0..3 {
+                assert!(
+                    (w[q] - exact[q]).abs() < 4.0 * f64::EPSILON,
+                    "{d}: {w:?} vs {exact:?}"
+                );
+            }
+            assert!(
+                (w.iter().sum::<f64>() - 1.0).abs() < 4.0 * f64::EPSILON,
+                "{d}: {w:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_spread_weight_is_the_sum_over_the_unknown_points() {
+        // Walls in y and z cut the stencils near them.
+        let g = Grid::new([8, 7, 6], [1.0, 0.7, 0.6], [true, false, false]);
+        let mut s = 23;
+        let mut cut = 0;
+        for _ in 0..400 {
+            let x = [lcg(&mut s), 0.7 * lcg(&mut s), 0.6 * lcg(&mut s)];
+            for st in Stencil::faces(&g, x) {
+                let sum: f64 = (0..POINTS)
+                    .filter(|&q| st.unknown & (1 << q) != 0)
+                    .map(|q| st.weight(q))
+                    .sum();
+                cut += (st.unknown != ALL_POINTS) as usize;
+                assert!(
+                    (st.spread_weight() - sum).abs() < 8.0 * f64::EPSILON,
+                    "{x:?}"
+                );
+            }
+        }
+        assert!(cut > 100, "few stencils cut by the walls: {cut}");
+    }
+
+    #[test]
+    fn the_three_face_stencils_at_once_are_those_built_one_by_one() {
+        // Periodic in x, walls in y and z, points near and away from the walls.
+        let g = Grid::new([10, 9, 8], [1.0, 0.9, 0.8], [true, false, false]);
+        let mut s = 5;
+        for _ in 0..500 {
+            let x = [
+                1.2 * lcg(&mut s) - 0.1,
+                0.9 * lcg(&mut s),
+                0.8 * lcg(&mut s),
+            ];
+            let f = Stencil::faces(&g, x);
+            for (c, st) in f.iter().enumerate() {
+                assert_eq!(*st, Stencil::new(&g, Location::face(c), x), "{c} at {x:?}");
             }
         }
     }

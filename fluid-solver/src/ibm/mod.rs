@@ -31,10 +31,11 @@ use crate::probe;
 use crate::schema::ibm::{IbmSection, LoadRule, ProbeGradient, ProbePressure};
 use body::{BodyError, Motion, RigidBody, Shape};
 use coupler_proto::messages::{MARKER_FORCED, Marker, Traction};
-use kernel::Stencil;
+use kernel::{Compact, Stencil, Strides};
 use rayon::prelude::*;
 use std::ops::Range;
 use std::path::Path;
+use std::time::{Duration, Instant};
 
 /// The hydrodynamic load on one body, evaluated at the end of a step.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -51,6 +52,35 @@ pub struct BodyLoads {
     pub torque_forcing: [f64; 3],
     /// The d/dt ∫_body u dV part of `force_forcing`.
     pub momentum_rate: [f64; 3],
+}
+
+/// Where the immersed boundary's time goes, summed since the forcing was built (wall time).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct IbmTiming {
+    /// Steps whose loads were evaluated.
+    pub steps: u64,
+    /// Building the markers' stencils and the spreading's slab plan.
+    pub stencils: Duration,
+    /// Interpolating the velocity to the markers (every iteration of every substep).
+    pub interpolation: Duration,
+    /// Spreading the forces (every iteration of every substep) and summing the impulses.
+    pub spreading: Duration,
+    /// The loads at the end of each step (probes when they run, the load rule).
+    pub loads: Duration,
+}
+
+impl IbmTiming {
+    /// The parts per step, in milliseconds: stencils, interpolation, spreading, loads.
+    pub fn per_step_ms(&self) -> [f64; 4] {
+        let n = self.steps.max(1) as f64;
+        [
+            self.stencils,
+            self.interpolation,
+            self.spreading,
+            self.loads,
+        ]
+        .map(|d| d.as_secs_f64() * 1e3 / n)
+    }
 }
 
 /// How the inner momentum of a body is measured.
@@ -106,33 +136,51 @@ pub struct Ibm {
     pub tractions: Vec<Traction>,
     /// Loads of the last step, per body.
     pub loads: Vec<BodyLoads>,
+    /// Where the time went.
+    pub timing: IbmTiming,
     /// Time of the marker positions.
     marker_time: f64,
-    stencils: Vec<[Stencil; 3]>,
-    /// Per marker, component: sum of the spread weights (1 away from walls).
+    /// The sweeps' order (interpolation and spreading): sweep position p holds marker
+    /// `order[p]`; the markers by z-slab of `SLAB` cells, ascending within a slab (the
+    /// solid's lattice order: x fastest). The fields from here to `force` are in sweep order.
+    order: Vec<u32>,
+    /// Each marker's sweep position (the inverse of `order`).
+    position_of: Vec<u32>,
+    /// The stencils on the three face locations, compact (regular markers) or a row of
+    /// `irregular`.
+    compact: Vec<Compact>,
+    /// The stencils of the markers that are not regular (by walls, on periodic seams).
+    irregular: Vec<[Stencil; 3]>,
+    /// The grid's strides.
+    strides: Strides,
+    /// Per component: sum of the spread weights (1 away from walls).
     spread_weight: Vec<[f64; 3]>,
+    /// V_h and dV_h: what the spreading reads of a marker.
+    target: Vec<[f64; 4]>,
     /// Scratch: interpolated marker velocity U_h.
     u_marker: Vec<[f64; 3]>,
     /// F_h of the current substep.
     force: Vec<[f64; 3]>,
+    /// Scratch, in marker order: each marker's forcing point and its slab.
+    point: Vec<([f64; 3], u32)>,
     /// Per body: Σ_r gamma_r dt Σ_h F_h dV_h (the impulse given to the fluid) and its torque.
     impulse: Vec<([f64; 3], [f64; 3])>,
     /// Per marker: Σ_r gamma_r dt F_h dV_h (its share of the impulse) over the current step.
     marker_impulse: Vec<[f64; 3]>,
     inside: Vec<Inside>,
     momentum_prev: Vec<Option<[f64; 3]>>,
-    /// The spreading's plan: the markers by z-slab of `SLAB` cells (ascending within a
-    /// slab), `slab_markers[slab_start[s]..slab_start[s + 1]]`, rebuilt with the stencils.
-    slab_markers: Vec<u32>,
+    /// The spreading's plan: slab s holds the sweep positions `slab_start[s]..slab_start[s +
+    /// 1]`, rebuilt with the stencils.
     slab_start: Vec<usize>,
-    /// Scratch: each marker's slab.
-    slab_of: Vec<u32>,
     /// The slabs of each colour: s % 3; along a periodic z the last two slabs (the last one
     /// may be short) get colours 3 and 4 of their own, as the stencils wrap. A marker's
     /// stencil reaches 2 cells beyond its slab, so slabs of one colour write disjoint points
     /// and run in parallel; the colours run one after the other.
     slab_colour: [Vec<usize>; 5],
 }
+
+/// Markers per task of the parallel interpolation, at least.
+const SWEEP_CHUNK: usize = 512;
 
 /// z cells per slab of the parallel spreading.
 const SLAB: usize = 4;
@@ -247,18 +295,23 @@ impl Ibm {
             markers: vec![Marker::default(); n],
             tractions: vec![Traction::default(); n],
             loads: vec![BodyLoads::default(); nb],
+            timing: IbmTiming::default(),
             marker_time: f64::NAN,
-            stencils: vec![[Stencil::default(); 3]; n],
+            order: vec![0; n],
+            position_of: vec![0; n],
+            compact: vec![Compact::default(); n],
+            irregular: Vec::with_capacity(n),
+            strides: Strides::of(grid),
             spread_weight: vec![[0.0; 3]; n],
+            target: vec![[0.0; 4]; n],
             u_marker: vec![[0.0; 3]; n],
             force: vec![[0.0; 3]; n],
+            point: vec![([0.0; 3], 0); n],
             impulse: vec![([0.0; 3], [0.0; 3]); nb],
             marker_impulse: vec![[0.0; 3]; n],
             inside,
             momentum_prev: vec![None; nb],
-            slab_markers: vec![0; n],
             slab_start: vec![0; grid.n[2].div_ceil(SLAB) + 1],
-            slab_of: vec![0; n],
             slab_colour: slab_colours(grid),
         };
         ibm.move_markers(grid, 0.0);
@@ -286,21 +339,43 @@ impl Ibm {
     /// Replaces the markers (coupled runs: the solid's interface particles at t_n) and rebuilds
     /// the stencils. Allocates only when the marker count changes.
     pub fn set_markers(&mut self, grid: &Grid, markers: &[Marker]) {
-        let n = markers.len();
-        self.markers.clear();
-        self.markers.extend_from_slice(markers);
+        let filled: Result<(), std::convert::Infallible> = self.fill_markers(grid, |m| {
+            m.clear();
+            m.extend_from_slice(markers);
+            Ok(())
+        });
+        let Ok(()) = filled;
+    }
+
+    /// [`Ibm::set_markers`] with the markers written in place by `fill` (a coupled run
+    /// receives them straight into the forcing's list); on an error from `fill` the stencils
+    /// are not rebuilt and the error is returned.
+    pub fn fill_markers<E>(
+        &mut self,
+        grid: &Grid,
+        fill: impl FnOnce(&mut Vec<Marker>) -> Result<(), E>,
+    ) -> Result<(), E> {
+        fill(&mut self.markers)?;
+        let n = self.markers.len();
         self.tractions.resize(n, Traction::default());
-        self.stencils.resize(n, [Stencil::default(); 3]);
+        self.order.resize(n, 0);
+        self.position_of.resize(n, 0);
+        self.compact.resize(n, Compact::default());
         self.spread_weight.resize(n, [0.0; 3]);
+        self.target.resize(n, [0.0; 4]);
         self.u_marker.resize(n, [0.0; 3]);
         self.force.resize(n, [0.0; 3]);
+        self.point.resize(n, ([0.0; 3], 0));
+        // Room for every marker to be irregular, so that a step never allocates (the pages are
+        // touched only as far as the table fills).
+        self.irregular.clear();
+        self.irregular.reserve_exact(n);
         self.marker_impulse.clear();
         self.marker_impulse.resize(n, [0.0; 3]);
-        self.slab_markers.resize(n, 0);
-        self.slab_of.resize(n, 0);
         self.ranges.clear();
         self.ranges.push(0..n);
         self.build_stencils(grid);
+        Ok(())
     }
 
     /// Moves the rigid bodies' markers to time `t` and rebuilds the stencils.
@@ -318,76 +393,131 @@ impl Ibm {
     }
 
     fn build_stencils(&mut self, grid: &Grid) {
+        let t0 = Instant::now();
         let r = self.retraction;
-        // Each marker's stencils, and its slab for the spreading: that of its forcing point.
+        // Each marker's forcing point and its slab for the spreading (that of the forcing
+        // point).
         let n_slabs = self.slab_start.len() - 1;
         let slab_len = SLAB as f64 * grid.d[2];
         let (lz, periodic) = (grid.l[2], grid.periodic[2]);
-        for (((st, sw), so), m) in self
-            .stencils
-            .iter_mut()
-            .zip(self.spread_weight.iter_mut())
-            .zip(self.slab_of.iter_mut())
-            .zip(&self.markers)
-        {
+        let key = |m: &Marker, p: &mut ([f64; 3], u32)| {
             let x: [f64; 3] =
                 std::array::from_fn(|a| m.position[a] + (r - m.surface_offset) * m.normal[a]);
-            for c in 0..3 {
-                st[c] = Stencil::new(grid, Location::face(c), x);
-                sw[c] = st[c].spread_weight();
-            }
             let z = if periodic { x[2].rem_euclid(lz) } else { x[2] };
-            *so = ((z / slab_len).floor().max(0.0) as usize).min(n_slabs - 1) as u32;
+            *p = (
+                x,
+                ((z / slab_len).floor().max(0.0) as usize).min(n_slabs - 1) as u32,
+            );
+        };
+        if self.parallel {
+            self.point
+                .par_iter_mut()
+                .zip(self.markers.par_iter())
+                .with_min_len(1024)
+                .for_each(|(p, m)| key(m, p));
+        } else {
+            self.point
+                .iter_mut()
+                .zip(&self.markers)
+                .for_each(|(p, m)| key(m, p));
         }
-        // The markers by slab (a counting sort: ascending within a slab).
-        self.slab_start.fill(0);
-        for &s in &self.slab_of {
-            self.slab_start[s as usize + 1] += 1;
+        // The sweep order: a counting sort by slab, ascending within a slab.
+        let starts = &mut self.slab_start;
+        starts.fill(0);
+        for &(_, s) in &self.point {
+            starts[s as usize + 1] += 1;
         }
-        for s in 1..self.slab_start.len() {
-            self.slab_start[s] += self.slab_start[s - 1];
+        for s in 1..starts.len() {
+            starts[s] += starts[s - 1];
         }
-        // slab_start[s] is now the start of slab s; it serves as slab s's fill cursor.
-        for (h, &s) in self.slab_of.iter().enumerate() {
-            let at = &mut self.slab_start[s as usize];
-            self.slab_markers[*at] = h as u32;
+        // starts[s] is now the start of slab s; it serves as slab s's fill cursor.
+        for (h, &(_, s)) in self.point.iter().enumerate() {
+            let at = &mut starts[s as usize];
+            self.order[*at] = h as u32;
+            self.position_of[h] = *at as u32;
             *at += 1;
         }
         // The cursors now sit at each slab's end, i.e. the next slab's start: shift back.
-        for s in (1..self.slab_start.len()).rev() {
-            self.slab_start[s] = self.slab_start[s - 1];
+        for s in (1..starts.len()).rev() {
+            starts[s] = starts[s - 1];
         }
-        self.slab_start[0] = 0;
+        starts[0] = 0;
+        // The stencils, spread weights and targets in sweep order: regular markers compact
+        // (in parallel), the others marked and then given their stencils in sweep order.
+        const PENDING: usize = u32::MAX as usize - 1;
+        let (point, markers, order) = (&self.point, &self.markers, &self.order);
+        type Slot<'a> = (
+            (&'a mut Compact, &'a mut [f64; 3]),
+            (&'a mut [f64; 4], &'a u32),
+        );
+        let one = |((cp, sw), (tg, &h)): Slot| {
+            let (h, m) = (h as usize, &markers[h as usize]);
+            (*cp, *sw) = Compact::regular(grid, point[h].0)
+                .unwrap_or((Compact::irregular(PENDING), [0.0; 3]));
+            *tg = [m.velocity[0], m.velocity[1], m.velocity[2], m.volume];
+        };
+        if self.parallel {
+            self.compact
+                .par_iter_mut()
+                .zip(self.spread_weight.par_iter_mut())
+                .zip(self.target.par_iter_mut().zip(order.par_iter()))
+                .with_min_len(1024)
+                .for_each(one);
+        } else {
+            self.compact
+                .iter_mut()
+                .zip(self.spread_weight.iter_mut())
+                .zip(self.target.iter_mut().zip(order.iter()))
+                .for_each(one);
+        }
+        self.irregular.clear();
+        for (p, cp) in self.compact.iter_mut().enumerate() {
+            if cp.table_row() == Some(PENDING) {
+                let st = Stencil::faces(grid, point[order[p] as usize].0);
+                self.spread_weight[p] = st.map(|s| s.spread_weight());
+                *cp = Compact::irregular(self.irregular.len());
+                self.irregular.push(st);
+            }
+        }
+        self.timing.stencils += t0.elapsed();
     }
 
     /// Interpolates the velocity to every marker into the scratch `u_marker`.
     fn interpolate(&mut self, vel: &Velocity) {
-        let f = |(u, st): (&mut [f64; 3], &[Stencil; 3])| {
-            for c in 0..3 {
-                u[c] = st[c].interpolate(&vel.0[c].data);
-            }
+        let t0 = Instant::now();
+        let data = [&vel.0[0].data[..], &vel.0[1].data, &vel.0[2].data];
+        let (irregular, strides) = (&self.irregular, self.strides);
+        let f = |(u, cp): (&mut [f64; 3], &Compact)| {
+            *u = match cp.table_row() {
+                None => cp.interpolate(data, strides),
+                Some(r) => std::array::from_fn(|c| irregular[r][c].interpolate(data[c])),
+            };
         };
         if self.parallel {
             self.u_marker
                 .par_iter_mut()
-                .zip(self.stencils.par_iter())
-                .with_min_len(256)
+                .zip(self.compact.par_iter())
+                .with_min_len(SWEEP_CHUNK)
                 .for_each(f);
         } else {
-            self.u_marker
-                .iter_mut()
-                .zip(self.stencils.iter())
-                .for_each(f);
+            self.u_marker.iter_mut().zip(&self.compact).for_each(f);
         }
+        self.timing.interpolation += t0.elapsed();
+    }
+
+    /// The three face stencils of sweep position `p` (tests).
+    #[cfg(test)]
+    fn stencils_at(&self, grid: &Grid, p: usize) -> [Stencil; 3] {
+        Stencil::faces(grid, self.point[self.order[p] as usize].0)
     }
 
     /// Largest |V_h - U_h| over the markers for the velocity `vel` (a diagnostic).
     pub fn slip(&mut self, vel: &Velocity) -> f64 {
         self.interpolate(vel);
         let mut e: f64 = 0.0;
-        for (u, m) in self.u_marker.iter().zip(&self.markers) {
+        for (u, t) in self.u_marker.iter().zip(&self.target) {
             for c in 0..3 {
-                e = e.max((m.velocity[c] - u[c]).abs());
+                e = e.max((t[c] - u[c]).abs());
             }
         }
         e
@@ -406,6 +536,7 @@ impl Ibm {
         }
         for _ in 0..self.iterations {
             self.interpolate(vel);
+            let t0 = Instant::now();
             let ptrs = SpreadPtrs {
                 vel: [
                     vel.0[0].data.as_mut_ptr(),
@@ -414,27 +545,34 @@ impl Ibm {
                 ],
                 force: self.force.as_mut_ptr(),
             };
-            let (markers, u_marker, stencils) = (&self.markers, &self.u_marker, &self.stencils);
-            let (slab_markers, slab_start) = (&self.slab_markers, &self.slab_start);
+            let (target, u_marker) = (&self.target, &self.u_marker);
+            let (compact, irregular, strides) = (&self.compact, &self.irregular, self.strides);
+            let slab_start = &self.slab_start;
             let slab = |s: usize| {
                 // Capture the whole Send wrapper, not its raw-pointer fields.
                 #[allow(clippy::redundant_locals)]
                 let ptrs = ptrs;
-                for &h in &slab_markers[slab_start[s]..slab_start[s + 1]] {
-                    let h = h as usize;
-                    let m = &markers[h];
-                    for c in 0..3 {
-                        let slip = m.velocity[c] - u_marker[h][c];
-                        // SAFETY: marker h belongs to this slab only, and the slabs of one
-                        // colour write disjoint grid points (see `slab_colour`).
-                        unsafe {
-                            (*ptrs.force.add(h))[c] += slip / gamma_dt;
-                            stencils[h][c].spread_raw(slip * m.volume * inv_cell, ptrs.vel[c]);
+                for p in slab_start[s]..slab_start[s + 1] {
+                    let volume = target[p][3] * inv_cell;
+                    let value: [f64; 3] = std::array::from_fn(|c| {
+                        let slip = target[p][c] - u_marker[p][c];
+                        // SAFETY: sweep position p belongs to this slab only.
+                        unsafe { (*ptrs.force.add(p))[c] += slip / gamma_dt };
+                        slip * volume
+                    });
+                    // SAFETY: the slabs of one colour write disjoint grid points (see
+                    // `slab_colour`), and the fields are of the grid the stencils were built on.
+                    match compact[p].table_row() {
+                        None => unsafe { compact[p].spread(value, ptrs.vel, strides) },
+                        Some(r) => {
+                            for c in 0..3 {
+                                unsafe { irregular[r][c].spread_raw(value[c], ptrs.vel[c]) };
+                            }
                         }
                     }
                 }
             };
-            // Colour by colour, each slab's markers in ascending order: every grid point
+            // Colour by colour, each slab's markers in sweep order: every grid point
             // receives its contributions in the same sequence on any thread count.
             for colour in &self.slab_colour {
                 if self.parallel {
@@ -443,16 +581,18 @@ impl Ibm {
                     colour.iter().for_each(|&s| slab(s));
                 }
             }
+            self.timing.spreading += t0.elapsed();
         }
+        let t0 = Instant::now();
         // The impulse given to the fluid, per body: Σ_h F_h dV_h (times the kernel weight that
         // was spread, so that it equals the grid integral of f exactly).
         for (b, r) in self.ranges.iter().enumerate() {
             let c0 = self.reference_point(b);
             let (mut fi, mut ti) = ([0.0; 3], [0.0; 3]);
             for h in r.clone() {
-                let m = &self.markers[h];
+                let (m, p) = (&self.markers[h], self.position_of[h] as usize);
                 let f: [f64; 3] =
-                    std::array::from_fn(|c| self.force[h][c] * m.volume * self.spread_weight[h][c]);
+                    std::array::from_fn(|c| self.force[p][c] * m.volume * self.spread_weight[p][c]);
                 let arm: [f64; 3] = std::array::from_fn(|c| m.position[c] - c0[c]);
                 let t = cross(arm, f);
                 for c in 0..3 {
@@ -466,6 +606,7 @@ impl Ibm {
                 self.impulse[b].1[c] += gamma_dt * ti[c];
             }
         }
+        self.timing.spreading += t0.elapsed();
     }
 
     /// The probe the loads use: the case's rule, its root on the effective wall, the linear
@@ -513,6 +654,7 @@ impl Ibm {
     /// `time`), the probes with u^{n+1}, p^{n+1}, and each marker's load by the load rule.
     pub fn evaluate_loads(&mut self, grid: &Grid, vel: &Velocity, p: &Field, time: f64, dt: f64) {
         self.move_markers(grid, time);
+        let t0 = Instant::now();
         // The probes run for the probe rule, and for rigid bodies (their loads are reported
         // both ways); a coupled run on the forcing rule skips them.
         let probes = self.load_rule == LoadRule::Probes || !self.bodies.is_empty();
@@ -574,6 +716,8 @@ impl Ibm {
             self.forcing_tractions(dt);
         }
         self.marker_impulse.fill([0.0; 3]);
+        self.timing.loads += t0.elapsed();
+        self.timing.steps += 1;
     }
 
     /// The forcing rule's load on each marker over a step of length `dt`: its share of the
@@ -785,11 +929,12 @@ mod tests {
         ibm.interpolate(&before);
         let mut wraps = false;
         for h in 0..ibm.markers.len() {
-            let m = &ibm.markers[h];
+            let (m, p) = (&ibm.markers[h], ibm.position_of[h] as usize);
+            assert_eq!(ibm.order[p] as usize, h);
             wraps |= m.position[2] < 2.0 * g.d[2];
             for c in 0..3 {
-                let slip = m.velocity[c] - ibm.u_marker[h][c];
-                ibm.stencils[h][c].spread(slip * m.volume * inv_cell, &mut vel.0[c].data);
+                let slip = m.velocity[c] - ibm.u_marker[p][c];
+                ibm.stencils_at(&g, p)[c].spread(slip * m.volume * inv_cell, &mut vel.0[c].data);
             }
         }
         assert!(wraps, "the sphere should cross the z seam");
@@ -807,9 +952,9 @@ mod tests {
         for colour in &ibm.slab_colour {
             let mut owner = std::collections::HashMap::new();
             for &sl in colour {
-                for &h in &ibm.slab_markers[ibm.slab_start[sl]..ibm.slab_start[sl + 1]] {
+                for p in ibm.slab_start[sl]..ibm.slab_start[sl + 1] {
                     for c in 0..3 {
-                        let st = &ibm.stencils[h as usize][c];
+                        let st = &ibm.stencils_at(&g, p)[c];
                         for q in 0..kernel::POINTS {
                             if st.unknown & (1 << q) != 0 {
                                 let prev = owner.insert((c, st.index(q)), sl);
