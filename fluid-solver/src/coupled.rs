@@ -134,9 +134,9 @@ impl CoupledFluid {
     /// A status carrying the limits of the next step: `dt_limit` (the CFL rule of
     /// `fluid.time`, or its fixed dt), and its parts `dt_convective` (at CFL 1) and
     /// `dt_viscous`, from which the launcher may take a CFL per phase.
-    fn limits(&self) -> Status {
+    fn limits(&mut self) -> Status {
+        let (rate, other) = self.solver.stability_memo();
         let s = &self.solver;
-        let (rate, other) = s.stability();
         let conv = if rate > 0.0 {
             1.0 / rate
         } else if rate.is_nan() {

@@ -188,6 +188,9 @@ pub struct Solver {
     step: u64,
     dt: f64,
     cfl_now: f64,
+    /// [`Solver::stability`] of the current velocity, once asked for (`None` after the
+    /// velocity changes).
+    stability_memo: Option<(f64, f64)>,
 }
 
 impl Solver {
@@ -223,6 +226,7 @@ impl Solver {
             step: 0,
             dt: 0.0,
             cfl_now: 0.0,
+            stability_memo: None,
         };
         s.bc.fill_velocity(&s.grid, &mut s.vel, Stage::Predicted);
         Ok(s)
@@ -243,6 +247,7 @@ impl Solver {
 
     /// Restores a [`Solver::snapshot`] of a solver of the same grid.
     pub fn restore(&mut self, s: Snapshot) -> Result<(), String> {
+        self.stability_memo = None;
         let len = self.grid.len();
         if s.n != self.grid.n || s.p.len() != len || s.vel.iter().any(|v| v.len() != len) {
             return Err(format!(
@@ -300,6 +305,7 @@ impl Solver {
 
     /// Replaces the velocity and pressure (e.g. an initial condition); ghosts are filled.
     pub fn set_state(&mut self, vel: Velocity, p: Field) {
+        self.stability_memo = None;
         assert_eq!(
             vel.0[0].data.len(),
             self.grid.len(),
@@ -315,6 +321,7 @@ impl Solver {
 
     /// Projects the current velocity onto divergence-free fields (p unchanged).
     pub fn project(&mut self) {
+        self.stability_memo = None;
         let Solver {
             grid,
             bc,
@@ -365,6 +372,18 @@ impl Solver {
         conv.min(other)
     }
 
+    /// [`Solver::stability`], remembered until the velocity changes: a coupled fluid reports
+    /// its limits after a step and checks the commanded dt against them at the start of the
+    /// next, one scan of the grid for both.
+    pub fn stability_memo(&mut self) -> (f64, f64) {
+        if let Some(s) = self.stability_memo {
+            return s;
+        }
+        let s = self.stability();
+        self.stability_memo = Some(s);
+        s
+    }
+
     /// The two parts of the stability limit: the convective rate max_i(max|u_i| / dx_i) (NaN
     /// when the velocity is not finite), and the other bounds, min(viscous limit, dt_max).
     /// The stable dt at CFL c is min(c / rate, other).
@@ -408,7 +427,7 @@ impl Solver {
     ) -> Result<StepReport, StepError> {
         let first = self.step == 0;
         if let Some(dt) = commanded {
-            let (_, rate) = self.stable_dt();
+            let (rate, _) = self.stability_memo();
             if !rate.is_finite() {
                 return Err(StepError::NonFinite {
                     step: self.step,
@@ -441,6 +460,8 @@ impl Solver {
             self.dt = dt;
             self.cfl_now = rate * dt;
         }
+        // The velocity changes from here on.
+        self.stability_memo = None;
         let dt = self.dt;
         let mut drive_force = [0.0; 3];
         for r in 0..3 {
