@@ -428,7 +428,9 @@ impl Compact {
                 } else {
                     n - 1
                 };
-                if i0 - 1 < 0 || i0 + 1 > last {
+                // Written without i0 ± 1, which would overflow for a point at an infinite or
+                // enormous coordinate (`floor` saturates): such a point is not regular.
+                if i0 < 1 || i0 > last - 1 {
                     return None;
                 }
                 part[a][kind] = i0 as usize * stride[a];
@@ -677,6 +679,18 @@ mod tests {
             regular > 500 && irregular > 300,
             "{regular} regular, {irregular} not"
         );
+    }
+
+    #[test]
+    fn a_point_at_an_enormous_coordinate_is_not_regular() {
+        let g = Grid::new([8, 8, 8], [1.0; 3], [true, true, false]);
+        for bad in [f64::INFINITY, f64::NEG_INFINITY, 1e300, -1e300, f64::NAN] {
+            for a in 0..3 {
+                let mut x = [0.5; 3];
+                x[a] = bad;
+                assert!(Compact::regular(&g, x).is_none(), "{x:?}");
+            }
+        }
     }
 
     #[test]

@@ -129,7 +129,8 @@ pub struct Ibm {
     pub bodies: Vec<RigidBody>,
     /// The marker range of each body (one range over all markers for external markers).
     pub ranges: Vec<Range<usize>>,
-    /// The markers the forcing uses.
+    /// The markers the forcing uses. Set them through [`Ibm::set_markers`] or
+    /// [`Ibm::fill_markers`]: the forcing reads its own copy of V_h and dV_h, made there.
     pub markers: Vec<Marker>,
     /// The load of each marker over the last step, in marker order, by [`Ibm::load_rule`]:
     /// what a coupled solid receives.
@@ -142,7 +143,8 @@ pub struct Ibm {
     marker_time: f64,
     /// The sweeps' order (interpolation and spreading): sweep position p holds marker
     /// `order[p]`; the markers by z-slab of `SLAB` cells, ascending within a slab (the
-    /// solid's lattice order: x fastest). The fields from here to `force` are in sweep order.
+    /// solid's lattice order: x fastest). `compact`, `spread_weight`, `target`, `u_marker` and
+    /// `force` are in sweep order.
     order: Vec<u32>,
     /// Each marker's sweep position (the inverse of `order`).
     position_of: Vec<u32>,
@@ -273,6 +275,10 @@ impl Ibm {
             ranges.push(n..n + b.len());
             n += b.len();
         }
+        assert!(
+            n < u32::MAX as usize - 1,
+            "{n} markers exceed the 32-bit sweep order"
+        );
         let inside = bodies
             .iter()
             .map(|b| inside_of(grid, b))
@@ -348,15 +354,23 @@ impl Ibm {
     }
 
     /// [`Ibm::set_markers`] with the markers written in place by `fill` (a coupled run
-    /// receives them straight into the forcing's list); on an error from `fill` the stencils
-    /// are not rebuilt and the error is returned.
+    /// receives them straight into the forcing's list); on an error from `fill` the forcing is
+    /// left with no markers and the error is returned.
     pub fn fill_markers<E>(
         &mut self,
         grid: &Grid,
         fill: impl FnOnce(&mut Vec<Marker>) -> Result<(), E>,
     ) -> Result<(), E> {
-        fill(&mut self.markers)?;
+        let filled = fill(&mut self.markers);
+        if filled.is_err() {
+            // Whatever `fill` left is not a marker list: none, consistently.
+            self.markers.clear();
+        }
         let n = self.markers.len();
+        assert!(
+            n < u32::MAX as usize - 1,
+            "{n} markers exceed the 32-bit sweep order"
+        );
         self.tractions.resize(n, Traction::default());
         self.order.resize(n, 0);
         self.position_of.resize(n, 0);
@@ -375,7 +389,7 @@ impl Ibm {
         self.ranges.clear();
         self.ranges.push(0..n);
         self.build_stencils(grid);
-        Ok(())
+        filled
     }
 
     /// Moves the rigid bodies' markers to time `t` and rebuilds the stencils.
@@ -526,7 +540,7 @@ impl Ibm {
     /// One substep of multi-direct forcing on `vel` (u* on entry, u^ on return).
     ///
     /// On return the interior of `vel` holds u* + gamma_dt f with f the spread of the
-    /// accumulated F_h; `self.force` holds F_h. Spreading runs over z-slabs of markers, the
+    /// accumulated F_h; `self.force` holds F_h (in sweep order). Spreading runs over z-slabs of markers, the
     /// slabs of one colour in parallel, in a fixed order, so the result does not depend on the
     /// thread count.
     pub fn force_substep(&mut self, grid: &Grid, vel: &mut Velocity, gamma_dt: f64) {
