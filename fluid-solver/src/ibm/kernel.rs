@@ -270,27 +270,13 @@ impl Stencil {
     /// `f` must hold at least `max_index() + 1` values.
     #[inline]
     unsafe fn interpolate_unchecked(&self, f: *const f64) -> f64 {
-        let (p, w) = (&self.part, &self.w);
-        let mut u = [0.0; 3];
-        for k in 0..3 {
-            let mut t = [0.0; 3];
-            for j in 0..3 {
-                let row = p[1][j] + p[2][k];
-                for i in 0..3 {
-                    t[i] += w[1][j] * unsafe { *f.add((p[0][i] + row) as usize) };
-                }
-            }
-            for i in 0..3 {
-                u[i] += w[2][k] * t[i];
-            }
-        }
-        (w[0][0] * u[0] + w[0][1] * u[1]) + w[0][2] * u[2]
+        unsafe { block_sum(f, &self.parts(), &self.w) }
     }
 
-    /// What row (j, k) of the points receives per unit of phi along x: `value` phi_z phi_y.
+    /// The index parts as `usize`, for [`block_sum`] and [`block_spread`].
     #[inline]
-    fn row_value(&self, value: f64, j: usize, k: usize) -> f64 {
-        value * self.w[2][k] * self.w[1][j]
+    fn parts(&self) -> [[usize; 3]; 3] {
+        self.part.map(|a| a.map(|p| p as usize))
     }
 
     /// Adds `value * weight_q` to the unknown points of `f` (spreading; `value` already holds
@@ -300,7 +286,7 @@ impl Stencil {
     pub fn spread(&self, value: f64, f: &mut [f64]) {
         for q in 0..POINTS {
             if self.unknown & (1 << q) != 0 {
-                f[self.index(q)] += self.row_value(value, q / 3 % 3, q / 9) * self.w[0][q % 3];
+                f[self.index(q)] += row_value(value, &self.w, q / 3 % 3, q / 9) * self.w[0][q % 3];
             }
         }
     }
@@ -315,20 +301,12 @@ impl Stencil {
         if self.unknown == ALL_POINTS {
             // Every point an unknown (a marker away from walls): row by row, without the index
             // arithmetic and the mask test per point.
-            let (p, wx) = (&self.part, &self.w[0]);
-            for k in 0..3 {
-                for j in 0..3 {
-                    let (row, v) = (p[1][j] + p[2][k], self.row_value(value, j, k));
-                    for i in 0..3 {
-                        unsafe { *f.add((p[0][i] + row) as usize) += v * wx[i] };
-                    }
-                }
-            }
+            unsafe { block_spread(f, &self.parts(), &self.w, value) };
             return;
         }
         for q in 0..POINTS {
             if self.unknown & (1 << q) != 0 {
-                let v = self.row_value(value, q / 3 % 3, q / 9) * self.w[0][q % 3];
+                let v = row_value(value, &self.w, q / 3 % 3, q / 9) * self.w[0][q % 3];
                 unsafe { *f.add(self.index(q)) += v };
             }
         }
@@ -391,6 +369,16 @@ pub struct Strides {
 }
 
 impl Strides {
+    /// The index parts of the 3 x 3 x 3 block from `corner`, as [`Stencil`] holds them.
+    #[inline]
+    fn block(&self, corner: usize) -> [[usize; 3]; 3] {
+        [
+            [corner, corner + 1, corner + 2],
+            [0, self.y, 2 * self.y],
+            [0, self.z, 2 * self.z],
+        ]
+    }
+
     /// The strides of `grid`'s stored fields.
     pub fn of(grid: &Grid) -> Strides {
         let s = grid.stored();
@@ -487,22 +475,8 @@ impl Compact {
                 f.len() == st.len && base + 2 + 2 * st.y + 2 * st.z < f.len(),
                 "a stencil reaches beyond its field"
             );
-            let w = Compact::component(&w, comp);
-            let mut u = [0.0; 3];
-            for k in 0..3 {
-                let mut t = [0.0; 3];
-                for j in 0..3 {
-                    let row = base + j * st.y + k * st.z;
-                    for i in 0..3 {
-                        // SAFETY: row + i is at most the index checked above.
-                        t[i] += w[1][j] * unsafe { *f.get_unchecked(row + i) };
-                    }
-                }
-                for i in 0..3 {
-                    u[i] += w[2][k] * t[i];
-                }
-            }
-            (w[0][0] * u[0] + w[0][1] * u[1]) + w[0][2] * u[2]
+            // SAFETY: the block's last point is the index checked above.
+            unsafe { block_sum(f.as_ptr(), &st.block(base), &Compact::component(&w, comp)) }
         })
     }
 
@@ -516,17 +490,58 @@ impl Compact {
     pub unsafe fn spread(&self, value: [f64; 3], vel: [*mut f64; 3], st: Strides) {
         let w = self.weights();
         for comp in 0..3 {
-            let w = Compact::component(&w, comp);
             let base = self.corner[comp] as usize;
             debug_assert!(base + 2 + 2 * st.y + 2 * st.z < st.len);
-            for k in 0..3 {
-                for j in 0..3 {
-                    let row = base + j * st.y + k * st.z;
-                    let v = value[comp] * w[2][k] * w[1][j];
-                    for i in 0..3 {
-                        unsafe { *vel[comp].add(row + i) += v * w[0][i] };
-                    }
-                }
+            let w = Compact::component(&w, comp);
+            // SAFETY: the caller's promise; the block lies within the field.
+            unsafe { block_spread(vel[comp], &st.block(base), &w, value[comp]) };
+        }
+    }
+}
+
+/// What row (j, k) of a block receives per unit of phi along x: `value` phi_z phi_y.
+#[inline]
+fn row_value(value: f64, w: &[[f64; 3]; 3], j: usize, k: usize) -> f64 {
+    value * w[2][k] * w[1][j]
+}
+
+/// `sum_q weight_q f_q` over the 3 x 3 x 3 block whose point (i, j, k) is `f[p[0][i] +
+/// p[1][j] + p[2][k]]` with weight `w[0][i] w[1][j] w[2][k]`, as the tensor product it is: the
+/// nine rows summed along y then z for each of the three x points, then those three along x.
+/// [`Stencil`] and [`Compact`] both sum through it, so their bits agree by construction.
+///
+/// # Safety
+/// Every index of the block must be within `f`.
+#[inline(always)]
+unsafe fn block_sum(f: *const f64, p: &[[usize; 3]; 3], w: &[[f64; 3]; 3]) -> f64 {
+    let mut u = [0.0; 3];
+    for k in 0..3 {
+        let mut t = [0.0; 3];
+        for j in 0..3 {
+            let row = p[1][j] + p[2][k];
+            for i in 0..3 {
+                t[i] += w[1][j] * unsafe { *f.add(p[0][i] + row) };
+            }
+        }
+        for i in 0..3 {
+            u[i] += w[2][k] * t[i];
+        }
+    }
+    (w[0][0] * u[0] + w[0][1] * u[1]) + w[0][2] * u[2]
+}
+
+/// Adds `value w[0][i] w[1][j] w[2][k]`, as (value phi_z phi_y) phi_x, to every point of the
+/// block of [`block_sum`].
+///
+/// # Safety
+/// Every index of the block must be within `f`, and no other thread may touch the block.
+#[inline(always)]
+unsafe fn block_spread(f: *mut f64, p: &[[usize; 3]; 3], w: &[[f64; 3]; 3], value: f64) {
+    for k in 0..3 {
+        for j in 0..3 {
+            let (row, v) = (p[1][j] + p[2][k], row_value(value, w, j, k));
+            for i in 0..3 {
+                unsafe { *f.add(p[0][i] + row) += v * w[0][i] };
             }
         }
     }
