@@ -26,7 +26,6 @@
 //! occupancy along the normal (Δs / 2 on a flat face and on crack faces;
 //! `Marker::surface_offset`).
 
-use crate::bond::CHUNK;
 use crate::state::InterfaceProgress;
 use crate::view::View;
 
@@ -418,18 +417,14 @@ pub fn frame_by_position(s: View<'_>, c: usize) -> [[f64; 3]; 3] {
     let xh = s.position(c);
     let mut eta = [0.0; 3];
     let mut w = 0.0;
-    for o in s.family(c) {
-        if !s.is_intact(c, o) {
-            continue;
-        }
-        let Some(l) = s.neighbour(c, o) else { continue };
+    s.for_each_intact_bond(c, |o, l, _, _| {
         let xl = s.position(l);
         let g = s.model.bonds[o].gamma_dv;
         for d in 0..3 {
             eta[d] += (xl[d] - xh[d]) * g;
         }
         w += g;
-    }
+    });
     finish_frame(s, eta, w)
 }
 
@@ -440,33 +435,18 @@ pub fn frame_by_position(s: View<'_>, c: usize) -> [[f64; 3]; 3] {
 /// neighbours' displacements and the offsets' ξ, not their reference positions:
 /// η = Σ ξ g + (Σ u_l g − u_h Σ g) with g = λ Γ dV (ξ exact where X_l − X_h rounds).
 pub fn frame(s: View<'_>, c: usize) -> [[f64; 3]; 3] {
-    let m = s.model;
     let [ux, uy, uz] = &s.state.u;
-    let nw = m.mask_words;
-    let pc = m.lat.pad_of[c] as isize;
-    // The bond states of c at offset o: base + o CHUNK (the state layout).
-    let base = m.layout.state_index(c, 0);
     let (mut xi, mut ul, mut w) = ([0.0; 3], [0.0; 3], 0.0);
-    for (k, &word) in m.nbr_mask[c * nw..(c + 1) * nw].iter().enumerate() {
-        let mut bits = word;
-        while bits != 0 {
-            let o = k * 64 + bits.trailing_zeros() as usize;
-            bits &= bits - 1;
-            if s.state.intact[base + o * CHUNK] == 0 {
-                continue;
-            }
-            let b = &m.bonds[o];
-            // The mask holds only offsets with a neighbour.
-            let l = m.occ[(pc + b.delta) as usize] as usize;
-            let g = b.gamma_dv;
-            let ulv = [ux[l], uy[l], uz[l]];
-            for d in 0..3 {
-                xi[d] += b.xi[d] * g;
-                ul[d] += ulv[d] * g;
-            }
-            w += g;
+    s.for_each_intact_bond(c, |o, l, _, _| {
+        let b = &s.model.bonds[o];
+        let g = b.gamma_dv;
+        let ulv = [ux[l], uy[l], uz[l]];
+        for d in 0..3 {
+            xi[d] += b.xi[d] * g;
+            ul[d] += ulv[d] * g;
         }
-    }
+        w += g;
+    });
     let uh = [ux[c], uy[c], uz[c]];
     let eta: [f64; 3] = std::array::from_fn(|d| xi[d] + (ul[d] - uh[d] * w));
     finish_frame(s, eta, w)

@@ -214,7 +214,11 @@ impl<'a> View<'a> {
 
     /// ζ = ξ + u_l − u_h and |ζ|² of the intact bonds of particle `c`, with the offset and
     /// the neighbour, in stencil order.
-    fn for_each_intact_bond(&self, c: usize, mut f: impl FnMut(usize, usize, [f64; 3], f64)) {
+    pub(crate) fn for_each_intact_bond(
+        &self,
+        c: usize,
+        mut f: impl FnMut(usize, usize, [f64; 3], f64),
+    ) {
         let u = &self.state.u;
         for o in self.family(c) {
             if !self.is_intact(c, o) {
