@@ -480,6 +480,35 @@ impl Compact {
         })
     }
 
+    /// Asks the caches for the nine rows of each component's block ahead of a sweep's visit
+    /// (a hint only: nothing is read or written, so nothing changes but the time). An
+    /// irregular marker asks for nothing. `vel`: the three components of the grid the marker
+    /// was built on.
+    #[inline(always)]
+    pub fn prefetch(&self, vel: [*const f64; 3], st: Strides) {
+        if self.irregular != REGULAR {
+            return;
+        }
+        #[cfg(target_arch = "x86_64")]
+        for (comp, f) in vel.into_iter().enumerate() {
+            use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+            let base = self.corner[comp] as usize;
+            for k in 0..3 {
+                for j in 0..3 {
+                    // The row's first and last points, which may lie in two cache lines.
+                    let row = f.wrapping_add(base + j * st.y + k * st.z);
+                    // SAFETY: a prefetch reads nothing and cannot fault.
+                    unsafe {
+                        _mm_prefetch::<_MM_HINT_T0>(row as *const i8);
+                        _mm_prefetch::<_MM_HINT_T0>(row.wrapping_add(2) as *const i8);
+                    }
+                }
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = (vel, st);
+    }
+
     /// Spreads `value[c]` from a regular marker onto component `c` of `vel`, with the
     /// operations of [`Stencil::spread_raw`].
     ///

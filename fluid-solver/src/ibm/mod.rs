@@ -186,6 +186,10 @@ const SWEEP_CHUNK: usize = 512;
 
 /// z cells per slab of the parallel spreading.
 const SLAB: usize = 4;
+/// How many markers ahead the sweeps ask the caches for a marker's grid points
+/// ([`Compact::prefetch`]): the thesis case's sweeps took 0.6-0.7 of their time without it at
+/// 3 to 32 ahead alike (docs/ibm.md).
+const PREFETCH_AHEAD: usize = 12;
 
 /// Raw views for the parallel spreading: the three velocity components and F_h.
 #[derive(Clone, Copy)]
@@ -500,8 +504,14 @@ impl Ibm {
     fn interpolate(&mut self, vel: &Velocity) {
         let t0 = Instant::now();
         let data = [&vel.0[0].data[..], &vel.0[1].data, &vel.0[2].data];
-        let (irregular, strides) = (&self.irregular, self.strides);
-        let f = |(u, cp): (&mut [f64; 3], &Compact)| {
+        let (irregular, strides, compact) = (&self.irregular, self.strides, &self.compact);
+        let f = |(p, u): (usize, &mut [f64; 3])| {
+            // The grid points of the marker a few ahead are on their way while this one is
+            // summed (the sweep waits on its scattered loads, not on arithmetic).
+            if let Some(ahead) = compact.get(p + PREFETCH_AHEAD) {
+                ahead.prefetch(data.map(|d| d.as_ptr()), strides);
+            }
+            let cp = &compact[p];
             *u = match cp.table_row() {
                 None => cp.interpolate(data, strides),
                 Some(r) => std::array::from_fn(|c| irregular[r][c].interpolate(data[c])),
@@ -510,11 +520,11 @@ impl Ibm {
         if self.parallel {
             self.u_marker
                 .par_iter_mut()
-                .zip(self.compact.par_iter())
+                .enumerate()
                 .with_min_len(SWEEP_CHUNK)
                 .for_each(f);
         } else {
-            self.u_marker.iter_mut().zip(&self.compact).for_each(f);
+            self.u_marker.iter_mut().enumerate().for_each(f);
         }
         self.timing.interpolation += t0.elapsed();
     }
@@ -566,7 +576,13 @@ impl Ibm {
                 // Capture the whole Send wrapper, not its raw-pointer fields.
                 #[allow(clippy::redundant_locals)]
                 let ptrs = ptrs;
-                for p in slab_start[s]..slab_start[s + 1] {
+                let end = slab_start[s + 1];
+                for p in slab_start[s]..end {
+                    // As in `interpolate`: the points of a marker ahead in this slab.
+                    if p + PREFETCH_AHEAD < end {
+                        compact[p + PREFETCH_AHEAD]
+                            .prefetch(ptrs.vel.map(|v| v.cast_const()), strides);
+                    }
                     let volume = target[p][3] * inv_cell;
                     let value: [f64; 3] = std::array::from_fn(|c| {
                         let slip = target[p][c] - u_marker[p][c];
