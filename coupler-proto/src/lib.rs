@@ -23,6 +23,7 @@ pub mod cli;
 pub mod coupling;
 pub mod facts;
 pub mod files;
+pub mod huge_pages;
 pub mod logging;
 pub mod messages;
 pub mod participant;

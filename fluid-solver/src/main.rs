@@ -176,7 +176,12 @@ fn parse_grid(s: &str) -> Result<[usize; 3]> {
     Ok([v[0], v[1], v[2]])
 }
 
+// Large blocks advised for transparent huge pages (`FSI_HUGE_PAGES=0` turns it off).
+#[global_allocator]
+static ALLOC: coupler_proto::huge_pages::HugePages = coupler_proto::huge_pages::HugePages;
+
 fn main() -> Result<()> {
+    coupler_proto::huge_pages::configure_from_env();
     coupler_proto::logging::init();
     let cli = Cli::parse();
     match cli.cmd {

@@ -72,7 +72,12 @@ fn load(case: &Path) -> anyhow::Result<SolidCase> {
     Ok(SolidCase::load(case)?)
 }
 
+// Large blocks advised for transparent huge pages (`FSI_HUGE_PAGES=0` turns it off).
+#[global_allocator]
+static ALLOC: coupler_proto::huge_pages::HugePages = coupler_proto::huge_pages::HugePages;
+
 fn main() -> anyhow::Result<()> {
+    coupler_proto::huge_pages::configure_from_env();
     coupler_proto::logging::init();
     match Cli::parse().cmd {
         Cmd::Coupled(CoupledArgs {
