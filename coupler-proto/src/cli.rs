@@ -65,6 +65,20 @@ pub fn check_facts_argv(case: &Path) -> Vec<OsString> {
     vec!["check".into(), case.into(), "--facts".into()]
 }
 
+/// Restores the default action of SIGPIPE, which Rust's runtime ignores: a solver whose output
+/// is piped into `head` or `grep -m 1` then ends quietly once the reader has gone, as other
+/// command-line tools do, instead of panicking on the failed write. The solvers call it for
+/// every command but `coupled` (there they write to files, and a broken channel must end in an
+/// error the launcher can report, not in a signal); the launcher never does (it must outlive a
+/// closed pipe to stop its children cleanly).
+pub fn quiet_on_closed_pipe() {
+    #[cfg(unix)]
+    // SAFETY: setting a signal's disposition to its default has no preconditions.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -184,6 +184,9 @@ fn main() -> Result<()> {
     coupler_proto::huge_pages::configure_from_env();
     coupler_proto::logging::init();
     let cli = Cli::parse();
+    if !matches!(cli.cmd, Cmd::Coupled(_)) {
+        coupler_proto::cli::quiet_on_closed_pipe();
+    }
     match cli.cmd {
         Cmd::Run { case, quiet } => run(case, quiet),
         Cmd::Coupled(CoupledArgs {

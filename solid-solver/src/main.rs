@@ -79,7 +79,11 @@ static ALLOC: coupler_proto::huge_pages::HugePages = coupler_proto::huge_pages::
 fn main() -> anyhow::Result<()> {
     coupler_proto::huge_pages::configure_from_env();
     coupler_proto::logging::init();
-    match Cli::parse().cmd {
+    let cmd = Cli::parse().cmd;
+    if !matches!(cmd, Cmd::Coupled(_)) {
+        coupler_proto::cli::quiet_on_closed_pipe();
+    }
+    match cmd {
         Cmd::Coupled(CoupledArgs {
             case,
             run_id,
