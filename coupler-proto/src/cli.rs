@@ -79,6 +79,20 @@ pub fn quiet_on_closed_pipe() {
     }
 }
 
+/// Runs `cmd` with its standard output a pipe whose reader is already gone, so that its first
+/// write fails, and returns its status and standard error: the tests of
+/// [`quiet_on_closed_pipe`] in each solver. On Unix the status of a program that ended quietly
+/// has `signal() == Some(13)` (SIGPIPE).
+pub fn run_with_closed_stdout(
+    cmd: &mut std::process::Command,
+) -> std::io::Result<std::process::Output> {
+    let (reader, writer) = std::io::pipe()?;
+    drop(reader);
+    cmd.stdout(writer)
+        .stderr(std::process::Stdio::piped())
+        .output()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

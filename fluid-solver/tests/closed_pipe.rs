@@ -6,18 +6,10 @@
 fn a_closed_pipe_ends_the_program_quietly() {
     use std::os::unix::process::ExitStatusExt;
     let case = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../configs/channel");
-    let (reader, writer) = std::io::pipe().expect("a pipe");
-    // The reader is gone before the program writes: its first write fails.
-    drop(reader);
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_fluid-solver"))
-        .arg("print-config")
-        .arg(&case)
-        .stdout(writer)
-        .stderr(std::process::Stdio::piped())
-        .output()
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_fluid-solver"));
+    let out = coupler_proto::cli::run_with_closed_stdout(cmd.arg("print-config").arg(&case))
         .expect("the program runs");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("panicked"), "it panicked: {err}");
-    // 13: SIGPIPE.
     assert_eq!(out.status.signal(), Some(13), "{:?}: {err}", out.status);
 }
