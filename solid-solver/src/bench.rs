@@ -18,6 +18,9 @@ pub enum BenchGeometry {
     Fibres,
 }
 
+/// Timed builds of the interface markers.
+const MARKER_BUILDS: usize = 7;
+
 /// The spacing of SPEC §4's fibre block (240 voxels over 0.989).
 pub const FIBRES_SPACING: f64 = 0.00412;
 
@@ -102,6 +105,10 @@ pub struct BenchResult {
     pub min_ns: f64,
     /// The PMB kernel that ran.
     pub kernel: crate::PmbKernel,
+    /// Interface markers (the particles a coupled solid sends the fluid).
+    pub markers: usize,
+    /// Median time to build them ([`Solid::interface_markers`], after the timed steps), ms.
+    pub marker_ms: f64,
     /// Process CPU time (user + system, all threads) per bond per step over the timed steps,
     /// from /proc/self/stat (None where unavailable). On a loaded machine this is the better
     /// measure of the kernel's cost; wall time includes waiting for a core.
@@ -161,11 +168,24 @@ pub fn run(
         _ => None,
     };
     t.sort_by(f64::total_cmp);
+    // The markers a coupled step builds once (their frames walk every particle's bonds).
+    let mut markers = Vec::new();
+    solid.interface_markers(&mut markers);
+    let mut tm: Vec<f64> = (0..MARKER_BUILDS)
+        .map(|_| {
+            let s = Instant::now();
+            solid.interface_markers(&mut markers);
+            s.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    tm.sort_by(f64::total_cmp);
     Ok(BenchResult {
         bonds,
         particles: solid.len(),
         threads: solid.threads(),
         kernel: solid.pmb_kernel(),
+        markers: markers.len(),
+        marker_ms: tm[tm.len() / 2],
         median_ns: t[t.len() / 2],
         min_ns: t[0],
         cpu_ns,

@@ -129,6 +129,20 @@ pub struct CoupledSolid {
     /// 117,739 markers take about 50 ms to build at 2 threads).
     markers_held: bool,
     case_hash: u64,
+    /// Time spent per part of the steps (logged at the end of the run).
+    timing: StepTiming,
+}
+
+/// Seconds spent in the parts of the steps so far, for the log line at the end of a run.
+#[derive(Debug, Default)]
+struct StepTiming {
+    steps: u64,
+    /// The steps that built their markers (a held solid sends the last ones again).
+    builds: u64,
+    markers: f64,
+    advance: f64,
+    substeps: u64,
+    rest: f64,
 }
 
 /// What the solid's checkpoint file holds.
@@ -167,6 +181,7 @@ impl CoupledSolid {
             fixed: None,
             markers_held: false,
             case_hash: checkpoint::case_hash(case),
+            timing: StepTiming::default(),
         };
         s.solid.interface_markers(&mut s.markers);
         s.tractions.reserve(s.markers.len());
@@ -241,9 +256,12 @@ impl Participant for CoupledSolid {
             self.solid.set_fracture(fracture);
             tracing::info!(step = s.step, fracture, "fracture switched");
         }
+        let t0 = std::time::Instant::now();
         if !(want_fixed && self.markers_held) {
             self.solid.interface_markers(&mut self.markers);
             self.markers_held = want_fixed;
+            self.timing.builds += 1;
+            self.timing.markers += t0.elapsed().as_secs_f64();
         }
         edge.send_markers(&s, &self.markers)?;
         edge.recv_tractions(&s, &mut self.tractions)?;
@@ -257,7 +275,9 @@ impl Participant for CoupledSolid {
         }
         self.solid.set_external_forces(&self.tractions);
         let load = self.solid.external_load();
+        let t1 = std::time::Instant::now();
         let r = self.solid.advance(s.dt)?;
+        let t2 = std::time::Instant::now();
         let step = s.step + 1;
         self.histograms(step)?;
         let ke = self.solid.kinetic_energy();
@@ -282,6 +302,11 @@ impl Participant for CoupledSolid {
             .iter()
             .map(|m| m.velocity.iter().map(|v| v * v).sum::<f64>().sqrt())
             .fold(0.0, f64::max);
+        let tm = &mut self.timing;
+        tm.steps += 1;
+        tm.advance += (t2 - t1).as_secs_f64();
+        tm.substeps += r.substeps;
+        tm.rest += t2.elapsed().as_secs_f64();
         Ok(Status {
             dt_limit: self.solid.stable_dt(),
             substeps: r.substeps,
@@ -337,6 +362,21 @@ impl Participant for CoupledSolid {
     }
 
     fn finish(&mut self) -> Result<()> {
+        let tm = &self.timing;
+        if tm.steps > 0 {
+            let per = |t: f64| 1e3 * t / tm.steps as f64;
+            tracing::info!(
+                steps = tm.steps,
+                "solid per step: markers {:.1} ms a build ({} builds), advance {:.1} ms ({:.1} \
+                 sub-steps of {:.2} ms), after the advance {:.1} ms",
+                1e3 * tm.markers / tm.builds.max(1) as f64,
+                tm.builds,
+                per(tm.advance),
+                tm.substeps as f64 / tm.steps as f64,
+                1e3 * tm.advance / tm.substeps.max(1) as f64,
+                per(tm.rest)
+            );
+        }
         self.write_log()
     }
 }

@@ -76,6 +76,12 @@ pub struct InterfaceState {
     pub classified: Vec<(bool, f64)>,
     /// Scratch: the interface particles in index order (the markers' order).
     pub on_list: Vec<u32>,
+    /// Σ ξ Γ dV and Σ Γ dV over each particle's reference family, in stencil order: the
+    /// [`frame`] sums of a particle with every bond intact, taken once.
+    pub family_sums: Vec<([f64; 3], f64)>,
+    /// Scratch: the displacements as one (x, y, z, 0) vector per particle, filled before the
+    /// markers are built (a neighbour's is then one load from one cache line, not three).
+    pub u4: Vec<[f64; 4]>,
 }
 
 /// The unit vectors of the six faces, in the order of [`InterfaceState::faces`].
@@ -137,6 +143,20 @@ impl InterfaceState {
             is_cracked: vec![],
             classified: vec![],
             on_list: vec![],
+            u4: vec![],
+            family_sums: (0..n)
+                .map(|c| {
+                    let (mut xi, mut w) = ([0.0; 3], 0.0);
+                    for o in s.family(c) {
+                        let b = &s.model.bonds[o];
+                        for d in 0..3 {
+                            xi[d] += b.xi[d] * b.gamma_dv;
+                        }
+                        w += b.gamma_dv;
+                    }
+                    (xi, w)
+                })
+                .collect(),
         };
         let on: Vec<bool> = (0..n).map(|c| st.classify(s, c).0).collect();
         // Outward normals of the particles on the surface (exposed faces or found by the
@@ -171,13 +191,19 @@ impl InterfaceState {
     /// The vector sums (in faces) of particle `c`'s faces whose neighbour site is empty, and of
     /// those whose bond is broken.
     pub fn face_vectors(&self, s: View<'_>, c: usize) -> ([f64; 3], [f64; 3]) {
+        self.face_vectors_of(s, c, false)
+    }
+
+    /// [`InterfaceState::face_vectors`]; with `all_intact` (the particle has no broken bond)
+    /// without reading the bond states.
+    pub fn face_vectors_of(&self, s: View<'_>, c: usize, all_intact: bool) -> ([f64; 3], [f64; 3]) {
         let (mut empty, mut broken) = ([0.0; 3], [0.0; 3]);
         for (f, o) in self.faces.iter().enumerate() {
             let e = FACE_DIRECTIONS[f].map(|x| x as f64);
             let add = |v: &mut [f64; 3]| (0..3).for_each(|d| v[d] += e[d]);
             match o {
-                Some(o) if s.has_neighbour(c, *o) => {
-                    if !s.is_intact(c, *o) {
+                Some(o) if s.in_family(c, *o) => {
+                    if !all_intact && !s.is_intact(c, *o) {
                         add(&mut broken);
                     }
                 }
@@ -436,9 +462,15 @@ pub fn frame_by_position(s: View<'_>, c: usize) -> [[f64; 3]; 3] {
 /// η = Σ ξ g + (Σ u_l g − u_h Σ g) with g = λ Γ dV (ξ exact where X_l − X_h rounds).
 pub fn frame(s: View<'_>, c: usize) -> [[f64; 3]; 3] {
     let [ux, uy, uz] = &s.state.u;
+    let bonds = &s.model.bonds[..];
+    // The sums in locals, not behind a closure's references (which kept them in memory: a
+    // store and a reload per bond and component).
     let (mut xi, mut ul, mut w) = ([0.0; 3], [0.0; 3], 0.0);
-    s.for_each_intact_bond(c, |o, l, _, _| {
-        let b = &s.model.bonds[o];
+    for (o, l) in s.family_with_neighbours(c) {
+        if !s.is_intact(c, o) {
+            continue;
+        }
+        let b = &bonds[o];
         let g = b.gamma_dv;
         let ulv = [ux[l], uy[l], uz[l]];
         for d in 0..3 {
@@ -446,8 +478,29 @@ pub fn frame(s: View<'_>, c: usize) -> [[f64; 3]; 3] {
             ul[d] += ulv[d] * g;
         }
         w += g;
-    });
+    }
     let uh = [ux[c], uy[c], uz[c]];
+    let eta: [f64; 3] = std::array::from_fn(|d| xi[d] + (ul[d] - uh[d] * w));
+    finish_frame(s, eta, w)
+}
+
+/// [`frame`] of a particle whose bonds are all intact (none broken: it is not in
+/// [`InterfaceProgress::cracked`]): Σ ξ g and Σ g from the set-up's [`InterfaceState::family_sums`],
+/// the displacements from [`InterfaceState::u4`] (filled from the state), and no bond state read (one particle's states lie `CHUNK` bytes apart, in a few sets of the
+/// first-level cache: a miss per bond). The same sums in the same order, so the same bits.
+pub fn frame_all_intact(s: View<'_>, tables: &InterfaceState, c: usize) -> [[f64; 3]; 3] {
+    let u4 = &tables.u4[..];
+    let bonds = &s.model.bonds[..];
+    let (xi, w) = tables.family_sums[c];
+    let mut ul = [0.0; 3];
+    for (o, l) in s.family_with_neighbours(c) {
+        let g = bonds[o].gamma_dv;
+        let ulv = u4[l];
+        for d in 0..3 {
+            ul[d] += ulv[d] * g;
+        }
+    }
+    let uh = u4[c];
     let eta: [f64; 3] = std::array::from_fn(|d| xi[d] + (ul[d] - uh[d] * w));
     finish_frame(s, eta, w)
 }

@@ -171,8 +171,8 @@ fn main() -> anyhow::Result<()> {
                 .map(|c| format!("{c:.3}"))
                 .unwrap_or_else(|| "n/a".into());
             println!(
-                "particles={} bonds={} steps={steps} kernel={:?} min_ns_per_bond_step={:.3} cpu_ns_per_bond_step_per_thread={cpu}",
-                r.particles, r.bonds, r.kernel, r.min_ns
+                "particles={} bonds={} steps={steps} kernel={:?} min_ns_per_bond_step={:.3} cpu_ns_per_bond_step_per_thread={cpu} markers={} marker_build_ms={:.2}",
+                r.particles, r.bonds, r.kernel, r.min_ns, r.markers, r.marker_ms
             );
             println!(
                 "ns_per_bond_step={:.3} bonds={} threads={}",

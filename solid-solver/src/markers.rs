@@ -3,7 +3,7 @@
 //! has caught up with the bonds broken since the last call.
 
 use crate::bond::CHUNK;
-use crate::interface::{InterfaceState, frame};
+use crate::interface::{InterfaceState, frame, frame_all_intact};
 use crate::schema::AreaRule;
 use crate::solid::Solid;
 use crate::view::View;
@@ -107,13 +107,27 @@ impl Solid {
             let mut list = std::mem::take(&mut self.iface.on_list);
             list.clear();
             list.extend((0..self.len() as u32).filter(|&c| self.state.iface.on[c as usize]));
-            out.clear();
+            // Every entry is written below: only a change of count writes defaults.
             out.resize(list.len(), Marker::default());
+            let mut u4 = std::mem::take(&mut self.iface.u4);
+            u4.resize(self.len(), [0.0; 4]);
+            let [ux, uy, uz] = &self.state.u;
+            u4.par_iter_mut()
+                .enumerate()
+                .with_min_len(4096)
+                .for_each(|(c, p)| *p = [ux[c], uy[c], uz[c], 0.0]);
+            self.iface.u4 = u4;
             let this = &*self;
             out.par_iter_mut()
                 .zip(list.par_iter())
                 .with_min_len(256)
-                .for_each(|(m, &c)| *m = marker(this.view(), &this.iface, c as usize));
+                .for_each(|(m, &c)| {
+                    let c = c as usize;
+                    // `cracked` lists, in order, every particle with a broken bond (the
+                    // detection above caught up with the bonds broken since the last call).
+                    let all_intact = this.state.iface.cracked.binary_search(&c).is_err();
+                    *m = marker(this.view(), &this.iface, c, all_intact)
+                });
             self.iface.on_list = list;
         });
     }
@@ -135,6 +149,7 @@ fn marker_surface(
     c: usize,
     n_in: [f64; 3],
     crack: bool,
+    all_intact: bool,
 ) -> MarkerSurface {
     let dx = v.model.lat.spacing;
     let x = v.position(c);
@@ -150,7 +165,7 @@ fn marker_surface(
             on_surface(a / tables.n_initial as f64)
         }
         AreaRule::Keyword(w) if w == "faces" => {
-            let (e, b) = tables.face_vectors(v, c);
+            let (e, b) = tables.face_vectors_of(v, c, all_intact);
             let open: [f64; 3] = std::array::from_fn(|d| e[d] + b[d]);
             MarkerSurface {
                 area: (tables.area0[c] + (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt())
@@ -165,8 +180,9 @@ fn marker_surface(
     }
 }
 
-/// The marker of interface particle `c`.
-fn marker(v: View<'_>, tables: &InterfaceState, c: usize) -> Marker {
+/// The marker of interface particle `c`; `all_intact`: it has no broken bond (its frame and
+/// faces are then taken without reading the bond states: the same bits).
+fn marker(v: View<'_>, tables: &InterfaceState, c: usize, all_intact: bool) -> Marker {
     let df = if v.model.terms.fluid_spacing > 0.0 {
         v.model.terms.fluid_spacing
     } else {
@@ -174,7 +190,11 @@ fn marker(v: View<'_>, tables: &InterfaceState, c: usize) -> Marker {
     };
     let gap_min = v.model.terms.gap_factor * df;
     let crack = !tables.initial[c];
-    let [n, t, b] = frame(v, c);
+    let [n, t, b] = if all_intact {
+        frame_all_intact(v, tables, c)
+    } else {
+        frame(v, c)
+    };
     let mut flags = 0;
     if crack {
         flags |= MARKER_CRACK_SURFACE;
@@ -182,7 +202,7 @@ fn marker(v: View<'_>, tables: &InterfaceState, c: usize) -> Marker {
     if !crack || v.state.iface.gap[c] > gap_min {
         flags |= MARKER_FORCED;
     }
-    let sh = marker_surface(v, tables, c, n, crack);
+    let sh = marker_surface(v, tables, c, n, crack, all_intact);
     Marker {
         position: v.position(c),
         velocity: v.marker_velocity(c),
@@ -198,5 +218,54 @@ fn marker(v: View<'_>, tables: &InterfaceState, c: usize) -> Marker {
         id: c as u64,
         flags,
         _pad: 0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::schema::SolidCase;
+
+    /// The markers of the particles without a broken bond, built without reading bond states
+    /// (the set-up's family sums, the displacements' vector copy, the neighbour mask), have
+    /// the bits of the general build, which reads every state; and a particle whose bonds
+    /// broke since the last build takes the general one (built after a cut, the cracked list
+    /// must be caught up first, or its frame would still count the cut bonds).
+    #[test]
+    fn the_markers_of_intact_particles_have_the_bits_of_the_general_build() {
+        let text = "version = 1\n[solid]\nspacing = 1.0\nthreads = 2\n[[solid.geometry]]\nkind = \"fibres\"\nmin = [0.0, 0.0, 0.0]\nmax = [24.0, 20.0, 10.0]\ndiameter = 3.0\nlength = 14.0\nspread_deg = 10.0\nsolid_fraction = 0.12\nseed = 3\n[solid.material]\nmodel = \"pmb\"\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 0.004\n";
+        let sec = SolidCase::from_toml_str(text, "t.toml".as_ref())
+            .unwrap()
+            .solid
+            .unwrap();
+        let mut s = Solid::new(&sec).unwrap();
+        let mut m = Vec::new();
+        s.interface_markers(&mut m);
+        for c in 0..s.len() {
+            let x = s.reference_position(c);
+            let u = [
+                1e-3 * (0.3 * x[1]).sin(),
+                2e-3 * (0.2 * x[2]).cos(),
+                1e-3 * (0.1 * x[0]).sin(),
+            ];
+            s.set_state(c, u, [1e-4 * (0.2 * x[0]).cos(), 0.0, 0.0]);
+        }
+        assert!(s.cut(0, 12.0) > 0);
+        s.interface_markers(&mut m);
+        let v = s.view();
+        let cracked = &s.state.iface.cracked;
+        let mut fast = 0;
+        for mk in &m {
+            let c = mk.id as usize;
+            let general = marker(v, &s.iface, c, false);
+            assert_eq!(format!("{mk:?}"), format!("{general:?}"), "particle {c}");
+            fast += usize::from(cracked.binary_search(&c).is_err());
+        }
+        // Both builds ran.
+        assert!(
+            fast > m.len() / 2 && fast < m.len(),
+            "{fast} of {}",
+            m.len()
+        );
     }
 }

@@ -77,6 +77,12 @@ pub(crate) struct Model {
     /// of them are empty, in no pattern a branch predictor follows).
     pub(crate) nbr_mask: Vec<u64>,
     pub(crate) mask_words: usize,
+    /// The neighbours themselves, in the same order: particle c's family is
+    /// `nbr[nbr_start[c]..nbr_start[c + 1]]`, one compact index per set bit of its mask (the
+    /// observers' walks read them here instead of looking each up in the padded occupancy,
+    /// a scattered load per bond).
+    pub(crate) nbr_start: Vec<u32>,
+    pub(crate) nbr: Vec<u32>,
     pub(crate) motion: Vec<Motion>,
     /// The ghost particles (those whose motion is not free), in index order.
     pub(crate) ghosts: Vec<usize>,
@@ -135,14 +141,21 @@ impl Model {
         let mut intact = vec![0u8; layout.state_len()];
         let mask_words = bonds.len().div_ceil(64);
         let mut nbr_mask = vec![0u64; np * mask_words];
+        let mut nbr_start = Vec::with_capacity(np + 1);
+        let mut nbr = Vec::new();
+        nbr_start.push(0u32);
         for c in 0..np {
             let p = lat.pad_of[c];
             for (o, b) in bonds.iter().enumerate() {
-                if occ[(p as isize + b.delta) as usize] != u32::MAX {
+                let l = occ[(p as isize + b.delta) as usize];
+                if l != u32::MAX {
                     intact[layout.state_index(c, o)] = 1;
                     nbr_mask[c * mask_words + o / 64] |= 1 << (o % 64);
+                    nbr.push(l);
                 }
             }
+            // (2^32 bonds would take 16 GiB of stiffness alone before this.)
+            nbr_start.push(u32::try_from(nbr.len()).expect("fewer than 2^32 bonds"));
         }
         // Surface correction (PMB, energy method per direction): under the uniaxial *stress*
         // deformation along d (strain ε along d, −ν ε across) a bond stretches by
@@ -290,6 +303,8 @@ impl Model {
             kernel: default_pmb_kernel(np, lat.n[0] * lat.n[1] * lat.n[2]),
             nbr_mask,
             mask_words,
+            nbr_start,
+            nbr,
             stencil,
             bonds,
             layout,

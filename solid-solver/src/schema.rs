@@ -825,14 +825,14 @@ impl Validate for SolidSection {
 /// A case as the solid reads it: `[solid]` by its schema, `[fluid]` as written.
 pub type SolidCase = CaseOf<toml::Table, SolidSection>;
 
-/// Bytes per particle of the solid: about 40 f64 (reference position, u, v, a, forces, RK3
-/// scratch, interface state) and the contact scratch (positions, forces and a list of 48
-/// candidates).
-pub const SOLID_BYTES_PER_PARTICLE: f64 = 64.0 * 8.0;
+/// Bytes per particle of the solid: about 48 f64 (reference position, u, v, a, forces, RK3
+/// scratch, interface state with its family sums and displacement vectors) and the contact
+/// scratch (positions, forces and a list of 48 candidates).
+pub const SOLID_BYTES_PER_PARTICLE: f64 = 72.0 * 8.0;
 /// Bytes per directed bond: its state (u8) and the interface detection's copy of it (u8),
-/// stiffness and effective stiffness (f32 each), and half a compact-kernel entry (neighbour,
-/// offset, state index: 10 bytes per pair).
-pub const SOLID_BYTES_PER_BOND: f64 = 15.0;
+/// stiffness and effective stiffness (f32 each), the neighbour list (u32), and half a
+/// compact-kernel entry (neighbour, offset, state index: 10 bytes per pair).
+pub const SOLID_BYTES_PER_BOND: f64 = 19.0;
 /// Bytes per site of the lattice's box, occupied or not: the padded mirrors and force sums
 /// (u, v, f: 9 f64), the occupancy (u32) and the set-up's padded temporaries (4 f64).
 pub const SOLID_BYTES_PER_SITE: f64 = 13.0 * 8.0 + 4.0;

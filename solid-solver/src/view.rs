@@ -173,6 +173,13 @@ impl<'a> View<'a> {
         self.neighbour(c, o).is_some()
     }
 
+    /// Whether particle `c` has a neighbour at offset `o`, from the neighbour mask (the same
+    /// answer as [`View::has_neighbour`] without the padded occupancy's scattered load).
+    pub(crate) fn in_family(&self, c: usize, o: usize) -> bool {
+        let nw = self.model.mask_words;
+        self.model.nbr_mask[c * nw + o / 64] >> (o % 64) & 1 != 0
+    }
+
     /// The stencil offsets at which `c` has a neighbour, in increasing order (from the
     /// model's neighbour mask: no test per empty offset).
     pub(crate) fn family(&self, c: usize) -> impl Iterator<Item = usize> + '_ {
@@ -220,17 +227,25 @@ impl<'a> View<'a> {
         mut f: impl FnMut(usize, usize, [f64; 3], f64),
     ) {
         let u = &self.state.u;
-        for o in self.family(c) {
+        for (o, l) in self.family_with_neighbours(c) {
             if !self.is_intact(c, o) {
                 continue;
             }
             let b = &self.model.bonds[o];
-            let l = self
-                .neighbour(c, o)
-                .expect("an intact bond has a neighbour");
             let z: [f64; 3] = std::array::from_fn(|d| b.xi[d] + (u[d][l] - u[d][c]));
             f(o, l, z, z[0] * z[0] + z[1] * z[1] + z[2] * z[2]);
         }
+    }
+
+    /// [`View::family`] with each offset's neighbour (compact index), from the model's
+    /// neighbour list.
+    pub(crate) fn family_with_neighbours(
+        &self,
+        c: usize,
+    ) -> impl Iterator<Item = (usize, usize)> + '_ {
+        let m = self.model;
+        let nbr = &m.nbr[m.nbr_start[c] as usize..m.nbr_start[c + 1] as usize];
+        self.family(c).zip(nbr.iter().map(|&l| l as usize))
     }
 
     /// φ_h = 1 − Σ_l λ Γ dV / Σ_l Γ dV over the reference family.
