@@ -84,6 +84,8 @@ pub(crate) struct Model {
     pub(crate) nbr_start: Vec<u32>,
     pub(crate) nbr: Vec<u32>,
     pub(crate) motion: Vec<Motion>,
+    /// Whether each particle is free (`motion` is `Free`).
+    pub(crate) free: Vec<bool>,
     /// The ghost particles (those whose motion is not free), in index order.
     pub(crate) ghosts: Vec<usize>,
     /// Reference positions, compact.
@@ -317,6 +319,7 @@ impl Model {
             theta_b,
             occ,
             ghosts: (0..np).filter(|&c| motion[c] != Motion::Free).collect(),
+            free: motion.iter().map(|&m| m == Motion::Free).collect(),
             motion,
             x0,
             loads,
