@@ -815,7 +815,7 @@ pub fn start(c: Checked, opts: StartOptions) -> Result<(), RunFailure> {
         (outcome, None) => outcome,
     };
     if outcome.is_ok() {
-        print_summary(&c, &mut records[first_new..], wall, &out_dir);
+        print_summary(&c, &plan, &mut records[first_new..], wall, &out_dir);
     } else {
         eprintln!("launcher: stopped at step {step} after {wall:.1} s");
     }
@@ -876,7 +876,45 @@ fn csv_of(records: &[StepRecord]) -> String {
     s
 }
 
-fn print_summary(c: &Checked, records: &mut [StepRecord], wall: f64, out_dir: &Path) {
+/// The phase a step's flags command: "fixed", "free" or "fracture".
+fn phase_name(flags: u32) -> &'static str {
+    if flags & control_flags::SOLID_FIXED != 0 {
+        "fixed"
+    } else if flags & control_flags::FRACTURE != 0 {
+        "fracture"
+    } else {
+        "free"
+    }
+}
+
+/// The medians of each phase's steps, in the order the phases ran: (phase, first and last
+/// step numbers as coupling-steps.csv numbers them, median wall, fluid and solid seconds).
+fn phase_medians(
+    records: &[StepRecord],
+    phase_of: impl Fn(u64) -> &'static str,
+) -> Vec<(&'static str, u64, u64, [f64; 3])> {
+    let mut groups: Vec<(&'static str, Vec<&StepRecord>)> = Vec::new();
+    for r in records {
+        let p = phase_of(r.step);
+        match groups.iter_mut().find(|(q, _)| *q == p) {
+            Some((_, g)) => g.push(r),
+            None => groups.push((p, vec![r])),
+        }
+    }
+    groups
+        .into_iter()
+        .map(|(p, g)| {
+            let part =
+                |f: fn(&StepRecord) -> f64| median(&mut g.iter().map(|r| f(r)).collect::<Vec<_>>());
+            let m = [part(|r| r.wall_s), part(|r| r.fluid_s), part(|r| r.solid_s)];
+            let first = g.iter().map(|r| r.step + 1).min().unwrap_or(0);
+            let last = g.iter().map(|r| r.step + 1).max().unwrap_or(0);
+            (p, first, last, m)
+        })
+        .collect()
+}
+
+fn print_summary(c: &Checked, plan: &Plan, records: &mut [StepRecord], wall: f64, out_dir: &Path) {
     let n = records.len();
     let t_end = records.last().map(|r| r.time + r.dt).unwrap_or(0.0);
     let mut wall_v: Vec<f64> = records.iter().map(|r| r.wall_s).collect();
@@ -902,6 +940,17 @@ fn print_summary(c: &Checked, records: &mut [StepRecord], wall: f64, out_dir: &P
         1e3 * median(&mut so),
         1e3 * median(&mut ex)
     );
+    let phases = phase_medians(records, |n| phase_name(plan.flags(n)));
+    if phases.len() > 1 {
+        for (p, a, b, m) in &phases {
+            println!(
+                "  {p} (steps {a}-{b}): median wall {:.3} ms, fluid {:.3} ms, solid {:.3} ms",
+                1e3 * m[0],
+                1e3 * m[1],
+                1e3 * m[2]
+            );
+        }
+    }
     if tw > 0.0 {
         println!(
             "  whole run: fluid {:.1}%, solid {:.1}%, exchange {:.2}% of the stepping time ({tw:.2} s)",
@@ -1050,13 +1099,7 @@ fn drive(
             forcing: fluid.load,
         };
         records.push(rec);
-        let phase = if flags & control_flags::SOLID_FIXED != 0 {
-            "fixed"
-        } else if flags & control_flags::FRACTURE != 0 {
-            "fracture"
-        } else {
-            "free"
-        };
+        let phase = phase_name(flags);
         let msg = format!(
             "t={:.4e} dt={:.3e} R={} markers={} broken={} {phase}",
             d.time, dt, rec.substeps, rec.markers, rec.broken
@@ -1246,7 +1289,38 @@ fn report_stop(d: &mut Driver, stop: Stop) -> RunFailure {
 
 #[cfg(test)]
 mod tests {
-    use super::telling_lines;
+    use super::{StepRecord, phase_medians, telling_lines};
+
+    /// Each phase's medians come from its own steps, in the order the phases ran.
+    #[test]
+    fn the_summary_takes_the_medians_of_each_phase() {
+        let rec = |step: u64, wall_s: f64, fluid_s: f64, solid_s: f64| StepRecord {
+            step,
+            wall_s,
+            fluid_s,
+            solid_s,
+            ..Default::default()
+        };
+        let records: Vec<StepRecord> = (0..7)
+            .map(|n| {
+                let k = n as f64;
+                if n < 3 {
+                    rec(n, 0.5 + 0.01 * k, 0.49, 0.01)
+                } else {
+                    rec(n, 0.8 + 0.1 * k, 0.5, 0.3 + 0.01 * k)
+                }
+            })
+            .collect();
+        let m = phase_medians(&records, |n| if n < 3 { "fixed" } else { "free" });
+        assert_eq!(m.len(), 2);
+        assert_eq!((m[0].0, m[0].1, m[0].2), ("fixed", 1, 3));
+        assert_eq!((m[1].0, m[1].1, m[1].2), ("free", 4, 7));
+        // Fixed: walls 0.50, 0.51, 0.52; free: 1.1, 1.2, 1.3, 1.4 (an even count: the mean of
+        // the middle two), solids 0.33..0.36.
+        assert!((m[0].3[0] - 0.51).abs() < 1e-12, "{:?}", m[0].3);
+        assert!((m[1].3[0] - 1.25).abs() < 1e-12, "{:?}", m[1].3);
+        assert!((m[1].3[1] - 0.5).abs() < 1e-12 && (m[1].3[2] - 0.345).abs() < 1e-12);
+    }
 
     #[test]
     fn backtrace_frames_are_left_out_of_a_log_tail() {
