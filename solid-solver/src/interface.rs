@@ -533,16 +533,14 @@ fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::schema::SolidCase;
     use crate::solid::Solid;
 
-    /// The family walk by the neighbour mask visits exactly the offsets that have a neighbour,
-    /// in increasing order; so the frame summed over it gives the bits of the one that tests
-    /// every offset.
-    #[test]
-    fn the_family_walk_gives_the_frame_of_the_full_stencil_scan() {
+    /// A small fibre block (PMB, s0 = 0.004, 2 threads) displaced by a smooth field and moving
+    /// along x, for the frame and marker tests.
+    pub(crate) fn displaced_fibre_block() -> Solid {
         let text = "version = 1\n[solid]\nspacing = 1.0\nthreads = 2\n[[solid.geometry]]\nkind = \"fibres\"\nmin = [0.0, 0.0, 0.0]\nmax = [24.0, 20.0, 10.0]\ndiameter = 3.0\nlength = 14.0\nspread_deg = 10.0\nsolid_fraction = 0.12\nseed = 3\n[solid.material]\nmodel = \"pmb\"\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 0.004\n";
         let sec = SolidCase::from_toml_str(text, "t.toml".as_ref())
             .unwrap()
@@ -556,8 +554,17 @@ mod tests {
                 2e-3 * (0.2 * x[2]).cos(),
                 1e-3 * (0.1 * x[0]).sin(),
             ];
-            s.set_state(c, u, [0.0; 3]);
+            s.set_state(c, u, [1e-4 * (0.2 * x[0]).cos(), 0.0, 0.0]);
         }
+        s
+    }
+
+    /// The family walk by the neighbour mask visits exactly the offsets that have a neighbour,
+    /// in increasing order; so the frame summed over it gives the bits of the one that tests
+    /// every offset.
+    #[test]
+    fn the_family_walk_gives_the_frame_of_the_full_stencil_scan() {
+        let mut s = displaced_fibre_block();
         s.cut(0, 12.0);
         let v = s.view();
         let mut with_bonds = 0;

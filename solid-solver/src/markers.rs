@@ -224,7 +224,6 @@ fn marker(v: View<'_>, tables: &InterfaceState, c: usize, all_intact: bool) -> M
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::schema::SolidCase;
 
     /// The markers of the particles without a broken bond, built without reading bond states
     /// (the set-up's family sums, the displacements' vector copy, the neighbour mask), have
@@ -233,23 +232,9 @@ mod tests {
     /// must be caught up first, or its frame would still count the cut bonds).
     #[test]
     fn the_markers_of_intact_particles_have_the_bits_of_the_general_build() {
-        let text = "version = 1\n[solid]\nspacing = 1.0\nthreads = 2\n[[solid.geometry]]\nkind = \"fibres\"\nmin = [0.0, 0.0, 0.0]\nmax = [24.0, 20.0, 10.0]\ndiameter = 3.0\nlength = 14.0\nspread_deg = 10.0\nsolid_fraction = 0.12\nseed = 3\n[solid.material]\nmodel = \"pmb\"\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 0.004\n";
-        let sec = SolidCase::from_toml_str(text, "t.toml".as_ref())
-            .unwrap()
-            .solid
-            .unwrap();
-        let mut s = Solid::new(&sec).unwrap();
+        let mut s = crate::interface::tests::displaced_fibre_block();
         let mut m = Vec::new();
         s.interface_markers(&mut m);
-        for c in 0..s.len() {
-            let x = s.reference_position(c);
-            let u = [
-                1e-3 * (0.3 * x[1]).sin(),
-                2e-3 * (0.2 * x[2]).cos(),
-                1e-3 * (0.1 * x[0]).sin(),
-            ];
-            s.set_state(c, u, [1e-4 * (0.2 * x[0]).cos(), 0.0, 0.0]);
-        }
         assert!(s.cut(0, 12.0) > 0);
         s.interface_markers(&mut m);
         let v = s.view();
