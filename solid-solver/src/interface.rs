@@ -221,8 +221,7 @@ impl InterfaceState {
         let mut dist = [0.0f64; 26];
         let mut refd = [0.0f64; 26];
         let xh = s.position(c);
-        for o in s.family(c) {
-            let Some(l) = s.neighbour(c, o) else { continue };
+        for (o, l) in s.family_with_neighbours(c) {
             let k = self.sector_of[o] as usize;
             if s.is_intact(c, o) {
                 intact[k] += 1;
