@@ -202,7 +202,7 @@ impl InterfaceState {
             let e = FACE_DIRECTIONS[f].map(|x| x as f64);
             let add = |v: &mut [f64; 3]| (0..3).for_each(|d| v[d] += e[d]);
             match o {
-                Some(o) if s.in_family(c, *o) => {
+                Some(o) if s.has_neighbour(c, *o) => {
                     if !all_intact && !s.is_intact(c, *o) {
                         add(&mut broken);
                     }
@@ -484,9 +484,11 @@ pub fn frame(s: View<'_>, c: usize) -> [[f64; 3]; 3] {
 }
 
 /// [`frame`] of a particle whose bonds are all intact (none broken: it is not in
-/// [`InterfaceProgress::cracked`]): Σ ξ g and Σ g from the set-up's [`InterfaceState::family_sums`],
-/// the displacements from [`InterfaceState::u4`] (filled from the state), and no bond state read (one particle's states lie `CHUNK` bytes apart, in a few sets of the
-/// first-level cache: a miss per bond). The same sums in the same order, so the same bits.
+/// [`InterfaceProgress::cracked`]): Σ ξ g and Σ g from the set-up's
+/// [`InterfaceState::family_sums`], the displacements from [`InterfaceState::u4`] (filled from
+/// the state), and no bond state read (one particle's states lie `CHUNK` bytes apart, in a few
+/// sets of the first-level cache: a miss per bond). The same sums in the same order, so the
+/// same bits.
 pub fn frame_all_intact(s: View<'_>, tables: &InterfaceState, c: usize) -> [[f64; 3]; 3] {
     let u4 = &tables.u4[..];
     let bonds = &s.model.bonds[..];

@@ -168,14 +168,9 @@ impl<'a> View<'a> {
         self.state.intact[self.model.layout.state_index(c, o)] != 0
     }
 
-    /// Whether particle `c` has a neighbour at offset `o` (in the reference configuration).
+    /// Whether particle `c` has a neighbour at offset `o` (in the reference configuration),
+    /// from the neighbour mask (not the padded occupancy's scattered load).
     pub(crate) fn has_neighbour(&self, c: usize, o: usize) -> bool {
-        self.neighbour(c, o).is_some()
-    }
-
-    /// Whether particle `c` has a neighbour at offset `o`, from the neighbour mask (the same
-    /// answer as [`View::has_neighbour`] without the padded occupancy's scattered load).
-    pub(crate) fn in_family(&self, c: usize, o: usize) -> bool {
         let nw = self.model.mask_words;
         self.model.nbr_mask[c * nw + o / 64] >> (o % 64) & 1 != 0
     }
@@ -199,7 +194,9 @@ impl<'a> View<'a> {
             })
     }
 
-    /// The neighbour of `c` at offset `o`, if any.
+    /// The neighbour of `c` at offset `o`, if any, from the padded occupancy: the tests' oracle
+    /// for the neighbour mask and list the solver walks.
+    #[cfg(test)]
     pub(crate) fn neighbour(&self, c: usize, o: usize) -> Option<usize> {
         let m = self.model;
         let q = m.occ[(m.lat.pad_of[c] as isize + m.bonds[o].delta) as usize];
