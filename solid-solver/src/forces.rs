@@ -331,7 +331,7 @@ fn compact_pass(
     pool: &ThreadPool,
     fracture: bool,
 ) -> u64 {
-    use crate::material::pmb_compact::{self, P4};
+    use crate::material::pmb_compact::{self, P4, UF};
     const K: usize = PARTICLE_CHUNK;
     refresh_keff(model, state, work, pool);
     if work.compact.is_none() {
@@ -342,50 +342,51 @@ fn compact_pass(
             &model.occ,
         ));
         work.kb_stale = true;
-        work.u4 = vec![P4::default(); state.u[0].len()];
-        work.f4 = vec![P4::default(); state.u[0].len()];
+        work.uf = vec![UF::default(); state.u[0].len()];
     }
     let plan = work.compact.as_ref().expect("built above");
     if work.kb_stale {
         work.kb.clear();
-        work.kb
-            .extend(plan.sidx.iter().map(|&s| work.keff[s as usize]));
+        work.kb.extend(plan.sidx.iter().map(|&s| match s {
+            pmb_compact::IDLE => 0.0,
+            s => work.keff[s as usize],
+        }));
         work.kb_stale = false;
     }
     let [ux, uy, uz] = &state.u;
     pool.install(|| {
-        work.u4.par_chunks_mut(K).enumerate().for_each(|(j, u4)| {
+        work.uf.par_chunks_mut(K).enumerate().for_each(|(j, uf)| {
             let (x, y, z) = (&ux[j * K..], &uy[j * K..], &uz[j * K..]);
-            for (i, p) in u4.iter_mut().enumerate() {
-                *p = P4([x[i], y[i], z[i], 0.0]);
+            for (i, p) in uf.iter_mut().enumerate() {
+                p.u = P4([x[i], y[i], z[i], 0.0]);
             }
         })
     });
     let sh = pmb_compact::Shared {
-        f: work.f4.as_mut_ptr(),
+        uf: work.uf.as_mut_ptr(),
         st: state.intact.as_mut_ptr(),
         keff: work.keff.as_mut_ptr(),
         kb: work.kb.as_mut_ptr(),
     };
-    let (u4, portable) = (&work.u4[..], work.portable);
+    let portable = work.portable;
     by_colour(pool, &mut work.slab_broken, |s, _| {
         // SAFETY: slabs of one colour touch disjoint particles and bonds (slab s writes only
         // slabs s and s + 1); the arrays outlive the pass.
-        unsafe { pmb_compact::slab(plan, u4, sh, s, fracture, portable) }
+        unsafe { pmb_compact::slab(plan, sh, s, fracture, portable) }
     });
     // The sums out into the force arrays, and back to zero for the next pass.
     let [fx, fy, fz] = &mut work.force;
     pool.install(|| {
-        work.f4
+        work.uf
             .par_chunks_mut(K)
             .zip(fx.par_chunks_mut(K))
             .zip(fy.par_chunks_mut(K))
             .zip(fz.par_chunks_mut(K))
-            .for_each(|(((f4, x), y), z)| {
-                for i in 0..f4.len() {
-                    let [a, b, c, _] = f4[i].0;
+            .for_each(|(((uf, x), y), z)| {
+                for i in 0..uf.len() {
+                    let [a, b, c, _] = uf[i].f.0;
                     (x[i], y[i], z[i]) = (a, b, c);
-                    f4[i] = P4::default();
+                    uf[i].f = P4::default();
                 }
             })
     });

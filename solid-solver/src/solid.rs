@@ -107,8 +107,7 @@ impl Solid {
             work: Work {
                 half,
                 compact: None,
-                u4: Vec::new(),
-                f4: Vec::new(),
+                uf: Vec::new(),
                 portable: false,
                 // The padded mirrors and sums: on first use (see `forces::sync_padded`).
                 f_pad: [vec![], vec![], vec![]],

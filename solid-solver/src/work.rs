@@ -38,10 +38,9 @@ pub(crate) struct Work {
     pub(crate) half: Option<pmb_half::HalfPlan>,
     /// The compact kernel's bond lists (built when that kernel first runs).
     pub(crate) compact: Option<crate::material::pmb_compact::CompactPlan>,
-    /// The compact kernel's u and force sums, a vector per particle (allocated with the
-    /// lists; the sums are zero between passes).
-    pub(crate) u4: Vec<crate::material::pmb_compact::P4>,
-    pub(crate) f4: Vec<crate::material::pmb_compact::P4>,
+    /// The compact kernel's u and force sums, a line per particle (allocated with the lists;
+    /// the sums are zero between passes).
+    pub(crate) uf: Vec<crate::material::pmb_compact::UF>,
     /// Run the compact kernel's portable build even where the CPU has the vector one (tests:
     /// both give the same bits).
     pub(crate) portable: bool,

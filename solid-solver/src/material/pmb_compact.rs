@@ -5,16 +5,19 @@
 //! span the whole box, and most of its units are single particles; here the working set is the
 //! particles' own (u and the forces: 64 B per particle) and the bond list streams.
 //!
-//! The particles' u and force sums are kept here as one 32-byte vector each, (x, y, z, 0)
-//! ([`P4`]), copied in from the state's arrays before the pass and out into the force arrays
-//! after it: a bond's ζ, its force and the two ends' sums are then one vector operation each
-//! instead of three scalar ones (the kernel ran out of instruction slots, not of memory: the
-//! same loop with every neighbour in L1 was no faster). |ζ|² is (ζx² + ζz²) + ζy², the order
-//! the vector's halves give, in both builds.
+//! The particles' u and force sums are kept here side by side, one 64-byte line per particle
+//! ([`UF`]: u as (x, y, z, 0) and the sum as (x, y, z, 0)), copied in from the state's arrays
+//! before the pass and out into the force arrays after it: a bond's ζ, its force and the two
+//! ends' sums are then one vector operation each instead of three scalar ones (the kernel ran
+//! out of instruction slots, not of memory: the same loop with every neighbour in L1 was no
+//! faster), and a bond's neighbour is one line to fetch, not two. |ζ|² is (ζx² + ζz²) + ζy²,
+//! the order the vector's halves give, in both builds.
 //!
 //! Each particle h keeps the bonds to the neighbours l after it in lattice order (the upper half
 //! of its stencil), with the bond's stencil offset and its index in the state layout, and a copy
 //! of the effective stiffness in list order (`kb`, refreshed with the state layout's `keff`).
+//! A list of odd length is closed by an idle bond (see [`IDLE`]), so that the vector build can
+//! walk a slab as one stream of pairs of entries (`own`).
 //! Determinism as in the padded kernel: z-slabs of particles of thickness ≥ the stencil's reach,
 //! so a slab's pairs write into that slab and the next only; even slabs in parallel, then odd
 //! ones, each slab's particles in order: every particle receives its contributions in a fixed
@@ -29,6 +32,17 @@ use std::ops::Range;
 #[repr(C, align(32))]
 pub struct P4(pub [f64; 4]);
 
+/// A particle's u and the sum of its bond forces, one 64-byte line: a bond reads its
+/// neighbour's u and adds into its neighbour's sum, one line fetched for the two.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[repr(C, align(64))]
+pub struct UF {
+    /// (u, 0).
+    pub u: P4,
+    /// The force density's bond sum, (x, y, z, 0).
+    pub f: P4,
+}
+
 /// A stencil offset's constants as the kernel reads them, in one cache line.
 #[derive(Debug, Clone, Copy, Default)]
 #[repr(C, align(64))]
@@ -41,6 +55,12 @@ pub struct OffsetConst {
     pub break_len2: f64,
 }
 
+/// The state index of the idle bond that closes a list of odd length: a bond from the particle
+/// to itself along the extra offset `consts[n_off]` (ξ = (1, 0, 0), 1 / |ξ| = 2, never
+/// breaking), with stiffness 0. Its ζ is ξ exactly, its scale 0 × (2 − 1) = +0 and its force
+/// +0: adding it changes no bit of any sum (a sum that starts at +0 is never −0).
+pub const IDLE: u32 = u32::MAX;
+
 /// The per-particle bond lists and the slab cut, built once at set-up.
 #[derive(Debug, Clone)]
 pub struct CompactPlan {
@@ -50,8 +70,11 @@ pub struct CompactPlan {
     pub nbr: Vec<u32>,
     /// The stencil offset of the bond (index into the solid's bonds).
     pub off: Vec<u16>,
-    /// The bond's index in the state layout (`intact`, `keff`).
+    /// The bond's index in the state layout (`intact`, `keff`); [`IDLE`] for the idle bond.
     pub sidx: Vec<u32>,
+    /// The particle of each pair of entries (`own[i / 2]` for entry i), and `u32::MAX` after
+    /// the last: the pipelined kernel's walk is one stream of pairs.
+    pub own: Vec<u32>,
     /// The particles of each slab (compact indices are in lattice order, z outermost).
     pub slabs: Vec<Range<usize>>,
     /// The stencil's constants per offset (indexed by `off`).
@@ -65,7 +88,8 @@ impl CompactPlan {
         let plane = lat.padded[0] * lat.padded[1];
         let reach = lat.pad.max(1);
         let mut start = Vec::with_capacity(np + 1);
-        let (mut nbr, mut off, mut sidx) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut nbr, mut off, mut sidx, mut own) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         start.push(0u32);
         for c in 0..np {
             let p = lat.pad_of[c];
@@ -80,8 +104,16 @@ impl CompactPlan {
                     sidx.push(layout.state_index(c, o) as u32);
                 }
             }
+            // An odd list gets the idle bond (see `IDLE`), so that every list is whole pairs.
+            if nbr.len() % 2 == 1 {
+                nbr.push(c as u32);
+                off.push(bonds.len() as u16);
+                sidx.push(IDLE);
+            }
+            own.resize(nbr.len() / 2, c as u32);
             start.push(nbr.len() as u32);
         }
+        own.push(u32::MAX);
         let nz = lat.n[2];
         let n_slabs = nz.div_ceil(reach);
         let mut slabs = vec![0..0; n_slabs];
@@ -95,7 +127,7 @@ impl CompactPlan {
             *r = first..at;
         }
         assert!(
-            bonds.len() <= u16::MAX as usize,
+            bonds.len() < u16::MAX as usize,
             "stencil of {} offsets",
             bonds.len()
         );
@@ -106,12 +138,18 @@ impl CompactPlan {
                 inv_len: b.inv_len,
                 break_len2: b.break_len2,
             })
+            .chain(std::iter::once(OffsetConst {
+                xi: P4([1.0, 0.0, 0.0, 0.0]),
+                inv_len: 2.0,
+                break_len2: f64::INFINITY,
+            }))
             .collect();
         CompactPlan {
             start,
             nbr,
             off,
             sidx,
+            own,
             slabs,
             consts,
         }
@@ -121,14 +159,28 @@ impl CompactPlan {
 /// Raw views shared by the slab tasks; writes are disjoint by construction (see the module).
 #[derive(Clone, Copy)]
 pub struct Shared {
-    /// Compact force densities, (x, y, z, 0) per particle.
-    pub f: *mut P4,
+    /// Each particle's u and its force density's sum, side by side in one cache line.
+    pub uf: *mut UF,
     /// Bond state (state layout).
     pub st: *mut u8,
     /// Effective stiffness, state layout.
     pub keff: *mut f32,
     /// Effective stiffness, list order.
     pub kb: *mut f32,
+}
+
+impl Shared {
+    /// Where particle l's u starts (four f64).
+    #[inline(always)]
+    fn u(self) -> impl Fn(usize) -> *const f64 {
+        // SAFETY (of the callers' reads): l indexes the particles (see `slab`).
+        move |l| unsafe { self.uf.add(l) as *const f64 }
+    }
+    /// Where particle l's force sum starts (four f64).
+    #[inline(always)]
+    fn f(self) -> impl Fn(usize) -> *mut f64 {
+        move |l| unsafe { (self.uf.add(l) as *mut f64).add(4) }
+    }
 }
 
 // SAFETY: the slab tasks of one colour write disjoint particles' forces and bonds.
@@ -146,7 +198,6 @@ unsafe impl Sync for Shared {}
 /// bonds.
 pub unsafe fn slab(
     plan: &CompactPlan,
-    u: &[P4],
     sh: Shared,
     slab: usize,
     fracture: bool,
@@ -157,17 +208,17 @@ pub unsafe fn slab(
         // SAFETY: the CPU supports the features the function was compiled for.
         return unsafe {
             if fracture {
-                slab_avx2::<true>(plan, u, sh, slab)
+                slab_avx2::<true>(plan, sh, slab)
             } else {
-                slab_avx2::<false>(plan, u, sh, slab)
+                slab_avx2::<false>(plan, sh, slab)
             }
         };
     }
     unsafe {
         if fracture {
-            slab_portable::<true>(plan, u, sh, slab)
+            slab_portable::<true>(plan, sh, slab)
         } else {
-            slab_portable::<false>(plan, u, sh, slab)
+            slab_portable::<false>(plan, sh, slab)
         }
     }
 }
@@ -190,17 +241,29 @@ unsafe fn break_bond(plan: &CompactPlan, sh: Shared, i: usize) -> bool {
     }
 }
 
+/// The pipelined AVX2 build: the slab's pairs of entries as one stream (every list is whole
+/// pairs, `own` names each pair's particle), in three stages a pair apart: the loads, ζ and
+/// |ζ|² of pair p + 2, the square roots and division of pair p + 1, the forces of pair p. Each
+/// stage's inputs were computed an iteration earlier, so the long chain of a pair (the
+/// neighbour's load, |ζ|², the square root, the division, the scatter) does not hold the
+/// core's window full of waiting work. The same operations on each bond, in the same order for
+/// each sum, as the portable build: the same bits. On the fibre block (AMD EPYC, one thread) the
+/// step took 0.92-0.94 of the time of the same loop without the stages.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn slab_avx2<const FRACTURE: bool>(
-    plan: &CompactPlan,
-    u: &[P4],
-    sh: Shared,
-    slab: usize,
-) -> u64 {
+unsafe fn slab_avx2<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, slab: usize) -> u64 {
     use std::arch::x86_64::*;
-    let (start, nbr, off) = (plan.start.as_ptr(), plan.nbr.as_ptr(), plan.off.as_ptr());
-    let (consts, u, f, kb) = (plan.consts.as_ptr(), u.as_ptr(), sh.f, sh.kb);
+    let range = plan.slabs[slab].clone();
+    let (p0, p1) = (
+        plan.start[range.start] as usize / 2,
+        plan.start[range.end] as usize / 2,
+    );
+    if p0 == p1 {
+        return 0;
+    }
+    let (nbr, off, own) = (plan.nbr.as_ptr(), plan.off.as_ptr(), plan.own.as_ptr());
+    let (consts, kb) = (plan.consts.as_ptr(), sh.kb);
+    let (u, f) = (sh.u(), sh.f());
     let mut broken = 0;
     // ζ, |ζ|² and the stiffness of bond i (0 once broken, breaking it here when past s0).
     let bond = |i: usize, uh: __m256d, broken: &mut u64| {
@@ -208,7 +271,7 @@ unsafe fn slab_avx2<const FRACTURE: bool>(
         unsafe {
             let l = *nbr.add(i) as usize;
             let b = &*consts.add(*off.add(i) as usize);
-            let ul = _mm256_load_pd(u.add(l) as *const f64);
+            let ul = _mm256_load_pd(u(l));
             let z = _mm256_add_pd(_mm256_load_pd(b.xi.0.as_ptr()), _mm256_sub_pd(ul, uh));
             let q = _mm256_mul_pd(z, z);
             // (ζx² + ζz², ζy² + 0), then the two added.
@@ -222,47 +285,85 @@ unsafe fn slab_avx2<const FRACTURE: bool>(
             (l, z, r2, w, b.inv_len)
         }
     };
-    // SAFETY: as above; slab s's pairs write particles of slabs s and s + 1 only.
-    unsafe {
-        let one = _mm_set1_pd(1.0);
-        for h in plan.slabs[slab].clone() {
-            let uh = _mm256_load_pd(u.add(h) as *const f64);
-            let (mut acc, mut acc2) = (_mm256_setzero_pd(), _mm256_setzero_pd());
-            let (a, e) = (*start.add(h) as usize, *start.add(h + 1) as usize);
-            let mut i = a;
-            // Two bonds at a time: their 1 / |ζ| in one square root and one division.
-            while i + 1 < e {
-                let (la, za, r2a, wa, ila) = bond(i, uh, &mut broken);
-                let (lb, zb, r2b, wb, ilb) = bond(i + 1, uh, &mut broken);
-                let inv = _mm_div_pd(one, _mm_sqrt_pd(_mm_unpacklo_pd(r2a, r2b)));
-                let c = _mm_mul_pd(_mm_set_pd(wb, wa), _mm_sub_pd(_mm_set_pd(ilb, ila), inv));
-                let fa = _mm256_mul_pd(_mm256_broadcastsd_pd(c), za);
-                let fb = _mm256_mul_pd(
-                    _mm256_permute4x64_pd::<0b01_01_01_01>(_mm256_castpd128_pd256(c)),
-                    zb,
-                );
-                acc = _mm256_add_pd(acc, fa);
-                acc2 = _mm256_add_pd(acc2, fb);
-                let pa = f.add(la) as *mut f64;
-                _mm256_store_pd(pa, _mm256_sub_pd(_mm256_load_pd(pa), fa));
-                let pb = f.add(lb) as *mut f64;
-                _mm256_store_pd(pb, _mm256_sub_pd(_mm256_load_pd(pb), fb));
-                i += 2;
-            }
-            if i < e {
-                let (la, za, r2a, wa, ila) = bond(i, uh, &mut broken);
-                let c = super::pmb::pair_scale(wa, ila, _mm_cvtsd_f64(r2a));
-                let fa = _mm256_mul_pd(_mm256_set1_pd(c), za);
-                acc = _mm256_add_pd(acc, fa);
-                let pa = f.add(la) as *mut f64;
-                _mm256_store_pd(pa, _mm256_sub_pd(_mm256_load_pd(pa), fa));
-            }
-            let fh = f.add(h) as *mut f64;
-            _mm256_store_pd(
-                fh,
-                _mm256_add_pd(_mm256_load_pd(fh), _mm256_add_pd(acc, acc2)),
-            );
+    // Stage 1: pair p's two bonds up to |ζ|².
+    let load = |p: usize, broken: &mut u64| {
+        // SAFETY: p < p1 indexes `own`, its particle the vectors (see `slab`).
+        unsafe {
+            let uh = _mm256_load_pd(u(*own.add(p) as usize));
+            let (la, za, r2a, wa, ila) = bond(2 * p, uh, broken);
+            let (lb, zb, r2b, wb, ilb) = bond(2 * p + 1, uh, broken);
+            (
+                (la, lb, za, zb),
+                _mm_unpacklo_pd(r2a, r2b),
+                _mm_set_pd(wb, wa),
+                _mm_set_pd(ilb, ila),
+            )
         }
+    };
+    let one = _mm_set1_pd(1.0);
+    // Stage 2: the two bonds' scales k (1 / |ξ| − 1 / |ζ|), in one square root and division.
+    let scale = |r2: __m128d, w: __m128d, il: __m128d| {
+        _mm_mul_pd(w, _mm_sub_pd(il, _mm_div_pd(one, _mm_sqrt_pd(r2))))
+    };
+    let (mut acc, mut acc2) = (_mm256_setzero_pd(), _mm256_setzero_pd());
+    // SAFETY: as above; slab s's pairs write particles of slabs s and s + 1 only.
+    let mut h = unsafe { *own.add(p0) as usize };
+    // Stage 3: pair p's forces, into the particle's sums and its neighbours'; the particle's
+    // sums out when its list ends.
+    let mut forces = |p: usize,
+                      (la, lb, za, zb): (usize, usize, __m256d, __m256d),
+                      c: __m128d,
+                      acc: &mut __m256d,
+                      acc2: &mut __m256d| {
+        // SAFETY: as above.
+        unsafe {
+            let fa = _mm256_mul_pd(_mm256_broadcastsd_pd(c), za);
+            let fb = _mm256_mul_pd(
+                _mm256_permute4x64_pd::<0b01_01_01_01>(_mm256_castpd128_pd256(c)),
+                zb,
+            );
+            *acc = _mm256_add_pd(*acc, fa);
+            *acc2 = _mm256_add_pd(*acc2, fb);
+            let pa = f(la);
+            _mm256_store_pd(pa, _mm256_sub_pd(_mm256_load_pd(pa), fa));
+            let pb = f(lb);
+            _mm256_store_pd(pb, _mm256_sub_pd(_mm256_load_pd(pb), fb));
+            let next = *own.add(p + 1) as usize;
+            if next != h {
+                let fh = f(h);
+                _mm256_store_pd(
+                    fh,
+                    _mm256_add_pd(_mm256_load_pd(fh), _mm256_add_pd(*acc, *acc2)),
+                );
+                (*acc, *acc2) = (_mm256_setzero_pd(), _mm256_setzero_pd());
+                h = next;
+            }
+        }
+    };
+    let (mut ends, r2, w, il) = load(p0, &mut broken);
+    let mut c = scale(r2, w, il);
+    let mut next = if p0 + 1 < p1 {
+        load(p0 + 1, &mut broken)
+    } else {
+        (ends, r2, w, il)
+    };
+    let mut p = p0;
+    while p + 2 < p1 {
+        forces(p, ends, c, &mut acc, &mut acc2);
+        ends = next.0;
+        c = scale(next.1, next.2, next.3);
+        next = load(p + 2, &mut broken);
+        p += 1;
+    }
+    forces(p, ends, c, &mut acc, &mut acc2);
+    if p + 1 < p1 {
+        forces(
+            p + 1,
+            next.0,
+            scale(next.1, next.2, next.3),
+            &mut acc,
+            &mut acc2,
+        );
     }
     broken
 }
@@ -270,21 +371,19 @@ unsafe fn slab_avx2<const FRACTURE: bool>(
 /// The portable build of [`slab`]: the vector build's operations lane by lane, in its order
 /// (the bonds in twos, the even ones' sum and the odd ones' kept apart until the end).
 #[inline(always)]
-unsafe fn slab_portable<const FRACTURE: bool>(
-    plan: &CompactPlan,
-    u: &[P4],
-    sh: Shared,
-    slab: usize,
-) -> u64 {
+unsafe fn slab_portable<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, slab: usize) -> u64 {
     let mut broken = 0;
     for h in plan.slabs[slab].clone() {
-        let uh = u[h].0;
+        let (u, f) = (sh.u(), sh.f());
+        // SAFETY: h is a particle of the slab (see `slab`).
+        let uh = unsafe { *(u(h) as *const [f64; 4]) };
         let mut acc = [[0.0; 4]; 2];
         let (a, e) = (plan.start[h] as usize, plan.start[h + 1] as usize);
         for i in a..e {
             let l = plan.nbr[i] as usize;
             let b = &plan.consts[plan.off[i] as usize];
-            let ul = u[l].0;
+            // SAFETY: l is a particle (see `slab`).
+            let ul = unsafe { *(u(l) as *const [f64; 4]) };
             let z: [f64; 4] = std::array::from_fn(|d| b.xi.0[d] + (ul[d] - uh[d]));
             let q = z.map(|x| x * x);
             let r2 = (q[0] + q[2]) + (q[1] + q[3]);
@@ -299,14 +398,14 @@ unsafe fn slab_portable<const FRACTURE: bool>(
             // goes to the even one.
             let k = (i - a) % 2;
             // SAFETY: slab s's pairs write particles of slabs s and s + 1 only (see `slab`).
-            let fl = unsafe { &mut (*sh.f.add(l)).0 };
+            let fl = unsafe { &mut *(f(l) as *mut [f64; 4]) };
             for d in 0..4 {
                 let fb = c * z[d];
                 acc[k][d] += fb;
                 fl[d] -= fb;
             }
         }
-        let fh = unsafe { &mut (*sh.f.add(h)).0 };
+        let fh = unsafe { &mut *(f(h) as *mut [f64; 4]) };
         for d in 0..4 {
             fh[d] += acc[0][d] + acc[1][d];
         }
