@@ -1,9 +1,10 @@
-//! `solid-solver bench`: the force-and-step kernel, PMB, bonds with |ξ| ≤ 3.0001 Δs (the
-//! `lammps` convention), velocity Verlet, fracture checks on (no bond reaches s0), no
-//! contact, no output; on an n³ cubic block (`--geometry cube`, the best case) or on the
-//! fibre block of SPEC §4 (`--geometry fibres`: 0.989 x 0.489 x 0.25 at Δs = 4.12e-3,
-//! fibres 3 spacings thick, solid fraction 0.071, about 124,000 particles in runs of about
-//! 3: the application's case).
+//! `solid-solver bench`: the force-and-step kernel, PMB, velocity Verlet, fracture checks on
+//! (no bond reaches s0), no contact, no output; on an n³ cubic block (`--geometry cube`, the
+//! best case, with LAMMPS's family: |ξ| ≤ 3.0001 Δs) or on the fibre block of SPEC §4
+//! (`--geometry fibres`: 0.989 x 0.489 x 0.25 at Δs = 4.12e-3, fibres 3 spacings thick, solid
+//! fraction 0.071, about 124,000 particles in runs of about 3, with `configs/thesis-ablator`'s
+//! partial-volume family, |ξ| < δ + Δs/2: the application's case, 6.28 M directed bonds).
+//! `--family` picks the other convention.
 
 use crate::schema::*;
 use crate::solid::Solid;
@@ -26,11 +27,25 @@ pub const FIBRES_SPACING: f64 = 0.00412;
 
 /// The bench's `[solid]` section on an n³ cube.
 pub fn section(n: usize, horizon: f64, threads: usize) -> SolidSection {
-    section_of(BenchGeometry::Cube(n), horizon, threads)
+    section_of(BenchGeometry::Cube(n), horizon, threads, None)
 }
 
-/// The bench's `[solid]` section.
-pub fn section_of(geometry: BenchGeometry, horizon: f64, threads: usize) -> SolidSection {
+/// The family convention a geometry's bench takes unless told: LAMMPS's for the cube (the
+/// comparison with LAMMPS), the thesis case's for the fibre block.
+pub fn default_family(geometry: BenchGeometry) -> FamilyConvention {
+    match geometry {
+        BenchGeometry::Cube(_) => FamilyConvention::Lammps,
+        BenchGeometry::Fibres => FamilyConvention::PartialVolume,
+    }
+}
+
+/// The bench's `[solid]` section (`family`: None for the geometry's own).
+pub fn section_of(
+    geometry: BenchGeometry,
+    horizon: f64,
+    threads: usize,
+    family: Option<FamilyConvention>,
+) -> SolidSection {
     let (spacing, shape) = match geometry {
         BenchGeometry::Cube(n) => (
             1.0,
@@ -56,7 +71,7 @@ pub fn section_of(geometry: BenchGeometry, horizon: f64, threads: usize) -> Soli
     SolidSection {
         spacing,
         horizon,
-        family: FamilyConvention::Lammps,
+        family: family.unwrap_or(default_family(geometry)),
         origin: [0.0; 3],
         geometry: vec![shape],
         precrack: vec![],
@@ -131,8 +146,9 @@ pub fn run(
     steps: usize,
     threads: usize,
     kernel: Option<crate::PmbKernel>,
+    family: Option<FamilyConvention>,
 ) -> Result<BenchResult, crate::SetupError> {
-    let sec = section_of(geometry, horizon, threads);
+    let sec = section_of(geometry, horizon, threads, family);
     let mut solid = Solid::new(&sec)?;
     if let Some(k) = kernel {
         solid.set_pmb_kernel(k);

@@ -194,6 +194,7 @@ impl CoupledSolid {
             contact = s.solid.contact_enabled(),
             contact_from = s.sec.contact_source(),
             particles = s.solid.len(),
+            bonds = s.solid.bond_count(),
             markers = s.markers.len(),
             "critical stretch"
         );

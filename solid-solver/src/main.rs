@@ -60,6 +60,10 @@ enum Cmd {
         /// (each pair from both ends).
         #[arg(long, default_value = "default")]
         kernel: String,
+        /// Family convention: default (lammps for the cube, partial-volume for the fibre block,
+        /// as configs/thesis-ablator has it), lammps or partial-volume.
+        #[arg(long, default_value = "default")]
+        family: String,
     },
     /// Runs a validation: bar-wave, block-tension, beam-bending or fracture-toughness.
     Validate {
@@ -148,7 +152,16 @@ fn main() -> anyhow::Result<()> {
             steps,
             threads,
             kernel,
+            family,
         } => {
+            let family = match family.as_str() {
+                "default" => None,
+                "lammps" => Some(solid_solver::schema::FamilyConvention::Lammps),
+                "partial-volume" => Some(solid_solver::schema::FamilyConvention::PartialVolume),
+                other => anyhow::bail!(
+                    "bench --family: got {other:?}, expected default, lammps or partial-volume"
+                ),
+            };
             let kernel = match kernel.as_str() {
                 "default" => None,
                 "half" => Some(solid_solver::PmbKernel::Half),
@@ -165,7 +178,7 @@ fn main() -> anyhow::Result<()> {
                 "fibres" => bench::BenchGeometry::Fibres,
                 other => anyhow::bail!("bench --geometry: got {other:?}, expected cube or fibres"),
             };
-            let r = bench::run(geometry, horizon, steps, threads, kernel)?;
+            let r = bench::run(geometry, horizon, steps, threads, kernel, family)?;
             let cpu = r
                 .cpu_ns
                 .map(|c| format!("{c:.3}"))
