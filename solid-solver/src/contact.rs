@@ -143,6 +143,7 @@ struct Ctx<'a> {
 
 /// Adds the contact force densities C_h; `broke`: bonds broke in this sub-step's force
 /// pass (the list must take their pairs).
+#[cfg(test)]
 pub(crate) fn add_contact(
     model: &Model,
     state: &State,
@@ -151,13 +152,59 @@ pub(crate) fn add_contact(
     pool: &ThreadPool,
     broke: bool,
 ) {
+    if contact_forces(model, state, cl, pool, broke) {
+        for d in 0..3 {
+            for c in 0..force[d].len() {
+                force[d][c] += cl.f[d][c];
+            }
+        }
+    }
+}
+
+/// The contact force densities C_h into `cl.f`; returns whether there are any (false: none
+/// to add, `cl.f` not written). `broke`: bonds broke in this sub-step's force pass (the list
+/// must take their pairs).
+pub(crate) fn contact_forces(
+    model: &Model,
+    state: &State,
+    cl: &mut CellList,
+    pool: &ThreadPool,
+    broke: bool,
+) -> bool {
     let ctx = Ctx { model, state, pool };
     let rc = ctx.model.terms.contact_radius;
-    let n = ctx.len();
     let half_skin2 = (0.5 * SKIN * rc) * (0.5 * SKIN * rc);
     // The positions and whether any moved half a skin since the build, in one parallel pass
     // (each sub-step, so it is most of contact's cost while the body is intact).
     const K: usize = crate::forces::PARTICLE_CHUNK;
+    let far = |x: &[f64; 3], b: &[f64; 3]| {
+        let d: [f64; 3] = std::array::from_fn(|k| x[k] - b[k]);
+        d[0] * d[0] + d[1] * d[1] + d[2] * d[2] > half_skin2
+    };
+    // An intact body with a valid list needs the positions only if some particle moved (or a
+    // bond broke): the check then reads them without keeping them, and the same test on the
+    // same values decides.
+    let idle = cl.listed && cl.total == 0 && !broke;
+    let moved = if idle {
+        pool.install(|| {
+            cl.x_built
+                .par_chunks(K)
+                .enumerate()
+                .map(|(j, built)| {
+                    let mut moved = false;
+                    for (i, b) in built.iter().enumerate() {
+                        moved |= far(&ctx.position(j * K + i), b);
+                    }
+                    moved
+                })
+                .reduce(|| false, |a, b| a || b)
+        })
+    } else {
+        false
+    };
+    if idle && !moved {
+        return false;
+    }
     let moved = pool.install(|| {
         cl.x.par_chunks_mut(K)
             .zip(cl.x_built.par_chunks(K))
@@ -166,8 +213,7 @@ pub(crate) fn add_contact(
                 let mut moved = false;
                 for (i, (x, b)) in x.iter_mut().zip(built).enumerate() {
                     *x = ctx.position(j * K + i);
-                    let d: [f64; 3] = std::array::from_fn(|k| x[k] - b[k]);
-                    moved |= d[0] * d[0] + d[1] * d[1] + d[2] * d[2] > half_skin2;
+                    moved |= far(x, b);
                 }
                 moved
             })
@@ -178,25 +224,24 @@ pub(crate) fn add_contact(
     }
     if cl.listed && cl.total == 0 {
         // No unbonded pair within reach (an intact body): no contact force.
-        return;
+        return false;
     }
     if cl.listed {
         ctx.contact_from_list(cl);
     } else {
         ctx.contact_by_cells(cl);
     }
-    for d in 0..3 {
-        for c in 0..n {
-            force[d][c] += cl.f[d][c];
-        }
+    true
+}
+
+impl CellList {
+    /// The contact force densities of the last [`contact_forces`] that returned true.
+    pub(crate) fn forces(&self) -> &[Vec<f64>; 3] {
+        &self.f
     }
 }
 
 impl Ctx<'_> {
-    fn len(&self) -> usize {
-        self.model.x0.len()
-    }
-
     fn position(&self, c: usize) -> [f64; 3] {
         std::array::from_fn(|d| self.model.x0[c][d] + self.state.u[d][c])
     }

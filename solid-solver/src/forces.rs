@@ -104,10 +104,11 @@ pub(crate) fn compute_forces(
     if model.terms.pair_damping > 0.0 {
         crate::damping::add_damping(model, state, work, pool);
     }
-    if let Some(cl) = &mut work.contact {
-        crate::contact::add_contact(model, state, cl, &mut work.force, pool, broken > 0);
-    }
-    finish_accelerations(model, state, work, ext, pool, kick);
+    let contact = match &mut work.contact {
+        Some(cl) => crate::contact::contact_forces(model, state, cl, pool, broken > 0),
+        None => false,
+    };
+    finish_accelerations(model, state, work, ext, pool, kick, contact);
     work.forces_stale = false;
     broken
 }
@@ -118,7 +119,9 @@ pub(crate) const PARTICLE_CHUNK: usize = 4096;
 /// The force density's other terms and the accelerations, in one pass over the particles in
 /// parallel (element-wise, so the same bits at any thread count): F += F_ext + b − c_g V, the
 /// tractions, A = F / ρ (0 off the free particles), and with `kick` = Some(h) Verlet's closing
-/// half kick V += h A.
+/// half kick V += h A. Where the compact kernel left its sums in `work.uf`, F starts from them
+/// (zeroing them for the next pass) plus, with `contact`, the contact forces: F = bonds +
+/// contact, as the separate passes summed it.
 fn finish_accelerations(
     model: &Model,
     state: &mut State,
@@ -126,6 +129,7 @@ fn finish_accelerations(
     ext: &[Vec<f64>; 3],
     pool: &ThreadPool,
     kick: Option<f64>,
+    contact: bool,
 ) {
     const K: usize = PARTICLE_CHUNK;
     let t = state.time;
@@ -147,6 +151,34 @@ fn finish_accelerations(
     // The three components in one pass over the particles (a task per chunk of particles;
     // three passes, one per component, took 1.2-1.25 times as long on the fibre block).
     let free = &model.free[..];
+    // The sums' source: the compact kernel's lines, or the force arrays (with the contact
+    // forces added first where the lines are not the source).
+    let sums = std::mem::take(&mut work.sums_in_uf).then_some(SendUf(work.uf.as_mut_ptr()));
+    let cf = work
+        .contact
+        .as_ref()
+        .filter(|_| contact)
+        .map(|cl| cl.forces());
+    if let (None, Some(cf)) = (&sums, cf) {
+        let [fx, fy, fz] = &mut work.force;
+        pool.install(|| {
+            (
+                fx.par_chunks_mut(K),
+                fy.par_chunks_mut(K),
+                fz.par_chunks_mut(K),
+            )
+                .into_par_iter()
+                .enumerate()
+                .for_each(|(j, (fx, fy, fz))| {
+                    for (f, c) in [fx, fy, fz].into_iter().zip(cf) {
+                        for (f, c) in f.iter_mut().zip(&c[j * K..]) {
+                            *f += c;
+                        }
+                    }
+                })
+        });
+    }
+    let cf = cf.filter(|_| sums.is_some());
     let [fx, fy, fz] = &mut work.force;
     let [ax, ay, az] = &mut state.a;
     let [vx, vy, vz] = &mut state.v;
@@ -173,6 +205,23 @@ fn finish_accelerations(
             .for_each(
                 |(j, ((((fx, fy, fz), (ax, ay, az)), (vx, vy, vz)), (ex, ey, ez)))| {
                     let m = &free[j * K..][..fx.len()];
+                    if let Some(uf) = &sums {
+                        // SAFETY: chunk j's lines, which no other task touches.
+                        let uf =
+                            unsafe { std::slice::from_raw_parts_mut(uf.0.add(j * K), fx.len()) };
+                        for (i, l) in uf.iter_mut().enumerate() {
+                            let [a, b, c, _] = l.f.0;
+                            (fx[i], fy[i], fz[i]) = (a, b, c);
+                            l.f = crate::material::pmb_compact::P4::default();
+                        }
+                        if let Some(cf) = cf {
+                            for (f, c) in [&mut *fx, &mut *fy, &mut *fz].into_iter().zip(cf) {
+                                for (f, c) in f.iter_mut().zip(&c[j * K..]) {
+                                    *f += c;
+                                }
+                            }
+                        }
+                    }
                     for (d, (f, a, v, e)) in [(fx, ax, vx, ex), (fy, ay, vy, ey), (fz, az, vz, ez)]
                         .into_iter()
                         .enumerate()
@@ -374,6 +423,16 @@ fn compact_pass(
         // slabs s and s + 1); the arrays outlive the pass.
         unsafe { pmb_compact::slab(plan, sh, s, fracture, portable) }
     });
+    // Without pair damping the closing pass takes the sums from here (and zeroes them);
+    // with it, the sums go out into the force arrays first, for the damping to add to.
+    work.sums_in_uf = model.terms.pair_damping <= 0.0;
+    let broken: u64 = work.slab_broken.iter().sum();
+    if broken > 0 {
+        mirror_broken(model, state, work, pool);
+    }
+    if work.sums_in_uf {
+        return 2 * broken;
+    }
     // The sums out into the force arrays, and back to zero for the next pass.
     let [fx, fy, fz] = &mut work.force;
     pool.install(|| {
@@ -390,10 +449,6 @@ fn compact_pass(
                 }
             })
     });
-    let broken: u64 = work.slab_broken.iter().sum();
-    if broken > 0 {
-        mirror_broken(model, state, work, pool);
-    }
     2 * broken
 }
 
@@ -510,6 +565,12 @@ fn by_colour(
 /// The bond state pointer, for the mirror pass of the compact kernel.
 #[derive(Clone, Copy)]
 struct SendState(*mut u8);
+
+/// The compact kernel's lines, for the closing pass's chunks.
+struct SendUf(*mut crate::material::pmb_compact::UF);
+// SAFETY: the closing pass's tasks touch disjoint chunks.
+unsafe impl Send for SendUf {}
+unsafe impl Sync for SendUf {}
 // SAFETY: the mirror tasks write disjoint entries (see `pmb_half::mirror`).
 unsafe impl Send for SendState {}
 unsafe impl Sync for SendState {}

@@ -108,6 +108,7 @@ impl Solid {
                 half,
                 compact: None,
                 uf: Vec::new(),
+                sums_in_uf: false,
                 portable: false,
                 // The padded mirrors and sums: on first use (see `forces::sync_padded`).
                 f_pad: [vec![], vec![], vec![]],

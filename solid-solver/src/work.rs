@@ -41,6 +41,9 @@ pub(crate) struct Work {
     /// The compact kernel's u and force sums, a line per particle (allocated with the lists;
     /// the sums are zero between passes).
     pub(crate) uf: Vec<crate::material::pmb_compact::UF>,
+    /// Whether the last compact pass left its sums in `uf` for the closing pass to take
+    /// (without pair damping), instead of copying them out into the force arrays.
+    pub(crate) sums_in_uf: bool,
     /// Run the compact kernel's portable build even where the CPU has the vector one (tests:
     /// both give the same bits).
     pub(crate) portable: bool,

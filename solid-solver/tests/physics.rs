@@ -1109,6 +1109,49 @@ fn contact_is_zero_beyond_its_radius_and_equal_and_opposite_within() {
     );
 }
 
+/// The compact kernel hands its bond sums to the closing pass, which adds the contact forces
+/// there; the half kernel's sums go through the force arrays with the contact added after.
+/// Both ways give the same force densities (to the kernels' round-off, 1e-12) on two blocks
+/// pressed together (each one's bonds stretched, contact between them), where the contact is
+/// there to add (the test fails without it). Forces taken twice: the sums start from zero.
+#[test]
+fn the_compact_kernels_sums_take_the_contact_forces_as_the_force_arrays_do() {
+    use solid_solver::PmbKernel;
+    let mut s = [two_blocks([4.0, 4.0, 4.0]), two_blocks([4.0, 4.0, 4.0])];
+    s[0].set_pmb_kernel(PmbKernel::Compact);
+    s[1].set_pmb_kernel(PmbKernel::Half);
+    for k in &mut s {
+        for c in 0..k.len() {
+            let x = k.reference_position(c);
+            let u = if x[0] > 6.0 {
+                [-4.2, 0.01 * (0.7 * x[1]).sin(), 0.0]
+            } else {
+                [0.0, 0.0, 0.01 * (0.9 * x[2]).cos()]
+            };
+            k.set_state(c, u, [0.0; 3]);
+        }
+        // Twice: the second pass must start from zeroed sums.
+        k.evaluate_forces();
+        k.evaluate_forces();
+    }
+    let (mut fmax, mut worst, mut facing) = (0.0f64, 0.0f64, 0.0f64);
+    for c in 0..s[0].len() {
+        let (a, b) = (s[0].force_density(c), s[1].force_density(c));
+        for d in 0..3 {
+            fmax = fmax.max(a[d].abs());
+            worst = worst.max((a[d] - b[d]).abs());
+        }
+        if (3.0..9.0).contains(&s[0].reference_position(c)[0]) {
+            facing = facing.max(a[0].abs());
+        }
+    }
+    assert!(facing > 0.0, "the facing layers should feel the contact");
+    assert!(
+        worst <= 1e-12 * fmax,
+        "compact against half: {worst:e} of {fmax:e}"
+    );
+}
+
 /// Two identical free bars (12 x 3 x 3) meeting head-on: the contact force is a spring that
 /// stores and returns the energy of the approach, and the contact (9 facing pairs, k_c = 15 c0) is
 /// about 8 times stiffer than a bar (E A / L), so, as two equal elastic bars in a stiff impact
