@@ -806,6 +806,46 @@ fn the_compact_kernels_vector_and_portable_builds_give_the_same_bits() {
     }
 }
 
+/// The compact kernel copies u, ghosts included, after the ghosts are put on their prescribed
+/// motion: on a fibre block whose bottom layer is moved by a ramp (which the drift alone would
+/// not follow: it puts a ghost at u + dt v, the ramp at u(t + dt)), the compact kernel's run
+/// follows the half kernel's (the same pair arithmetic, other round-off: 1e-10 of the
+/// displacement; the test failed when a version that wrote the kernel's copy in the drift
+/// did not rewrite the ghosts' entries).
+#[test]
+fn the_compact_kernel_sees_the_ghosts_where_their_motion_puts_them() {
+    use solid_solver::PmbKernel;
+    let sec = section(
+        "spacing = 1.0\nthreads = 2\n[[solid.geometry]]\nkind = \"fibres\"\nmin = [0.0, 0.0, 0.0]\nmax = [24.0, 20.0, 10.0]\ndiameter = 3.0\nlength = 14.0\nspread_deg = 10.0\nsolid_fraction = 0.12\nseed = 3\n[[solid.boundary]]\nmin = [-1.0, -1.0, -1.0]\nmax = [30.0, 30.0, 2.0]\ndisplacement = [0.05, 0.0, 0.02]\nramp_time = 2.0\n[solid.material]\nmodel = \"pmb\"\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 1.0\nfracture = false\n",
+    );
+    let mut s = [Solid::new(&sec).unwrap(), Solid::new(&sec).unwrap()];
+    assert_eq!(s[0].pmb_kernel(), PmbKernel::Compact);
+    s[1].set_pmb_kernel(PmbKernel::Half);
+    let dt = s[0].stable_dt();
+    for _ in 0..30 {
+        for k in &mut s {
+            k.advance(dt).unwrap();
+        }
+    }
+    let (mut umax, mut worst) = (0.0f64, 0.0f64);
+    for c in 0..s[0].len() {
+        let (p, q, x) = (
+            s[0].position(c),
+            s[1].position(c),
+            s[0].reference_position(c),
+        );
+        for d in 0..3 {
+            umax = umax.max((p[d] - x[d]).abs());
+            worst = worst.max((p[d] - q[d]).abs());
+        }
+    }
+    assert!(umax > 1e-3, "the body should move: {umax:e}");
+    assert!(
+        worst <= 1e-10 * umax,
+        "compact against half: {worst:e} of {umax:e}"
+    );
+}
+
 fn half_and_full_agree(sec: &SolidSection, x_mid: f64) {
     use solid_solver::PmbKernel;
     let mut s = [
