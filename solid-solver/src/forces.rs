@@ -120,8 +120,8 @@ pub(crate) const PARTICLE_CHUNK: usize = 4096;
 /// parallel (element-wise, so the same bits at any thread count): F += F_ext + b − c_g V, the
 /// tractions, A = F / ρ (0 off the free particles), and with `kick` = Some(h) Verlet's closing
 /// half kick V += h A. Where the compact kernel left its sums in `work.uf`, F starts from them
-/// (zeroing them for the next pass) plus, with `contact`, the contact forces: F = bonds +
-/// contact, as the separate passes summed it.
+/// (zeroing them for the next pass); with `contact`, the contact forces are added to F first:
+/// F = bonds (+ pair damping) + contact, as the separate passes summed it.
 fn finish_accelerations(
     model: &Model,
     state: &mut State,
@@ -151,34 +151,14 @@ fn finish_accelerations(
     // The three components in one pass over the particles (a task per chunk of particles;
     // three passes, one per component, took 1.2-1.25 times as long on the fibre block).
     let free = &model.free[..];
-    // The sums' source: the compact kernel's lines, or the force arrays (with the contact
-    // forces added first where the lines are not the source).
+    // The sums' source: the compact kernel's lines, or the force arrays; then the contact
+    // forces, if any, added in the same chunk.
     let sums = std::mem::take(&mut work.sums_in_uf).then_some(SendUf(work.uf.as_mut_ptr()));
     let cf = work
         .contact
         .as_ref()
         .filter(|_| contact)
         .map(|cl| cl.forces());
-    if let (None, Some(cf)) = (&sums, cf) {
-        let [fx, fy, fz] = &mut work.force;
-        pool.install(|| {
-            (
-                fx.par_chunks_mut(K),
-                fy.par_chunks_mut(K),
-                fz.par_chunks_mut(K),
-            )
-                .into_par_iter()
-                .enumerate()
-                .for_each(|(j, (fx, fy, fz))| {
-                    for (f, c) in [fx, fy, fz].into_iter().zip(cf) {
-                        for (f, c) in f.iter_mut().zip(&c[j * K..]) {
-                            *f += c;
-                        }
-                    }
-                })
-        });
-    }
-    let cf = cf.filter(|_| sums.is_some());
     let [fx, fy, fz] = &mut work.force;
     let [ax, ay, az] = &mut state.a;
     let [vx, vy, vz] = &mut state.v;
@@ -214,11 +194,11 @@ fn finish_accelerations(
                             (fx[i], fy[i], fz[i]) = (a, b, c);
                             l.f = crate::material::pmb_compact::P4::default();
                         }
-                        if let Some(cf) = cf {
-                            for (f, c) in [&mut *fx, &mut *fy, &mut *fz].into_iter().zip(cf) {
-                                for (f, c) in f.iter_mut().zip(&c[j * K..]) {
-                                    *f += c;
-                                }
+                    }
+                    if let Some(cf) = cf {
+                        for (f, c) in [&mut *fx, &mut *fy, &mut *fz].into_iter().zip(cf) {
+                            for (f, c) in f.iter_mut().zip(&c[j * K..]) {
+                                *f += c;
                             }
                         }
                     }

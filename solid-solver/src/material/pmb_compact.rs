@@ -7,11 +7,12 @@
 //!
 //! The particles' u and force sums are kept here side by side, one 64-byte line per particle
 //! ([`UF`]: u as (x, y, z, 0) and the sum as (x, y, z, 0)), copied in from the state's arrays
-//! before the pass and out into the force arrays after it: a bond's ζ, its force and the two
-//! ends' sums are then one vector operation each instead of three scalar ones (the kernel ran
-//! out of instruction slots, not of memory: the same loop with every neighbour in L1 was no
-//! faster), and a bond's neighbour is one line to fetch, not two. |ζ|² is (ζx² + ζz²) + ζy²,
-//! the order the vector's halves give, in both builds.
+//! before the pass; the sub-step's closing pass takes the sums from there (or they are copied
+//! out into the force arrays first, where pair damping adds to them). A bond's ζ, its force and
+//! the two ends' sums are then one vector operation each instead of three scalar ones (the
+//! kernel ran out of instruction slots, not of memory: the same loop with every neighbour in
+//! L1 was no faster), and a bond's neighbour is one line to fetch, not two. |ζ|² is (ζx² +
+//! ζz²) + ζy², the order the vector's halves give, in both builds.
 //!
 //! Each particle h keeps the bonds to the neighbours l after it in lattice order (the upper half
 //! of its stencil), with the bond's stencil offset and its index in the state layout, and a copy
