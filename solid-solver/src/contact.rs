@@ -175,50 +175,36 @@ pub(crate) fn contact_forces(
     let rc = ctx.model.terms.contact_radius;
     let half_skin2 = (0.5 * SKIN * rc) * (0.5 * SKIN * rc);
     // The positions and whether any moved half a skin since the build, in one parallel pass
-    // (each sub-step, so it is most of contact's cost while the body is intact).
+    // (each sub-step, so it is most of contact's cost while the body is intact); `store`: keep
+    // the positions in `cl.x`.
     const K: usize = crate::forces::PARTICLE_CHUNK;
-    let far = |x: &[f64; 3], b: &[f64; 3]| {
-        let d: [f64; 3] = std::array::from_fn(|k| x[k] - b[k]);
-        d[0] * d[0] + d[1] * d[1] + d[2] * d[2] > half_skin2
-    };
-    // An intact body with a valid list needs the positions only if some particle moved (or a
-    // bond broke): the check then reads them without keeping them, and the same test on the
-    // same values decides.
-    let idle = cl.listed && cl.total == 0 && !broke;
-    let moved = if idle {
+    let check = |cl: &mut CellList, store: bool| {
         pool.install(|| {
-            cl.x_built
-                .par_chunks(K)
+            cl.x.par_chunks_mut(K)
+                .zip(cl.x_built.par_chunks(K))
                 .enumerate()
-                .map(|(j, built)| {
+                .map(|(j, (x, built))| {
                     let mut moved = false;
-                    for (i, b) in built.iter().enumerate() {
-                        moved |= far(&ctx.position(j * K + i), b);
+                    for (i, (x, b)) in x.iter_mut().zip(built).enumerate() {
+                        let p = ctx.position(j * K + i);
+                        if store {
+                            *x = p;
+                        }
+                        let d: [f64; 3] = std::array::from_fn(|k| p[k] - b[k]);
+                        moved |= d[0] * d[0] + d[1] * d[1] + d[2] * d[2] > half_skin2;
                     }
                     moved
                 })
                 .reduce(|| false, |a, b| a || b)
         })
-    } else {
-        false
     };
-    if idle && !moved {
+    // An intact body with a valid list needs the positions only if some particle moved (or a
+    // bond broke): the check then reads them without keeping them, and the same test on the
+    // same values decides.
+    if cl.listed && cl.total == 0 && !broke && !check(cl, false) {
         return false;
     }
-    let moved = pool.install(|| {
-        cl.x.par_chunks_mut(K)
-            .zip(cl.x_built.par_chunks(K))
-            .enumerate()
-            .map(|(j, (x, built))| {
-                let mut moved = false;
-                for (i, (x, b)) in x.iter_mut().zip(built).enumerate() {
-                    *x = ctx.position(j * K + i);
-                    moved |= far(x, b);
-                }
-                moved
-            })
-            .reduce(|| false, |a, b| a || b)
-    });
+    let moved = check(cl, true);
     if moved || broke || !cl.listed {
         ctx.build_candidates(cl, rc * (1.0 + SKIN));
     }

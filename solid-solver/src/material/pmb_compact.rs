@@ -188,14 +188,13 @@ impl Shared {
 unsafe impl Send for Shared {}
 unsafe impl Sync for Shared {}
 
-/// The pairs of slab `slab`, added into the compact forces (which the caller zeroed); returns
-/// the pairs broken. Runs an AVX2 build where the CPU has it unless `portable` (the same
+/// The pairs of slab `slab`, added into the lines' force sums (which are zero between passes);
+/// returns the pairs broken. Runs an AVX2 build where the CPU has it unless `portable` (the same
 /// arithmetic, in the same order, as the portable one: no fused operations in either, so the
 /// same bits).
 ///
 /// # Safety
-/// `sh` must point at the arrays of the plan's solid, `u` must hold a vector per particle, and
-/// no other task may concurrently touch the particles of slabs `slab` and `slab + 1` or their
+/// `sh` must point at the arrays of the plan's solid (a line per particle), and no other task may concurrently touch the particles of slabs `slab` and `slab + 1` or their
 /// bonds.
 pub unsafe fn slab(
     plan: &CompactPlan,
@@ -248,8 +247,8 @@ unsafe fn break_bond(plan: &CompactPlan, sh: Shared, i: usize) -> bool {
 /// stage's inputs were computed an iteration earlier, so the long chain of a pair (the
 /// neighbour's load, |ζ|², the square root, the division, the scatter) does not hold the
 /// core's window full of waiting work. The same operations on each bond, in the same order for
-/// each sum, as the portable build: the same bits. On the fibre block (AMD EPYC, one thread) the
-/// step took 0.92-0.94 of the time of the same loop without the stages.
+/// each sum, as the portable build: the same bits. On the fibre block (AMD EPYC, 1 and 2
+/// threads) the bench's step took 0.92-0.94 of the time of the same loop without the stages.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn slab_avx2<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, slab: usize) -> u64 {
@@ -311,11 +310,7 @@ unsafe fn slab_avx2<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, slab: 
     let mut h = unsafe { *own.add(p0) as usize };
     // Stage 3: pair p's forces, into the particle's sums and its neighbours'; the particle's
     // sums out when its list ends.
-    let mut forces = |p: usize,
-                      (la, lb, za, zb): (usize, usize, __m256d, __m256d),
-                      c: __m128d,
-                      acc: &mut __m256d,
-                      acc2: &mut __m256d| {
+    let mut forces = |p: usize, (la, lb, za, zb): (usize, usize, __m256d, __m256d), c: __m128d| {
         // SAFETY: as above.
         unsafe {
             let fa = _mm256_mul_pd(_mm256_broadcastsd_pd(c), za);
@@ -323,8 +318,8 @@ unsafe fn slab_avx2<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, slab: 
                 _mm256_permute4x64_pd::<0b01_01_01_01>(_mm256_castpd128_pd256(c)),
                 zb,
             );
-            *acc = _mm256_add_pd(*acc, fa);
-            *acc2 = _mm256_add_pd(*acc2, fb);
+            acc = _mm256_add_pd(acc, fa);
+            acc2 = _mm256_add_pd(acc2, fb);
             let pa = f(la);
             _mm256_store_pd(pa, _mm256_sub_pd(_mm256_load_pd(pa), fa));
             let pb = f(lb);
@@ -334,9 +329,9 @@ unsafe fn slab_avx2<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, slab: 
                 let fh = f(h);
                 _mm256_store_pd(
                     fh,
-                    _mm256_add_pd(_mm256_load_pd(fh), _mm256_add_pd(*acc, *acc2)),
+                    _mm256_add_pd(_mm256_load_pd(fh), _mm256_add_pd(acc, acc2)),
                 );
-                (*acc, *acc2) = (_mm256_setzero_pd(), _mm256_setzero_pd());
+                (acc, acc2) = (_mm256_setzero_pd(), _mm256_setzero_pd());
                 h = next;
             }
         }
@@ -350,21 +345,15 @@ unsafe fn slab_avx2<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, slab: 
     };
     let mut p = p0;
     while p + 2 < p1 {
-        forces(p, ends, c, &mut acc, &mut acc2);
+        forces(p, ends, c);
         ends = next.0;
         c = scale(next.1, next.2, next.3);
         next = load(p + 2, &mut broken);
         p += 1;
     }
-    forces(p, ends, c, &mut acc, &mut acc2);
+    forces(p, ends, c);
     if p + 1 < p1 {
-        forces(
-            p + 1,
-            next.0,
-            scale(next.1, next.2, next.3),
-            &mut acc,
-            &mut acc2,
-        );
+        forces(p + 1, next.0, scale(next.1, next.2, next.3));
     }
     broken
 }
@@ -374,8 +363,8 @@ unsafe fn slab_avx2<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, slab: 
 #[inline(always)]
 unsafe fn slab_portable<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, slab: usize) -> u64 {
     let mut broken = 0;
+    let (u, f) = (sh.u(), sh.f());
     for h in plan.slabs[slab].clone() {
-        let (u, f) = (sh.u(), sh.f());
         // SAFETY: h is a particle of the slab (see `slab`).
         let uh = unsafe { *(u(h) as *const [f64; 4]) };
         let mut acc = [[0.0; 4]; 2];
@@ -395,8 +384,8 @@ unsafe fn slab_portable<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, sl
                 w = 0.0;
             }
             let c = super::pmb::pair_scale(w, b.inv_len, r2);
-            // The vector build's odd sum takes the second of each two; a lone last bond
-            // goes to the even one.
+            // The vector build's odd sum takes the second of each two (the lists are whole
+            // pairs).
             let k = (i - a) % 2;
             // SAFETY: slab s's pairs write particles of slabs s and s + 1 only (see `slab`).
             let fl = unsafe { &mut *(f(l) as *mut [f64; 4]) };
