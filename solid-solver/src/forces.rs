@@ -189,11 +189,7 @@ fn finish_accelerations(
                         // SAFETY: chunk j's lines, which no other task touches.
                         let uf =
                             unsafe { std::slice::from_raw_parts_mut(uf.0.add(j * K), fx.len()) };
-                        for (i, l) in uf.iter_mut().enumerate() {
-                            let [a, b, c, _] = l.f.0;
-                            (fx[i], fy[i], fz[i]) = (a, b, c);
-                            l.f = crate::material::pmb_compact::P4::default();
-                        }
+                        crate::material::pmb_compact::take_sums(uf, [fx, fy, fz]);
                     }
                     if let Some(cf) = cf {
                         for (f, c) in [&mut *fx, &mut *fy, &mut *fz].into_iter().zip(cf) {
@@ -421,13 +417,7 @@ fn compact_pass(
             .zip(fx.par_chunks_mut(K))
             .zip(fy.par_chunks_mut(K))
             .zip(fz.par_chunks_mut(K))
-            .for_each(|(((uf, x), y), z)| {
-                for i in 0..uf.len() {
-                    let [a, b, c, _] = uf[i].f.0;
-                    (x[i], y[i], z[i]) = (a, b, c);
-                    uf[i].f = P4::default();
-                }
-            })
+            .for_each(|(((uf, x), y), z)| pmb_compact::take_sums(uf, [x, y, z]))
     });
     2 * broken
 }

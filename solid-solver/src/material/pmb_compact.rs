@@ -44,6 +44,17 @@ pub struct UF {
     pub f: P4,
 }
 
+/// Moves the lines' force sums out into the three force arrays and zeroes them for the next
+/// pass (the lines and arrays of one chunk of particles).
+#[inline]
+pub fn take_sums(lines: &mut [UF], [x, y, z]: [&mut [f64]; 3]) {
+    for (i, l) in lines.iter_mut().enumerate() {
+        let [a, b, c, _] = l.f.0;
+        (x[i], y[i], z[i]) = (a, b, c);
+        l.f = P4::default();
+    }
+}
+
 /// A stencil offset's constants as the kernel reads them, in one cache line.
 #[derive(Debug, Clone, Copy, Default)]
 #[repr(C, align(64))]
