@@ -480,6 +480,27 @@ impl Compact {
         })
     }
 
+    /// [`Compact::interpolate`] with each row's three points in the lanes of one AVX2
+    /// register: the same bits (see `rows`). Panics when a stencil reaches beyond its
+    /// component.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 ([`rows_available`]).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    pub unsafe fn interpolate_rows(&self, vel: [&[f64]; 3], st: Strides) -> [f64; 3] {
+        for (f, &c) in vel.iter().zip(&self.corner) {
+            // The rows' fourth values are read too: each row's ghost at most.
+            assert!(
+                f.len() == st.len && c as usize + 3 + 2 * st.y + 2 * st.z < f.len(),
+                "a stencil reaches beyond its field"
+            );
+        }
+        // SAFETY: AVX2 (this function's); every row's four values lie within the fields.
+        unsafe { rows::interpolate(self, vel.map(|f| f.as_ptr()), st) }
+    }
+
     /// Asks the caches for the nine rows of each component's block ahead of a sweep's visit
     /// (a hint only: nothing is read or written, so nothing changes but the time). An
     /// irregular marker asks for nothing. `vel`: the three components of the grid the marker
@@ -526,6 +547,64 @@ impl Compact {
             unsafe { block_spread(vel[comp], &st.block(base), &w, value[comp]) };
         }
     }
+}
+
+/// The compact interpolation with a block's rows of three points in the lanes of one AVX2
+/// register (the fourth lane, the next point along x or the row's ghost, is read, carried
+/// along and dropped): the same multiplications and additions lane by lane as [`block_sum`]
+/// does point by point (Rust fuses none), so the same bits (test
+/// `the_row_sweep_gives_the_bits_of_the_point_sweep`).
+///
+/// The spreading stays on [`block_spread`]: its rows in lanes (a four-value store with the
+/// fourth written back as read, or a masked store) and its loop compiled for AVX2 at all took
+/// 1.06-1.26 and 1.10 times its time on the thesis case (docs/ibm.md).
+#[cfg(target_arch = "x86_64")]
+mod rows {
+    use super::{Compact, Strides};
+    use std::arch::x86_64::*;
+
+    /// Whether this CPU has AVX2.
+    #[inline]
+    pub fn available() -> bool {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+
+    /// [`Compact::interpolate`] row by row.
+    ///
+    /// # Safety
+    /// AVX2; the four values from each row's first point lie within each field.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    pub unsafe fn interpolate(c: &Compact, vel: [*const f64; 3], st: Strides) -> [f64; 3] {
+        let w = c.weights();
+        std::array::from_fn(|comp| {
+            let w = Compact::component(&w, comp);
+            let base = c.corner[comp] as usize;
+            let mut u = _mm256_setzero_pd();
+            for k in 0..3 {
+                let mut t = _mm256_setzero_pd();
+                for j in 0..3 {
+                    // SAFETY: the caller's promise.
+                    let row = unsafe { _mm256_loadu_pd(vel[comp].add(base + j * st.y + k * st.z)) };
+                    t = _mm256_add_pd(t, _mm256_mul_pd(_mm256_set1_pd(w[1][j]), row));
+                }
+                u = _mm256_add_pd(u, _mm256_mul_pd(_mm256_set1_pd(w[2][k]), t));
+            }
+            let mut l = [0.0; 4];
+            // SAFETY: four values into four.
+            unsafe { _mm256_storeu_pd(l.as_mut_ptr(), u) };
+            (w[0][0] * l[0] + w[0][1] * l[1]) + w[0][2] * l[2]
+        })
+    }
+}
+
+/// Whether the row sweeps can run here (AVX2).
+#[inline]
+pub fn rows_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return rows::available();
+    #[cfg(not(target_arch = "x86_64"))]
+    false
 }
 
 /// What row (j, k) of a block receives per unit of phi along x: `value` phi_z phi_y.
@@ -723,6 +802,60 @@ mod tests {
             regular > 500 && irregular > 300,
             "{regular} regular, {irregular} not"
         );
+    }
+
+    /// The AVX2 row sweep against the portable one, on fields whose ghosts are NaN: a row's
+    /// fourth lane, read beside its three points, must never reach the result.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_row_sweep_gives_the_bits_of_the_point_sweep() {
+        if !rows_available() {
+            eprintln!("no AVX2 here: nothing to compare");
+            return;
+        }
+        for (n, periodic) in [
+            ([12, 10, 9], [true, true, false]),
+            ([9, 11, 8], [false, true, true]),
+        ] {
+            let g = Grid::new(n, [1.0; 3], periodic);
+            let (st, sz) = (Strides::of(&g), g.stored());
+            let mut s = 77;
+            let field = |s: &mut u64| {
+                (0..g.len())
+                    .map(|q| {
+                        let i = [q % sz[0], q / sz[0] % sz[1], q / (sz[0] * sz[1])];
+                        let ghost = (0..3).any(|a| i[a] == 0 || i[a] == sz[a] - 1);
+                        if ghost { f64::NAN } else { lcg(s) - 0.5 }
+                    })
+                    .collect::<Vec<_>>()
+            };
+            let vel = [field(&mut s), field(&mut s), field(&mut s)];
+            let (mut regular, mut by_ghost) = (0, 0);
+            for _ in 0..3000 {
+                let x = [lcg(&mut s), lcg(&mut s), lcg(&mut s)];
+                let Some((c, _)) = Compact::regular(&g, x) else {
+                    continue;
+                };
+                regular += 1;
+                // Some rows' fourth value is the ghost at the row's end.
+                by_ghost +=
+                    c.corner
+                        .iter()
+                        .any(|&q| q as usize % sz[0] + 3 == sz[0] - 1) as usize;
+                let data = [&vel[0][..], &vel[1], &vel[2]];
+                let want = c.interpolate(data, st);
+                // SAFETY: AVX2 is there (checked above).
+                let got = unsafe { c.interpolate_rows(data, st) };
+                for comp in 0..3 {
+                    assert!(want[comp].is_finite(), "{x:?}");
+                    assert_eq!(got[comp].to_bits(), want[comp].to_bits(), "{comp} at {x:?}");
+                }
+            }
+            assert!(
+                regular > 500 && by_ghost > 50,
+                "{regular} regular, {by_ghost} by a ghost"
+            );
+        }
     }
 
     #[test]

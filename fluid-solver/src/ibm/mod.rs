@@ -201,6 +201,64 @@ struct SpreadPtrs {
 unsafe impl Send for SpreadPtrs {}
 unsafe impl Sync for SpreadPtrs {}
 
+/// What the interpolation reads.
+struct InterpPlan<'a> {
+    vel: [&'a [f64]; 3],
+    compact: &'a [Compact],
+    irregular: &'a [[Stencil; 3]],
+    strides: Strides,
+}
+
+impl InterpPlan<'_> {
+    /// Interpolates the velocity to sweep positions `start..start + out.len()` into `out`,
+    /// the regular markers' rows in AVX2 lanes where `rows` (the same bits,
+    /// [`Compact::interpolate_rows`]).
+    ///
+    /// # Safety
+    /// `rows` only where the CPU has AVX2.
+    unsafe fn chunk(&self, start: usize, out: &mut [[f64; 3]], rows: bool) {
+        #[cfg(target_arch = "x86_64")]
+        if rows {
+            // SAFETY: the caller's promise.
+            return unsafe { self.chunk_avx2(start, out) };
+        }
+        let _ = rows;
+        // SAFETY: without the rows.
+        unsafe { self.chunk_with::<false>(start, out) }
+    }
+
+    /// [`InterpPlan::chunk`] compiled for AVX2, the whole loop (the sweep took 0.70-0.83 of
+    /// the portable build's time on the thesis case, docs/ibm.md).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn chunk_avx2(&self, start: usize, out: &mut [[f64; 3]]) {
+        // SAFETY: this function's AVX2.
+        unsafe { self.chunk_with::<true>(start, out) }
+    }
+
+    /// # Safety
+    /// `ROWS` only where the CPU has AVX2.
+    #[inline(always)]
+    unsafe fn chunk_with<const ROWS: bool>(&self, start: usize, out: &mut [[f64; 3]]) {
+        let (vel, strides, compact) = (self.vel, self.strides, self.compact);
+        for (p, u) in (start..).zip(out) {
+            // The grid points of the marker a few ahead are on their way while this one is
+            // summed (the sweep waits on its scattered loads, not on arithmetic).
+            if let Some(ahead) = compact.get(p + PREFETCH_AHEAD) {
+                ahead.prefetch(vel.map(|d| d.as_ptr()), strides);
+            }
+            let cp = &compact[p];
+            *u = match cp.table_row() {
+                // SAFETY: ROWS only where the CPU has AVX2.
+                #[cfg(target_arch = "x86_64")]
+                None if ROWS => unsafe { cp.interpolate_rows(vel, strides) },
+                None => cp.interpolate(vel, strides),
+                Some(r) => std::array::from_fn(|c| self.irregular[r][c].interpolate(vel[c])),
+            };
+        }
+    }
+}
+
 /// The slabs of each colour for a grid (see `Ibm::slab_colour`).
 fn slab_colours(grid: &Grid) -> [Vec<usize>; 5] {
     let n = grid.n[2].div_ceil(SLAB);
@@ -503,28 +561,27 @@ impl Ibm {
     /// Interpolates the velocity to every marker into the scratch `u_marker`.
     fn interpolate(&mut self, vel: &Velocity) {
         let t0 = Instant::now();
-        let data = [&vel.0[0].data[..], &vel.0[1].data, &vel.0[2].data];
-        let (irregular, strides, compact) = (&self.irregular, self.strides, &self.compact);
-        let f = |(p, u): (usize, &mut [f64; 3])| {
-            // The grid points of the marker a few ahead are on their way while this one is
-            // summed (the sweep waits on its scattered loads, not on arithmetic).
-            if let Some(ahead) = compact.get(p + PREFETCH_AHEAD) {
-                ahead.prefetch(data.map(|d| d.as_ptr()), strides);
-            }
-            let cp = &compact[p];
-            *u = match cp.table_row() {
-                None => cp.interpolate(data, strides),
-                Some(r) => std::array::from_fn(|c| irregular[r][c].interpolate(data[c])),
-            };
+        let plan = InterpPlan {
+            vel: [&vel.0[0].data[..], &vel.0[1].data, &vel.0[2].data],
+            compact: &self.compact,
+            irregular: &self.irregular,
+            strides: self.strides,
+        };
+        let rows = kernel::rows_available();
+        let f = |(c, u): (usize, &mut [[f64; 3]])| {
+            // SAFETY: `rows` only where the CPU has AVX2.
+            unsafe { plan.chunk(c * SWEEP_CHUNK, u, rows) }
         };
         if self.parallel {
             self.u_marker
-                .par_iter_mut()
+                .par_chunks_mut(SWEEP_CHUNK)
                 .enumerate()
-                .with_min_len(SWEEP_CHUNK)
                 .for_each(f);
         } else {
-            self.u_marker.iter_mut().enumerate().for_each(f);
+            self.u_marker
+                .chunks_mut(SWEEP_CHUNK)
+                .enumerate()
+                .for_each(f);
         }
         self.timing.interpolation += t0.elapsed();
     }
