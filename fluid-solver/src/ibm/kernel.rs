@@ -451,9 +451,9 @@ impl Compact {
         (self.irregular != REGULAR).then_some(self.irregular as usize)
     }
 
-    /// Per axis and kind, the three weights.
+    /// Per axis and kind (centred, staggered), the three weights (regular markers).
     #[inline]
-    fn weights(&self) -> [[[f64; 3]; 2]; 3] {
+    pub fn weights(&self) -> [[[f64; 3]; 2]; 3] {
         std::array::from_fn(|a| std::array::from_fn(|kind| weights(self.d[a][kind])))
     }
 
@@ -507,11 +507,19 @@ impl Compact {
     /// was built on.
     #[inline(always)]
     pub fn prefetch(&self, vel: [*const f64; 3], st: Strides) {
+        for (comp, f) in vel.into_iter().enumerate() {
+            self.prefetch_component(comp, f, st);
+        }
+    }
+
+    /// [`Compact::prefetch`] of component `comp` only, `f` that component's field.
+    #[inline(always)]
+    pub fn prefetch_component(&self, comp: usize, f: *const f64, st: Strides) {
         if self.irregular != REGULAR {
             return;
         }
         #[cfg(target_arch = "x86_64")]
-        for (comp, f) in vel.into_iter().enumerate() {
+        {
             use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
             let base = self.corner[comp] as usize;
             for k in 0..3 {
@@ -527,7 +535,7 @@ impl Compact {
             }
         }
         #[cfg(not(target_arch = "x86_64"))]
-        let _ = (vel, st);
+        let _ = (comp, f, st);
     }
 
     /// Spreads `value[c]` from a regular marker onto component `c` of `vel`, with the
@@ -540,12 +548,30 @@ impl Compact {
     pub unsafe fn spread(&self, value: [f64; 3], vel: [*mut f64; 3], st: Strides) {
         let w = self.weights();
         for comp in 0..3 {
-            let base = self.corner[comp] as usize;
-            debug_assert!(base + 2 + 2 * st.y + 2 * st.z < st.len);
-            let w = Compact::component(&w, comp);
-            // SAFETY: the caller's promise; the block lies within the field.
-            unsafe { block_spread(vel[comp], &st.block(base), &w, value[comp]) };
+            // SAFETY: the caller's promise.
+            unsafe { self.spread_component(&w, comp, value[comp], vel[comp], st) };
         }
+    }
+
+    /// Component `comp` of [`Compact::spread`]: `value` onto `f`, with the marker's
+    /// [`Compact::weights`] `w`.
+    ///
+    /// # Safety
+    /// As [`Compact::spread`], for `f` component `comp`'s field.
+    #[inline]
+    pub unsafe fn spread_component(
+        &self,
+        w: &[[[f64; 3]; 2]; 3],
+        comp: usize,
+        value: f64,
+        f: *mut f64,
+        st: Strides,
+    ) {
+        let base = self.corner[comp] as usize;
+        debug_assert!(base + 2 + 2 * st.y + 2 * st.z < st.len);
+        let w = Compact::component(w, comp);
+        // SAFETY: the caller's promise; the block lies within the field.
+        unsafe { block_spread(f, &st.block(base), &w, value) };
     }
 }
 

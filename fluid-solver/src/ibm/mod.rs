@@ -186,6 +186,10 @@ const SWEEP_CHUNK: usize = 512;
 
 /// z cells per slab of the parallel spreading.
 const SLAB: usize = 4;
+/// Markers a slab's spreading takes at a time, component by component: 0.79-0.90 of the time
+/// of marker after marker (all three components each) at 64-256 on the thesis case, 0.89 at
+/// 32, 0.95 at 16 (docs/ibm.md).
+const SPREAD_GROUP: usize = 128;
 /// How many markers ahead the sweeps ask the caches for a marker's grid points
 /// ([`Compact::prefetch`]): the thesis case's sweeps took 0.6-0.7 of their time without it at
 /// 3 to 32 ahead alike (docs/ibm.md).
@@ -633,27 +637,52 @@ impl Ibm {
                 // Capture the whole Send wrapper, not its raw-pointer fields.
                 #[allow(clippy::redundant_locals)]
                 let ptrs = ptrs;
-                let end = slab_start[s + 1];
-                for p in slab_start[s]..end {
-                    // As in `interpolate`: the points of a marker ahead in this slab.
-                    if p + PREFETCH_AHEAD < end {
-                        compact[p + PREFETCH_AHEAD]
-                            .prefetch(ptrs.vel.map(|v| v.cast_const()), strides);
+                let (start, end) = (slab_start[s], slab_start[s + 1]);
+                let mut value = [[0.0; 3]; SPREAD_GROUP];
+                let mut weights = [[[[0.0; 3]; 2]; 3]; SPREAD_GROUP];
+                for p0 in (start..end).step_by(SPREAD_GROUP) {
+                    let group = p0..(p0 + SPREAD_GROUP).min(end);
+                    // The group's values to spread, F_h and weights first.
+                    for p in group.clone() {
+                        let volume = target[p][3] * inv_cell;
+                        value[p - p0] = std::array::from_fn(|c| {
+                            let slip = target[p][c] - u_marker[p][c];
+                            // SAFETY: sweep position p belongs to this slab only.
+                            unsafe { (*ptrs.force.add(p))[c] += slip / gamma_dt };
+                            slip * volume
+                        });
+                        if compact[p].table_row().is_none() {
+                            weights[p - p0] = compact[p].weights();
+                        }
                     }
-                    let volume = target[p][3] * inv_cell;
-                    let value: [f64; 3] = std::array::from_fn(|c| {
-                        let slip = target[p][c] - u_marker[p][c];
-                        // SAFETY: sweep position p belongs to this slab only.
-                        unsafe { (*ptrs.force.add(p))[c] += slip / gamma_dt };
-                        slip * volume
-                    });
-                    // SAFETY: the slabs of one colour write disjoint grid points (see
-                    // `slab_colour`), and the fields are of the grid the stencils were built on.
-                    match compact[p].table_row() {
-                        None => unsafe { compact[p].spread(value, ptrs.vel, strides) },
-                        Some(r) => {
-                            for c in 0..3 {
-                                unsafe { irregular[r][c].spread_raw(value[c], ptrs.vel[c]) };
+                    // Then component by component: each field still receives its values in
+                    // sweep order (the same bits as marker after marker), with a third of
+                    // the rows on the go at a time.
+                    for c in 0..3 {
+                        for p in group.clone() {
+                            // As in `interpolate`: the points of a marker ahead in this slab.
+                            if p + PREFETCH_AHEAD < end {
+                                compact[p + PREFETCH_AHEAD].prefetch_component(
+                                    c,
+                                    ptrs.vel[c].cast_const(),
+                                    strides,
+                                );
+                            }
+                            let v = value[p - p0][c];
+                            // SAFETY: the slabs of one colour write disjoint grid points (see
+                            // `slab_colour`), and the fields are of the grid the stencils were
+                            // built on.
+                            match compact[p].table_row() {
+                                None => unsafe {
+                                    compact[p].spread_component(
+                                        &weights[p - p0],
+                                        c,
+                                        v,
+                                        ptrs.vel[c],
+                                        strides,
+                                    )
+                                },
+                                Some(r) => unsafe { irregular[r][c].spread_raw(v, ptrs.vel[c]) },
                             }
                         }
                     }
@@ -990,6 +1019,64 @@ mod tests {
             vel
         };
         assert!(run(true) == run(false));
+    }
+
+    /// The spreading takes a slab's markers in groups, component by component; each field
+    /// must still receive its values in sweep order, colour by colour: the bits of the markers
+    /// spread one after another (all three components each), regular and irregular alike.
+    #[test]
+    fn spreading_in_groups_gives_the_bits_of_marker_after_marker() {
+        // Walls in z and a sphere near the bottom one: irregular markers beside regular ones,
+        // and slabs of more than a group.
+        let g = Grid::new([48, 48, 40], [1.0; 3], [true, true, false]);
+        let body = sphere(&g, [0.5, 0.5, 0.32], 0.6, [0.1, -0.2, 0.3]);
+        let mut ibm = Ibm::with_bodies(&g, vec![body], 1, 0.3, 2.0, 0.01);
+        let before = random_velocity(&g, 9);
+        let mut got = before.clone();
+        ibm.force_substep(&g, &mut got, 0.02);
+        // The reference, from the state the forcing left (u_marker of `before`).
+        let mut want = before.clone();
+        let inv_cell = 1.0 / (g.d[0] * g.d[1] * g.d[2]);
+        let vel = [
+            want.0[0].data.as_mut_ptr(),
+            want.0[1].data.as_mut_ptr(),
+            want.0[2].data.as_mut_ptr(),
+        ];
+        let (mut irregular, mut largest) = (0, 0);
+        for colour in &ibm.slab_colour {
+            for &sl in colour {
+                let range = ibm.slab_start[sl]..ibm.slab_start[sl + 1];
+                largest = largest.max(range.len());
+                for p in range {
+                    let t = ibm.target[p];
+                    let value: [f64; 3] =
+                        std::array::from_fn(|c| (t[c] - ibm.u_marker[p][c]) * (t[3] * inv_cell));
+                    match ibm.compact[p].table_row() {
+                        None => unsafe { ibm.compact[p].spread(value, vel, ibm.strides) },
+                        Some(r) => {
+                            irregular += 1;
+                            for c in 0..3 {
+                                unsafe { ibm.irregular[r][c].spread_raw(value[c], vel[c]) };
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        assert!(
+            irregular > 0 && largest > SPREAD_GROUP,
+            "{irregular} irregular, {largest} in the largest slab"
+        );
+        for c in 0..3 {
+            assert!(
+                got.0[c]
+                    .data
+                    .iter()
+                    .zip(&want.0[c].data)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "component {c} differs from marker after marker"
+            );
+        }
     }
 
     /// The slab-coloured parallel spreading gives the plain marker-order spreading to
