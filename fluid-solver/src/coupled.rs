@@ -224,8 +224,9 @@ impl Participant for CoupledFluid {
             tracing::info!(
                 steps = t.steps,
                 markers = self.ibm.markers.len(),
-                "immersed boundary per step: stencils {st:.1} ms, interpolation {int:.1} ms, \
-                 spreading {spr:.1} ms, loads {loads:.1} ms"
+                "immersed boundary per step: stencils {st:.1} ms ({} builds), interpolation \
+                 {int:.1} ms, spreading {spr:.1} ms, loads {loads:.1} ms",
+                t.builds
             );
         }
         Ok(())

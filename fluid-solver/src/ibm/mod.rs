@@ -59,8 +59,12 @@ pub struct BodyLoads {
 pub struct IbmTiming {
     /// Steps whose loads were evaluated.
     pub steps: u64,
-    /// Building the markers' stencils and the spreading's slab plan.
+    /// Building the markers' stencils and the spreading's slab plan (or finding the markers
+    /// those of the last build).
     pub stencils: Duration,
+    /// How many times the stencils were built: a step whose markers are the last build's bit
+    /// for bit (forcing points, V_h, dV_h) keeps it.
+    pub builds: u64,
     /// Interpolating the velocity to the markers (every iteration of every substep).
     pub interpolation: Duration,
     /// Spreading the forces (every iteration of every substep) and summing the impulses.
@@ -141,6 +145,9 @@ pub struct Ibm {
     pub timing: IbmTiming,
     /// Time of the marker positions.
     marker_time: f64,
+    /// The marker count and retraction (its bits) the stencils were last built for; `None`
+    /// before the first build and after the count changed.
+    built_for: Option<(usize, u64)>,
     /// The sweeps' order (interpolation and spreading): sweep position p holds marker
     /// `order[p]`; the markers by z-slab of `SLAB` cells, ascending within a slab (the
     /// solid's lattice order: x fastest). `compact`, `spread_weight`, `target`, `u_marker` and
@@ -369,6 +376,7 @@ impl Ibm {
             loads: vec![BodyLoads::default(); nb],
             timing: IbmTiming::default(),
             marker_time: f64::NAN,
+            built_for: None,
             order: vec![0; n],
             position_of: vec![0; n],
             compact: vec![Compact::default(); n],
@@ -448,8 +456,8 @@ impl Ibm {
         self.point.resize(n, ([0.0; 3], 0));
         // Room for every marker to be irregular, so that a step never allocates (the pages are
         // touched only as far as the table fills).
-        self.irregular.clear();
-        self.irregular.reserve_exact(n);
+        self.irregular
+            .reserve_exact(n.saturating_sub(self.irregular.len()));
         self.marker_impulse.clear();
         self.marker_impulse.resize(n, [0.0; 3]);
         self.ranges.clear();
@@ -480,26 +488,48 @@ impl Ibm {
         let n_slabs = self.slab_start.len() - 1;
         let slab_len = SLAB as f64 * grid.d[2];
         let (lz, periodic) = (grid.l[2], grid.periodic[2]);
-        let key = |m: &Marker, p: &mut ([f64; 3], u32)| {
+        // Whether the last build is of these markers' count and retraction: then the new points
+        // and targets are compared with it as they are computed.
+        let built = self.built_for == Some((self.markers.len(), r.to_bits()));
+        let (target, position_of) = (&self.target, &self.position_of);
+        let key = |(h, (p, m)): (usize, (&mut ([f64; 3], u32), &Marker))| -> bool {
             let x: [f64; 3] =
                 std::array::from_fn(|a| m.position[a] + (r - m.surface_offset) * m.normal[a]);
             let z = if periodic { x[2].rem_euclid(lz) } else { x[2] };
-            *p = (
+            let new = (
                 x,
                 ((z / slab_len).floor().max(0.0) as usize).min(n_slabs - 1) as u32,
             );
+            let same = built && {
+                let t = &target[position_of[h] as usize];
+                let v = [m.velocity[0], m.velocity[1], m.velocity[2], m.volume];
+                (0..3).all(|a| new.0[a].to_bits() == p.0[a].to_bits())
+                    && (0..4).all(|c| v[c].to_bits() == t[c].to_bits())
+            };
+            *p = new;
+            !same
         };
-        if self.parallel {
+        let changed = if self.parallel {
             self.point
                 .par_iter_mut()
                 .zip(self.markers.par_iter())
+                .enumerate()
                 .with_min_len(1024)
-                .for_each(|(p, m)| key(m, p));
+                .map(key)
+                .reduce(|| false, |a, b| a | b)
         } else {
             self.point
                 .iter_mut()
                 .zip(&self.markers)
-                .for_each(|(p, m)| key(m, p));
+                .enumerate()
+                .map(key)
+                .fold(false, |a, b| a | b)
+        };
+        if !changed {
+            // The markers the forcing reads (forcing points, V_h, dV_h) are the last build's
+            // bit for bit (a solid held fixed): so would be everything built from them.
+            self.timing.stencils += t0.elapsed();
+            return;
         }
         // The sweep order: a counting sort by slab, ascending within a slab.
         let starts = &mut self.slab_start;
@@ -559,6 +589,8 @@ impl Ibm {
                 self.irregular.push(st);
             }
         }
+        self.built_for = Some((self.markers.len(), r.to_bits()));
+        self.timing.builds += 1;
         self.timing.stencils += t0.elapsed();
     }
 
@@ -1019,6 +1051,54 @@ mod tests {
             vel
         };
         assert!(run(true) == run(false));
+    }
+
+    /// A step whose markers are the last build's bit for bit (a solid held fixed) keeps the
+    /// stencils; any change the forcing reads (V_h, dV_h, a position, the retraction, the
+    /// count) builds them again, and either way the forcing is that of a forcing built afresh.
+    #[test]
+    fn markers_equal_to_the_last_builds_keep_its_stencils() {
+        let g = Grid::new([24, 24, 24], [1.0; 3], [true, true, false]);
+        let body = sphere(&g, [0.5, 0.5, 0.3], 0.4, [0.1, -0.2, 0.3]);
+        let mut markers = Ibm::with_bodies(&g, vec![body], 2, 0.3, 2.0, 0.01).markers;
+        let run = |ibm: &mut Ibm| {
+            let mut v = random_velocity(&g, 3);
+            ibm.force_substep(&g, &mut v, 0.02);
+            v
+        };
+        let fresh = |m: &[Marker], r: f64| run(&mut Ibm::with_markers(&g, m, 2, r, 2.0, 0.01));
+        let mut ibm = Ibm::with_markers(&g, &markers, 2, 0.3, 2.0, 0.01);
+        assert_eq!(ibm.timing.builds, 1);
+        ibm.set_markers(&g, &markers);
+        assert_eq!(ibm.timing.builds, 1, "the same markers again");
+        assert!(run(&mut ibm) == fresh(&markers, 0.3));
+        let mut builds = 1;
+        let mut r = 0.3;
+        for change in 0..6 {
+            match change {
+                0 => markers[7].velocity[1] = f64::from_bits(markers[7].velocity[1].to_bits() + 1),
+                1 => markers[3].volume *= 1.5,
+                2 => markers[11].position[2] += 1e-3,
+                3 => markers[5].normal[0] = -markers[5].normal[0],
+                4 => {
+                    r = 0.2;
+                    ibm.retraction = Ibm::with_markers(&g, &markers, 2, r, 2.0, 0.01).retraction;
+                }
+                _ => {
+                    markers.pop();
+                }
+            }
+            ibm.set_markers(&g, &markers);
+            builds += 1;
+            assert_eq!(ibm.timing.builds, builds, "change {change}");
+            assert!(run(&mut ibm) == fresh(&markers, r), "change {change}");
+            ibm.set_markers(&g, &markers);
+            assert_eq!(ibm.timing.builds, builds, "change {change}, the same again");
+            assert!(
+                run(&mut ibm) == fresh(&markers, r),
+                "change {change}, the same again"
+            );
+        }
     }
 
     /// The spreading takes a slab's markers in groups, component by component; each field
