@@ -146,7 +146,8 @@ pub struct Ibm {
     /// Time of the marker positions.
     marker_time: f64,
     /// The marker count and retraction (its bits) the stencils were last built for; `None`
-    /// before the first build and after the count changed.
+    /// before the first build. Only a build of the same count and retraction is compared
+    /// with (its `point`, `target` and `position_of` describe the markers by index).
     built_for: Option<(usize, u64)>,
     /// The sweeps' order (interpolation and spreading): sweep position p holds marker
     /// `order[p]`; the markers by z-slab of `SLAB` cells, ascending within a slab (the
