@@ -589,12 +589,6 @@ mod rows {
     use super::{Compact, Strides};
     use std::arch::x86_64::*;
 
-    /// Whether this CPU has AVX2.
-    #[inline]
-    pub fn available() -> bool {
-        std::arch::is_x86_feature_detected!("avx2")
-    }
-
     /// [`Compact::interpolate`] row by row.
     ///
     /// # Safety
@@ -628,7 +622,7 @@ mod rows {
 #[inline]
 pub fn rows_available() -> bool {
     #[cfg(target_arch = "x86_64")]
-    return rows::available();
+    return std::arch::is_x86_feature_detected!("avx2");
     #[cfg(not(target_arch = "x86_64"))]
     false
 }
