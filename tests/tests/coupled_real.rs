@@ -969,15 +969,23 @@ fn kill_9_of_the_real_fluid_mid_run_is_noticed_and_named() {
     let mut err = String::new();
     std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
     assert_eq!(status.code(), Some(1), "{err}");
+    // Noticed by the launcher's reaping (every 50 ms; 0.12-0.14 s in all on an idle 2-core
+    // VM, 1.0 s once on a loaded CI machine), not found by a timeout: the case's step deadline
+    // is 60 s, and a survivor that ignored STOP would be killed after the launcher's 10 s
+    // grace. 5 s lies between, with room for a slow machine on both sides.
     assert!(
-        after < std::time::Duration::from_secs(1),
+        after < std::time::Duration::from_secs(5),
         "exited {after:?} after the kill"
     );
     assert!(
         err.contains("the fluid (") && err.contains("killed by signal 9 SIGKILL"),
         "{err}"
     );
-    assert!(err.contains("stopped the solid ("), "{err}");
+    // The solid ended on the launcher's STOP, not by the launcher's kill after its grace.
+    assert!(
+        err.contains("stopped the solid (") && err.contains("it exited with status 0"),
+        "{err}"
+    );
     assert!(
         run_files(run_id(&text)).is_empty(),
         "{:?}",

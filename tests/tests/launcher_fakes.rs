@@ -250,9 +250,12 @@ fn kill_test(victim: &str) {
         .parse()
         .unwrap();
     let after = Duration::from_nanos((exited - died) as u64);
-    // Noticed, the other stopped and reaped, shared memory removed: all within 1 s.
+    // Noticed by the reaping (every 50 ms), the other stopped and reaped, shared memory
+    // removed: well under the 10 s step deadline that would find a death nobody noticed, and
+    // the launcher's 10 s grace before it kills a survivor (5 s leaves a loaded CI machine,
+    // where a real run's kill once took 1.0 s, room on both sides).
     assert!(
-        after < Duration::from_secs(1),
+        after < Duration::from_secs(5),
         "launcher exited {after:?} after the death"
     );
     assert!(
