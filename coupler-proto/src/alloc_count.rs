@@ -69,3 +69,25 @@ unsafe impl GlobalAlloc for Counting {
 pub fn allocations() -> usize {
     ALLOCATIONS.load(Ordering::SeqCst)
 }
+
+/// The threads this process has now (`/proc/self/task`; 0 where that cannot be read).
+pub fn threads() -> usize {
+    std::fs::read_dir("/proc/self/task")
+        .map(|d| d.count())
+        .unwrap_or(0)
+}
+
+/// Waits until this process has at most `n` threads (at most 10 s) and says whether it got
+/// there. A dropped thread pool's workers leave after the drop, in their own time, and
+/// allocate as they go (their thread-locals' teardown); on a loaded machine a count begun
+/// before they are gone takes their allocations for the code's (CI once counted 1-4 so).
+pub fn wait_for_threads(n: usize) -> bool {
+    let t0 = std::time::Instant::now();
+    while threads() > n {
+        if t0.elapsed() > std::time::Duration::from_secs(10) {
+            return false;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    true
+}

@@ -37,6 +37,11 @@ fn a_forced_step_allocates_nothing() {
     let mut ibm = Ibm::with_bodies(&g, vec![moving, fixed], 2, 0.3, 2.0, 0.01);
     // Sequential: rayon's first use allocates its thread pool, which is set-up, not a step.
     ibm.parallel = false;
+    // The set-up's stencils were built in parallel, which started rayon's pool; its workers
+    // allocate as they start, on their own threads, and on a loaded machine they may start
+    // only after the counted steps have begun (CI counted 2: 1520 and 2304 bytes on a worker's
+    // thread). A job on every worker waits until all have started.
+    rayon::broadcast(|_| ());
     let mut vel = Velocity::zeros(&g);
     let p = Field::zeros(&g, Location::Center);
     let dt = 0.01;

@@ -10,12 +10,19 @@ static A: coupler_proto::alloc_count::Counting = coupler_proto::alloc_count::Cou
 
 #[test]
 fn a_step_allocates_nothing() {
+    use coupler_proto::alloc_count::{threads, wait_for_threads};
+    let base = threads();
     for (threads, diffusion) in [
         (1, Diffusion::Explicit),
         (2, Diffusion::Explicit),
         (1, Diffusion::Implicit),
         (2, Diffusion::Implicit),
     ] {
+        // The last solver's pool gone, its workers' teardown with it.
+        assert!(
+            wait_for_threads(base),
+            "the last pool's threads did not end"
+        );
         let mut f = channel_section([16, 8, 12], threads);
         f.time.diffusion = diffusion;
         let mut s = solver_from_section(&f, 1).unwrap();

@@ -8,6 +8,8 @@ static A: coupler_proto::alloc_count::Counting = coupler_proto::alloc_count::Cou
 
 #[test]
 fn advance_allocates_nothing() {
+    use coupler_proto::alloc_count::{threads, wait_for_threads};
+    let base = threads();
     for (model, integrator, compact) in [
         ("pmb", "verlet", false),
         ("pmb", "verlet", true),
@@ -16,6 +18,11 @@ fn advance_allocates_nothing() {
         let nu = if model == "lps" { 0.3 } else { 0.25 };
         let text = format!(
             "version = 1\n[solid]\nspacing = 1.0\nthreads = 2\n[[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [9.0, 6.0, 5.0]\n[solid.material]\nmodel = \"{model}\"\nE = 1.0\nnu = {nu}\nrho = 1.0\ns0 = 0.001\n[solid.damping]\npair = 0.1\n[solid.contact]\nenabled = true\n[solid.time]\nintegrator = \"{integrator}\"\n[solid.loads]\ninitial_velocity = [0.0, 0.0, 0.01]\n"
+        );
+        // The last solid's pool gone, its workers' teardown with it.
+        assert!(
+            wait_for_threads(base),
+            "the last pool's threads did not end"
         );
         let case = SolidCase::from_toml_str(&text, "alloc.toml".as_ref()).unwrap();
         let mut s = Solid::new(case.solid.as_ref().unwrap()).unwrap();
