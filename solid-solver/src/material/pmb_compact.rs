@@ -252,6 +252,35 @@ unsafe fn break_bond(plan: &CompactPlan, sh: Shared, i: usize) -> bool {
     }
 }
 
+/// Breaks the bonds `i0 + e` of the lists whose bit e of `past` is set (past their breaking
+/// length) where they are intact; returns the pair's stiffnesses `w` with those it broke at 0.
+#[cfg(target_arch = "x86_64")]
+#[cold]
+#[inline(never)]
+#[target_feature(enable = "avx2")]
+unsafe fn break_past(
+    plan: &CompactPlan,
+    sh: Shared,
+    i0: usize,
+    past: i32,
+    w: std::arch::x86_64::__m128d,
+    broken: &mut u64,
+) -> std::arch::x86_64::__m128d {
+    use std::arch::x86_64::*;
+    let mut lanes = [0.0; 2];
+    // SAFETY: two f64 into a two-element array.
+    unsafe { _mm_storeu_pd(lanes.as_mut_ptr(), w) };
+    for (e, lane) in lanes.iter_mut().enumerate() {
+        // SAFETY: i0 + e indexes the lists (see `slab`).
+        if past >> e & 1 == 1 && unsafe { break_bond(plan, sh, i0 + e) } {
+            *broken += 1;
+            *lane = 0.0;
+        }
+    }
+    // SAFETY: as above.
+    unsafe { _mm_loadu_pd(lanes.as_ptr()) }
+}
+
 /// The pipelined AVX2 build: the slab's pairs of entries as one stream (every list is whole
 /// pairs, `own` names each pair's particle), in three stages a pair apart: the loads, ζ and
 /// |ζ|² of pair p + 2, the square roots and division of pair p + 1, the forces of pair p. Each
@@ -276,8 +305,8 @@ unsafe fn slab_avx2<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, slab: 
     let (consts, kb) = (plan.consts.as_ptr(), sh.kb);
     let (u, f) = (sh.u(), sh.f());
     let mut broken = 0;
-    // ζ, |ζ|² and the stiffness of bond i (0 once broken, breaking it here when past s0).
-    let bond = |i: usize, uh: __m256d, broken: &mut u64| {
+    // ζ, |ζ|² and the stiffness of bond i, its 1 / |ξ| and its breaking length².
+    let bond = |i: usize, uh: __m256d| {
         // SAFETY: the lists index the particles, the offsets the constants (see `slab`).
         unsafe {
             let l = *nbr.add(i) as usize;
@@ -288,27 +317,31 @@ unsafe fn slab_avx2<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, slab: 
             // (ζx² + ζz², ζy² + 0), then the two added.
             let s = _mm_add_pd(_mm256_castpd256_pd128(q), _mm256_extractf128_pd::<1>(q));
             let r2 = _mm_add_sd(s, _mm_unpackhi_pd(s, s));
-            let mut w = *kb.add(i) as f64;
-            if FRACTURE && _mm_cvtsd_f64(r2) > b.break_len2 && break_bond(plan, sh, i) {
-                *broken += 1;
-                w = 0.0;
-            }
-            (l, z, r2, w, b.inv_len)
+            // (1 / |ξ|, breaking length²): side by side in the offset's constants.
+            (l, z, r2, _mm_load_pd(&b.inv_len))
         }
     };
-    // Stage 1: pair p's two bonds up to |ζ|².
+    // Stage 1: pair p's two bonds up to |ζ|²; with fracture, the two compared with their
+    // breaking lengths at once (one branch a pair, taken only where a bond is past s0; the
+    // bonds that break there get stiffness 0).
     let load = |p: usize, broken: &mut u64| {
         // SAFETY: p < p1 indexes `own`, its particle the vectors (see `slab`).
         unsafe {
             let uh = _mm256_load_pd(u(*own.add(p) as usize));
-            let (la, za, r2a, wa, ila) = bond(2 * p, uh, broken);
-            let (lb, zb, r2b, wb, ilb) = bond(2 * p + 1, uh, broken);
-            (
-                (la, lb, za, zb),
-                _mm_unpacklo_pd(r2a, r2b),
-                _mm_set_pd(wb, wa),
-                _mm_set_pd(ilb, ila),
-            )
+            let (la, za, r2a, ca) = bond(2 * p, uh);
+            let (lb, zb, r2b, cb) = bond(2 * p + 1, uh);
+            let r2 = _mm_unpacklo_pd(r2a, r2b);
+            // The pair's two stiffnesses, side by side in the list: one 8-byte load.
+            let mut w = _mm_cvtps_pd(_mm_castsi128_ps(_mm_loadl_epi64(
+                kb.add(2 * p) as *const __m128i
+            )));
+            if FRACTURE {
+                let past = _mm_movemask_pd(_mm_cmpgt_pd(r2, _mm_unpackhi_pd(ca, cb)));
+                if past != 0 {
+                    w = break_past(plan, sh, 2 * p, past, w, broken);
+                }
+            }
+            ((la, lb, za, zb), r2, w, _mm_unpacklo_pd(ca, cb))
         }
     };
     let one = _mm_set1_pd(1.0);
