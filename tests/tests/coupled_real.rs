@@ -981,11 +981,13 @@ fn kill_9_of_the_real_fluid_mid_run_is_noticed_and_named() {
         err.contains("the fluid (") && err.contains("killed by signal 9 SIGKILL"),
         "{err}"
     );
-    // The solid ended on the launcher's STOP, not by the launcher's kill after its grace.
-    assert!(
-        err.contains("stopped the solid (") && err.contains("it exited with status 0"),
-        "{err}"
-    );
+    // The solid ended by itself (on the launcher's STOP, or on the death it saw first), not
+    // by the launcher's kill after its grace.
+    let solid = err
+        .lines()
+        .find(|l| l.contains("stopped the solid ("))
+        .unwrap_or_else(|| panic!("{err}"));
+    assert!(solid.contains("it exited with status"), "{err}");
     assert!(
         run_files(run_id(&text)).is_empty(),
         "{:?}",
