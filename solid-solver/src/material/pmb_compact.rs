@@ -63,7 +63,7 @@ pub struct OffsetConst {
     pub xi: P4,
     /// 1 / |ξ|.
     pub inv_len: f64,
-    /// (|ξ| (1 + s0))².
+    /// (|ξ| (1 + s0))², right after `inv_len`: the vector build loads the two as one pair.
     pub break_len2: f64,
 }
 
@@ -288,7 +288,9 @@ unsafe fn break_past(
 /// neighbour's load, |ζ|², the square root, the division, the scatter) does not hold the
 /// core's window full of waiting work. The same operations on each bond, in the same order for
 /// each sum, as the portable build: the same bits. On the fibre block (AMD EPYC, 1 and 2
-/// threads) the bench's step took 0.92-0.94 of the time of the same loop without the stages.
+/// threads) the bench's step took 0.92-0.94 of the time of the same loop without the stages,
+/// and 0.93-0.95 again once a pair's two bonds were checked for breaking in one compare and
+/// one branch instead of a scalar compare and branch each.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn slab_avx2<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, slab: usize) -> u64 {
