@@ -67,6 +67,13 @@ pub struct OffsetConst {
     pub break_len2: f64,
 }
 
+// The vector build's aligned load of (inv_len, break_len2).
+const _: () = assert!(
+    std::mem::offset_of!(OffsetConst, inv_len) % 16 == 0
+        && std::mem::offset_of!(OffsetConst, break_len2)
+            == std::mem::offset_of!(OffsetConst, inv_len) + 8
+);
+
 /// The state index of the idle bond that closes a list of odd length: a bond from the particle
 /// to itself along the extra offset `consts[n_off]` (ξ = (1, 0, 0), 1 / |ξ| = 2, never
 /// breaking), with stiffness 0. Its ζ is ξ exactly, its scale 0 × (2 − 1) = +0 and its force
@@ -307,7 +314,7 @@ unsafe fn slab_avx2<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, slab: 
     let (consts, kb) = (plan.consts.as_ptr(), sh.kb);
     let (u, f) = (sh.u(), sh.f());
     let mut broken = 0;
-    // ζ, |ζ|² and the stiffness of bond i, its 1 / |ξ| and its breaking length².
+    // ζ and |ζ|² of bond i, and its offset's (1 / |ξ|, breaking length²).
     let bond = |i: usize, uh: __m256d| {
         // SAFETY: the lists index the particles, the offsets the constants (see `slab`).
         unsafe {
