@@ -10,7 +10,11 @@
 //! skin) and holds each particle's candidates in increasing index order: a particle's sum runs
 //! in that order whenever the list was built, so it depends neither on the threads nor on when
 //! the list was rebuilt (a resumed run gives the same bits). A sub-step in which bonds broke
-//! rebuilds it (bonds only break, so an unbonded pair stays unbonded). In an intact body the
+//! adds the pairs of the bonds broken since the last look that were closer than r_c (1 + skin)
+//! at the build, found by comparing the bond states with a copy of them, chunk by chunk (bonds
+//! only break, so an unbonded pair stays unbonded; the list then holds what a rebuild at the
+//! build's positions would, and every unbonded pair closer than r_c: the same sums). A rebuild
+//! there took about 50 ms on SPEC §4's fibre block, ten times a sub-step. In an intact body the
 //! list is empty, so a sub-step costs a displacement check per particle, not the 27-cell
 //! search (which was half of the solid's time on SPEC §4's fibre block). A particle
 //! with more than `CAND_MAX` candidates (a dense pile of fragments) makes the sub-step search
@@ -58,6 +62,13 @@ pub struct CellList {
     builds: u64,
     /// Candidates in the list in all (0: nothing to do until the next build).
     total: usize,
+    /// The bond states (state layout) the list holds the pairs of: those of its build, with
+    /// the pairs of the bonds broken since added.
+    seen: Vec<u8>,
+    /// Scratch: whether each chunk's bond states differ from `seen`.
+    changed: Vec<bool>,
+    /// Bond states per chunk in the state layout (`CHUNK` times the stencil's offsets).
+    per_chunk: usize,
 }
 
 /// Candidates kept per particle.
@@ -84,8 +95,8 @@ fn hash(cell: [i64; 3], mask: u64) -> u32 {
 
 impl CellList {
     /// Scratch for `n` particles (a table of the next power of two above 2n buckets) of a
-    /// solid with this stencil.
-    pub fn new(n: usize, stencil: &[crate::family::Offset]) -> CellList {
+    /// solid with this stencil and `state_len` bond states.
+    pub fn new(n: usize, stencil: &[crate::family::Offset], state_len: usize) -> CellList {
         let t = (2 * n).next_power_of_two().max(64);
         let reach = stencil
             .iter()
@@ -113,12 +124,33 @@ impl CellList {
             listed: false,
             builds: 0,
             total: 0,
+            seen: vec![0; state_len],
+            changed: vec![false; state_len.div_ceil(CHUNK * stencil.len().max(1))],
+            per_chunk: CHUNK * stencil.len().max(1),
         }
     }
 
     /// How many times the candidate list was built.
     pub fn builds(&self) -> u64 {
         self.builds
+    }
+
+    /// Puts `l` into `h`'s candidates at its place in increasing order, unless it is there;
+    /// false if the list is full.
+    fn insert(&mut self, h: usize, l: usize) -> bool {
+        let n = self.ncand[h] as usize;
+        let list = &mut self.cand[h * CAND_MAX..(h + 1) * CAND_MAX];
+        match list[..n].binary_search(&(l as u32)) {
+            Ok(_) => true,
+            Err(_) if n == CAND_MAX => false,
+            Err(at) => {
+                list.copy_within(at..n, at + 1);
+                list[at] = l as u32;
+                self.ncand[h] += 1;
+                self.total += 1;
+                true
+            }
+        }
     }
 }
 
@@ -205,8 +237,10 @@ pub(crate) fn contact_forces(
         return false;
     }
     let moved = check(cl, true);
-    if moved || broke || !cl.listed {
+    if moved || !cl.listed {
         ctx.build_candidates(cl, rc * (1.0 + SKIN));
+    } else if broke {
+        ctx.take_broken_bonds(cl, rc * (1.0 + SKIN));
     }
     if cl.listed && cl.total == 0 {
         // No unbonded pair within reach (an intact body): no contact force.
@@ -374,8 +408,59 @@ impl Ctx<'_> {
         cl.cand = cand;
         cl.ncand = ncand;
         cl.x_built.copy_from_slice(&cl.x);
+        cl.seen.copy_from_slice(&self.state.intact);
         cl.listed = !overflow;
         cl.builds += 1;
+    }
+
+    /// Adds to the list the pairs of the bonds broken since it last looked (those whose
+    /// states differ from `cl.seen`) that were closer than `rl` at the build, both ways, each
+    /// at its place in increasing order; a list that would overflow turns the list off (the
+    /// cells are searched until the next build).
+    fn take_broken_bonds(&self, cl: &mut CellList, rl: f64) {
+        let (intact, per) = (&self.state.intact[..], cl.per_chunk);
+        let mut changed = std::mem::take(&mut cl.changed);
+        let seen = &cl.seen;
+        self.pool.install(|| {
+            changed
+                .par_iter_mut()
+                .enumerate()
+                .for_each(|(ch, d)| *d = seen[ch * per..][..per] != intact[ch * per..][..per])
+        });
+        let (m, rl2) = (self.model, rl * rl);
+        let with_bonded = m.terms.contact_bonded;
+        for ch in (0..changed.len()).filter(|&ch| changed[ch]) {
+            let now = &intact[ch * per..][..per];
+            for i in 0..per {
+                if cl.seen[ch * per + i] == now[i] {
+                    continue;
+                }
+                cl.seen[ch * per + i] = now[i];
+                if with_bonded {
+                    // Bonded pairs are in the list already.
+                    continue;
+                }
+                let (o, c) = (i / CHUNK, ch * CHUNK + i % CHUNK);
+                let Some(&p) = m.lat.pad_of.get(c) else {
+                    continue;
+                };
+                let l = m.occ[(p as isize + m.bonds[o].delta) as usize];
+                if l == u32::MAX {
+                    continue;
+                }
+                let l = l as usize;
+                let (a, b) = (cl.x_built[c], cl.x_built[l]);
+                let d: [f64; 3] = std::array::from_fn(|q| a[q] - b[q]);
+                if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < rl2
+                    && !(cl.insert(c, l) && cl.insert(l, c))
+                {
+                    // Off until the next build (the next check finds x_built infinite).
+                    cl.listed = false;
+                    cl.x_built.fill([f64::INFINITY; 3]);
+                }
+            }
+        }
+        cl.changed = changed;
     }
 
     /// `cl.f[.][h] = c(h)` for every particle, in parallel over chunks (each particle's own
@@ -436,7 +521,7 @@ mod tests {
             (4.5, FamilyConvention::Lammps),
         ] {
             let stencil = crate::family::stencil(m, 1.0, family);
-            let cl = CellList::new(1, &stencil);
+            let cl = CellList::new(1, &stencil, 0);
             let r = cl.reach + 2;
             let mut found = 0;
             for x in -r..=r {
@@ -566,10 +651,105 @@ mod tests {
             s.state.intact[i] = 0;
         }
         s.work.keff_stale = true;
-        // Without the rebuild the list would miss the pair; with it, particle 1 is pushed
-        // to +x by 15 c0 (1/0.8 - 1) dV.
+        // Without the broken bond's pair the list would miss it; with it, particle 1 is
+        // pushed to +x by 15 c0 (1/0.8 - 1) dV, and the list was not built again.
+        let builds = s.work.contact.as_ref().unwrap().builds();
         let f = contact_force(&mut s, true);
         let want = 15.0 * s.model.mat.c0 * (1.0 / 0.8 - 1.0) * s.model.dv;
         assert!((f / want - 1.0).abs() < 1e-12, "{f} vs {want}");
+        assert_eq!(s.work.contact.as_ref().unwrap().builds(), builds);
+    }
+
+    /// A compressed, jittered block whose bonds across a plane and some others break after
+    /// the list was built: the pairs taken from the changed bond states give the bits of a
+    /// list built afresh at the new state, without a rebuild, and then a second break of
+    /// bonds (the copy of the states kept up) again.
+    #[test]
+    fn the_broken_bonds_pairs_give_the_bits_of_a_fresh_list() {
+        let text = "version = 1\n[solid]\nspacing = 1.0\nthreads = 2\n\
+            [[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [8.0, 4.0, 4.0]\n\
+            [solid.material]\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 1.0\nfracture = false\n\
+            [solid.contact]\nenabled = true\n";
+        let case = crate::schema::SolidCase::from_toml_str(text, "c.toml".as_ref()).unwrap();
+        let mut s = Solid::new(case.solid.as_ref().unwrap()).unwrap();
+        let mut seed = 11u64;
+        let mut rnd = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        // Neighbours along x 0.85 apart (inside r_c = 1), jittered by up to 0.04.
+        for c in 0..s.len() {
+            let x = s.reference_position(c);
+            let u = std::array::from_fn(|d| {
+                let j = 0.08 * (rnd() - 0.5);
+                if d == 0 { -0.15 * x[0] + j } else { j }
+            });
+            s.set_state(c, u, [0.0; 3]);
+        }
+        let pool = s.pool.clone();
+        let n = s.len();
+        let state_len = s.model.layout.state_len();
+        let mut cl = s.work.contact.take().unwrap();
+        contact_forces(&s.model, &s.state, &mut cl, &pool, false);
+        assert_eq!(cl.total, 0, "every pair within reach is bonded");
+        let builds = cl.builds();
+        // Then a move inside half the skin (0.15): the list stays, built at other positions.
+        for c in 0..s.len() {
+            let u: [f64; 3] = std::array::from_fn(|d| s.state.u[d][c] + 0.1 * (rnd() - 0.5));
+            s.set_state(c, u, [0.0; 3]);
+        }
+        // Breaks each bond (both ways) whose ends `cut` separates.
+        let breaks = |s: &mut Solid, cut: &dyn Fn([f64; 3], [f64; 3]) -> bool| {
+            let mut broken = 0;
+            for c in 0..s.len() {
+                for o in 0..s.model.bonds.len() {
+                    let p = s.model.lat.pad_of[c] as isize + s.model.bonds[o].delta;
+                    let l = s.model.occ[p as usize];
+                    let i = s.model.layout.state_index(c, o);
+                    if l != u32::MAX
+                        && s.state.intact[i] == 1
+                        && cut(s.reference_position(c), s.reference_position(l as usize))
+                    {
+                        s.state.intact[i] = 0;
+                        broken += 1;
+                    }
+                }
+            }
+            broken
+        };
+        let fresh = |s: &Solid| {
+            let mut fresh = CellList::new(n, &s.model.stencil, state_len);
+            assert!(contact_forces(&s.model, &s.state, &mut fresh, &pool, false));
+            fresh.f
+        };
+        for cut in [
+            // Across the plane x = 4, and the bonds along y of the particles at x < 2.
+            &(|a: [f64; 3], b: [f64; 3]| {
+                (a[0] - 4.0) * (b[0] - 4.0) < 0.0 || (a[0] < 2.0 && b[0] < 2.0 && a[0] == b[0])
+            }) as &dyn Fn([f64; 3], [f64; 3]) -> bool,
+            // Then across the plane x = 6.
+            &|a: [f64; 3], b: [f64; 3]| (a[0] - 6.0) * (b[0] - 6.0) < 0.0,
+        ] {
+            assert!(breaks(&mut s, cut) > 0);
+            assert!(contact_forces(&s.model, &s.state, &mut cl, &pool, true));
+            assert!(cl.listed);
+            assert_eq!(cl.builds(), builds, "no rebuild");
+            let want = fresh(&s);
+            let mut fmax = 0.0f64;
+            for d in 0..3 {
+                for c in 0..n {
+                    assert_eq!(
+                        cl.f[d][c].to_bits(),
+                        want[d][c].to_bits(),
+                        "particle {c}, axis {d}"
+                    );
+                    fmax = fmax.max(want[d][c].abs());
+                }
+            }
+            assert!(fmax > 0.0, "the cut faces should touch");
+        }
+        s.work.contact = Some(cl);
     }
 }

@@ -83,7 +83,7 @@ impl Solid {
         let rk = sec.time.integrator == Integrator::Rk3;
         let contact = sec
             .contact_on()
-            .then(|| crate::contact::CellList::new(np, &model.stencil));
+            .then(|| crate::contact::CellList::new(np, &model.stencil, model.layout.state_len()));
         let iv = sec.loads.initial_velocity;
         let half = (m.model == Law::Pmb)
             .then(|| pmb_half::HalfPlan::new(&model.lat, &model.bonds, &model.layout, &model.occ));
