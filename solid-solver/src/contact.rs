@@ -69,6 +69,10 @@ pub struct CellList {
     changed: Vec<bool>,
     /// Bond states per chunk in the state layout (`CHUNK` times the stencil's offsets).
     per_chunk: usize,
+    /// The first particle of each z-slab of the half-stencil kernels (`slab_first[s]..
+    /// slab_first[s + 1]`: slab s's particles, and one past the last particle at the end);
+    /// empty unless set ([`CellList::with_slabs`]).
+    slab_first: Vec<usize>,
 }
 
 /// Candidates kept per particle.
@@ -127,7 +131,27 @@ impl CellList {
             seen: vec![0; state_len],
             changed: vec![false; state_len.div_ceil(CHUNK * stencil.len().max(1))],
             per_chunk: CHUNK * stencil.len().max(1),
+            slab_first: Vec::new(),
         }
+    }
+
+    /// Knows the z-slabs of the lattice's particles (of `reach` planes, as the half-stencil
+    /// kernels cut them), so that the bonds broken in a pass are looked for only in the chunks
+    /// of the slabs that broke them and the next ones (the chunks they write).
+    pub fn with_slabs(mut self, lat: &crate::lattice::Lattice) -> CellList {
+        let (reach, plane) = (lat.pad.max(1), lat.padded[0] * lat.padded[1]);
+        let n_slabs = lat.n[2].div_ceil(reach);
+        let mut first = vec![lat.len(); n_slabs + 1];
+        for c in (0..lat.len()).rev() {
+            let s = (lat.pad_of[c] / plane - lat.pad) / reach;
+            first[s] = c;
+        }
+        // A slab without particles starts where the next one does.
+        for s in (0..n_slabs).rev() {
+            first[s] = first[s].min(first[s + 1]);
+        }
+        self.slab_first = first;
+        self
     }
 
     /// How many times the candidate list was built.
@@ -184,6 +208,7 @@ pub(crate) fn add_contact(
     pool: &ThreadPool,
     broke: bool,
 ) {
+    let broke = if broke { Broke::Somewhere } else { Broke::No };
     if contact_forces(model, state, cl, pool, broke) {
         for d in 0..3 {
             for c in 0..force[d].len() {
@@ -193,15 +218,34 @@ pub(crate) fn add_contact(
     }
 }
 
+/// Where a force pass broke bonds: nowhere, somewhere, or in the z-slabs whose counts are
+/// not zero (the half-stencil kernels' slabs).
+#[derive(Clone, Copy)]
+pub(crate) enum Broke<'a> {
+    No,
+    Somewhere,
+    InSlabs(&'a [u64]),
+}
+
+impl Broke<'_> {
+    fn any(self) -> bool {
+        match self {
+            Broke::No => false,
+            Broke::Somewhere => true,
+            Broke::InSlabs(c) => c.iter().any(|&n| n > 0),
+        }
+    }
+}
+
 /// The contact force densities C_h into `cl.f`; returns whether there are any (false: none
-/// to add, `cl.f` not written). `broke`: bonds broke in this sub-step's force pass (the list
-/// must take their pairs).
+/// to add, `cl.f` not written). `broke`: where this sub-step's force pass broke bonds (the
+/// list must take their pairs).
 pub(crate) fn contact_forces(
     model: &Model,
     state: &State,
     cl: &mut CellList,
     pool: &ThreadPool,
-    broke: bool,
+    broke: Broke<'_>,
 ) -> bool {
     let ctx = Ctx { model, state, pool };
     let rc = ctx.model.terms.contact_radius;
@@ -233,14 +277,14 @@ pub(crate) fn contact_forces(
     // An intact body with a valid list needs the positions only if some particle moved (or a
     // bond broke): the check then reads them without keeping them, and the same test on the
     // same values decides.
-    if cl.listed && cl.total == 0 && !broke && !check(cl, false) {
+    if cl.listed && cl.total == 0 && !broke.any() && !check(cl, false) {
         return false;
     }
     let moved = check(cl, true);
     if moved || !cl.listed {
         ctx.build_candidates(cl, rc * (1.0 + SKIN));
-    } else if broke {
-        ctx.take_broken_bonds(cl, rc * (1.0 + SKIN));
+    } else if broke.any() {
+        ctx.take_broken_bonds(cl, rc * (1.0 + SKIN), broke);
     }
     if cl.listed && cl.total == 0 {
         // No unbonded pair within reach (an intact body): no contact force.
@@ -416,47 +460,70 @@ impl Ctx<'_> {
     /// Adds to the list the pairs of the bonds broken since it last looked (those whose
     /// states differ from `cl.seen`) that were closer than `rl` at the build, both ways, each
     /// at its place in increasing order; a list that would overflow turns the list off (the
-    /// cells are searched until the next build).
-    fn take_broken_bonds(&self, cl: &mut CellList, rl: f64) {
+    /// cells are searched until the next build). With the slabs that broke bonds (and the
+    /// list's slabs known), only the chunks those slabs and the next ones write are compared.
+    fn take_broken_bonds(&self, cl: &mut CellList, rl: f64, broke: Broke<'_>) {
         let (intact, per) = (&self.state.intact[..], cl.per_chunk);
         let mut changed = std::mem::take(&mut cl.changed);
+        match broke {
+            Broke::InSlabs(counts) if cl.slab_first.len() == counts.len() + 1 => {
+                changed.fill(false);
+                let first = &cl.slab_first;
+                for s in (0..counts.len()).filter(|&s| counts[s] > 0) {
+                    let (a, b) = (first[s], first[(s + 2).min(counts.len())]);
+                    if a < b {
+                        changed[a / CHUNK..=(b - 1) / CHUNK].fill(true);
+                    }
+                }
+            }
+            _ => changed.fill(true),
+        }
         let seen = &cl.seen;
         self.pool.install(|| {
             changed
                 .par_iter_mut()
                 .enumerate()
+                .filter(|(_, d)| **d)
                 .for_each(|(ch, d)| *d = seen[ch * per..][..per] != intact[ch * per..][..per])
         });
         let (m, rl2) = (self.model, rl * rl);
         let with_bonded = m.terms.contact_bonded;
         for ch in (0..changed.len()).filter(|&ch| changed[ch]) {
             let now = &intact[ch * per..][..per];
-            for i in 0..per {
-                if cl.seen[ch * per + i] == now[i] {
+            // Blocks of 64 states compared first: a changed chunk holds a few changed states.
+            const B: usize = 64;
+            for k in 0..per.div_ceil(B) {
+                let r = k * B..((k + 1) * B).min(per);
+                if cl.seen[ch * per..][r.clone()] == now[r.clone()] {
                     continue;
                 }
-                cl.seen[ch * per + i] = now[i];
-                if with_bonded {
-                    // Bonded pairs are in the list already.
-                    continue;
-                }
-                let (o, c) = (i / CHUNK, ch * CHUNK + i % CHUNK);
-                let Some(&p) = m.lat.pad_of.get(c) else {
-                    continue;
-                };
-                let l = m.occ[(p as isize + m.bonds[o].delta) as usize];
-                if l == u32::MAX {
-                    continue;
-                }
-                let l = l as usize;
-                let (a, b) = (cl.x_built[c], cl.x_built[l]);
-                let d: [f64; 3] = std::array::from_fn(|q| a[q] - b[q]);
-                if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < rl2
-                    && !(cl.insert(c, l) && cl.insert(l, c))
-                {
-                    // Off until the next build (the next check finds x_built infinite).
-                    cl.listed = false;
-                    cl.x_built.fill([f64::INFINITY; 3]);
+                for i in r {
+                    if cl.seen[ch * per + i] == now[i] {
+                        continue;
+                    }
+                    cl.seen[ch * per + i] = now[i];
+                    if with_bonded {
+                        // Bonded pairs are in the list already.
+                        continue;
+                    }
+                    let (o, c) = (i / CHUNK, ch * CHUNK + i % CHUNK);
+                    let Some(&p) = m.lat.pad_of.get(c) else {
+                        continue;
+                    };
+                    let l = m.occ[(p as isize + m.bonds[o].delta) as usize];
+                    if l == u32::MAX {
+                        continue;
+                    }
+                    let l = l as usize;
+                    let (a, b) = (cl.x_built[c], cl.x_built[l]);
+                    let d: [f64; 3] = std::array::from_fn(|q| a[q] - b[q]);
+                    if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < rl2
+                        && !(cl.insert(c, l) && cl.insert(l, c))
+                    {
+                        // Off until the next build (the next check finds x_built infinite).
+                        cl.listed = false;
+                        cl.x_built.fill([f64::INFINITY; 3]);
+                    }
                 }
             }
         }
@@ -660,14 +727,15 @@ mod tests {
         assert_eq!(s.work.contact.as_ref().unwrap().builds(), builds);
     }
 
-    /// A compressed, jittered block whose bonds across a plane and some others break after
-    /// the list was built: the pairs taken from the changed bond states give the bits of a
-    /// list built afresh at the new state, without a rebuild, and then a second break of
-    /// bonds (the copy of the states kept up) again.
+    /// A compressed, jittered block (3,072 particles: three chunks, eight z-slabs) whose bonds
+    /// across a plane and some others break after the list was built: the pairs taken from
+    /// the changed bond states give the bits of a list built afresh at the new state, without
+    /// a rebuild; then a second cut, told by the slabs' counts of what they broke (as the
+    /// half-stencil kernels count it), again.
     #[test]
     fn the_broken_bonds_pairs_give_the_bits_of_a_fresh_list() {
         let text = "version = 1\n[solid]\nspacing = 1.0\nthreads = 2\n\
-            [[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [8.0, 4.0, 4.0]\n\
+            [[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [16.0, 8.0, 24.0]\n\
             [solid.material]\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 1.0\nfracture = false\n\
             [solid.contact]\nenabled = true\n";
         let case = crate::schema::SolidCase::from_toml_str(text, "c.toml".as_ref()).unwrap();
@@ -679,20 +747,19 @@ mod tests {
                 .wrapping_add(1442695040888963407);
             (seed >> 11) as f64 / (1u64 << 53) as f64
         };
-        // Neighbours along x 0.85 apart (inside r_c = 1), jittered by up to 0.04.
+        // Neighbours along z 0.85 apart (inside r_c = 1), jittered by up to 0.04.
         for c in 0..s.len() {
             let x = s.reference_position(c);
             let u = std::array::from_fn(|d| {
                 let j = 0.08 * (rnd() - 0.5);
-                if d == 0 { -0.15 * x[0] + j } else { j }
+                if d == 2 { -0.15 * x[2] + j } else { j }
             });
             s.set_state(c, u, [0.0; 3]);
         }
         let pool = s.pool.clone();
-        let n = s.len();
-        let state_len = s.model.layout.state_len();
+        let (n, state_len) = (s.len(), s.model.layout.state_len());
         let mut cl = s.work.contact.take().unwrap();
-        contact_forces(&s.model, &s.state, &mut cl, &pool, false);
+        contact_forces(&s.model, &s.state, &mut cl, &pool, Broke::No);
         assert_eq!(cl.total, 0, "every pair within reach is bonded");
         let builds = cl.builds();
         // Then a move inside half the skin (0.15): the list stays, built at other positions.
@@ -700,9 +767,15 @@ mod tests {
             let u: [f64; 3] = std::array::from_fn(|d| s.state.u[d][c] + 0.1 * (rnd() - 0.5));
             s.set_state(c, u, [0.0; 3]);
         }
-        // Breaks each bond (both ways) whose ends `cut` separates.
+        // The z-slab of a particle, as the half-stencil kernels cut them.
+        let reach = s.model.lat.pad.max(1) as i64;
+        let z0 = s.model.lat.sites.iter().map(|x| x[2]).min().unwrap();
+        let n_slabs = s.model.lat.n[2].div_ceil(reach as usize);
+        let slab = |s: &Solid, c: usize| ((s.model.lat.sites[c][2] - z0) / reach) as usize;
+        // Breaks each bond (both ways) whose ends `cut` separates; counts them by the slab of
+        // the lower end (the kernels' owner of the pair).
         let breaks = |s: &mut Solid, cut: &dyn Fn([f64; 3], [f64; 3]) -> bool| {
-            let mut broken = 0;
+            let mut counts = vec![0u64; n_slabs];
             for c in 0..s.len() {
                 for o in 0..s.model.bonds.len() {
                     let p = s.model.lat.pad_of[c] as isize + s.model.bonds[o].delta;
@@ -713,27 +786,45 @@ mod tests {
                         && cut(s.reference_position(c), s.reference_position(l as usize))
                     {
                         s.state.intact[i] = 0;
-                        broken += 1;
+                        counts[slab(s, c.min(l as usize))] += 1;
                     }
                 }
             }
-            broken
+            counts
         };
         let fresh = |s: &Solid| {
             let mut fresh = CellList::new(n, &s.model.stencil, state_len);
-            assert!(contact_forces(&s.model, &s.state, &mut fresh, &pool, false));
+            assert!(contact_forces(
+                &s.model,
+                &s.state,
+                &mut fresh,
+                &pool,
+                Broke::No
+            ));
             fresh.f
         };
-        for cut in [
-            // Across the plane x = 4, and the bonds along y of the particles at x < 2.
-            &(|a: [f64; 3], b: [f64; 3]| {
-                (a[0] - 4.0) * (b[0] - 4.0) < 0.0 || (a[0] < 2.0 && b[0] < 2.0 && a[0] == b[0])
-            }) as &dyn Fn([f64; 3], [f64; 3]) -> bool,
-            // Then across the plane x = 6.
-            &|a: [f64; 3], b: [f64; 3]| (a[0] - 6.0) * (b[0] - 6.0) < 0.0,
-        ] {
-            assert!(breaks(&mut s, cut) > 0);
-            assert!(contact_forces(&s.model, &s.state, &mut cl, &pool, true));
+        type Cut = dyn Fn([f64; 3], [f64; 3]) -> bool;
+        // Across the plane z = 8 (the first two chunks' seam) and the bonds along x of the
+        // particles at z < 4; then across the plane x = 8 (every slab).
+        let cuts: [(&Cut, bool); 2] = [
+            (
+                &|a, b| {
+                    (a[2] - 8.0) * (b[2] - 8.0) < 0.0
+                        || (a[2] < 4.0 && b[2] < 4.0 && a[1] == b[1] && a[2] == b[2])
+                },
+                false,
+            ),
+            (&|a, b| (a[0] - 8.0) * (b[0] - 8.0) < 0.0, true),
+        ];
+        for (cut, by_slabs) in cuts {
+            let counts = breaks(&mut s, cut);
+            assert!(counts.iter().sum::<u64>() > 0);
+            let broke = if by_slabs {
+                Broke::InSlabs(&counts)
+            } else {
+                Broke::Somewhere
+            };
+            assert!(contact_forces(&s.model, &s.state, &mut cl, &pool, broke));
             assert!(cl.listed);
             assert_eq!(cl.builds(), builds, "no rebuild");
             let want = fresh(&s);

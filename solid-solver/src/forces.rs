@@ -105,7 +105,17 @@ pub(crate) fn compute_forces(
         crate::damping::add_damping(model, state, work, pool);
     }
     let contact = match &mut work.contact {
-        Some(cl) => crate::contact::contact_forces(model, state, cl, pool, broken > 0),
+        Some(cl) => {
+            use crate::contact::Broke;
+            // The half-stencil kernels count what each slab broke.
+            let slabs = model.mat.model == Law::Pmb && model.kernel != PmbKernel::Full;
+            let broke = match broken {
+                0 => Broke::No,
+                _ if slabs => Broke::InSlabs(&work.slab_broken),
+                _ => Broke::Somewhere,
+            };
+            crate::contact::contact_forces(model, state, cl, pool, broke)
+        }
         None => false,
     };
     finish_accelerations(model, state, work, ext, pool, kick, contact);

@@ -81,9 +81,10 @@ impl Solid {
         let zp = || vec![0.0; npad];
         let damping = sec.damping.pair > 0.0;
         let rk = sec.time.integrator == Integrator::Rk3;
-        let contact = sec
-            .contact_on()
-            .then(|| crate::contact::CellList::new(np, &model.stencil, model.layout.state_len()));
+        let contact = sec.contact_on().then(|| {
+            crate::contact::CellList::new(np, &model.stencil, model.layout.state_len())
+                .with_slabs(&model.lat)
+        });
         let iv = sec.loads.initial_velocity;
         let half = (m.model == Law::Pmb)
             .then(|| pmb_half::HalfPlan::new(&model.lat, &model.bonds, &model.layout, &model.occ));
