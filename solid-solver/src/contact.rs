@@ -11,10 +11,11 @@
 //! in that order whenever the list was built, so it depends neither on the threads nor on when
 //! the list was rebuilt (a resumed run gives the same bits). A sub-step in which bonds broke
 //! adds the pairs of the bonds broken since the last look that were closer than r_c (1 + skin)
-//! at the build, found by comparing the bond states with a copy of them, chunk by chunk (bonds
-//! only break, so an unbonded pair stays unbonded; the list then holds what a rebuild at the
-//! build's positions would, and every unbonded pair closer than r_c: the same sums). A rebuild
-//! there took about 50 ms on SPEC §4's fibre block, ten times a sub-step. In an intact body the
+//! at the build, found by comparing the bond states with a copy of them in the chunks that the
+//! breaking slabs write (bonds only break, so an unbonded pair stays unbonded; the list then
+//! holds what a rebuild at the build's positions would, and every unbonded pair closer than
+//! r_c: the same sums). A rebuild there took 56-71 ms on SPEC §4's fibre block, five to seven
+//! sub-steps; the look, 0.1-0.2 ms. In an intact body the
 //! list is empty, so a sub-step costs a displacement check per particle, not the 27-cell
 //! search (which was half of the solid's time on SPEC §4's fibre block). A particle
 //! with more than `CAND_MAX` candidates (a dense pile of fragments) makes the sub-step search
