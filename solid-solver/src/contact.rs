@@ -679,16 +679,24 @@ mod tests {
         );
     }
 
+    /// A box from the origin to `max` (spacing 1, no fracture, contact on) on `threads`.
+    fn contact_box(max: [f64; 3], threads: usize) -> Solid {
+        let text = format!(
+            "version = 1\n[solid]\nspacing = 1.0\nthreads = {threads}\n\
+            [[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = {max:?}\n\
+            [solid.material]\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 1.0\nfracture = false\n\
+            [solid.contact]\nenabled = true\n"
+        );
+        let case = crate::schema::SolidCase::from_toml_str(&text, "c.toml".as_ref()).unwrap();
+        Solid::new(case.solid.as_ref().unwrap()).unwrap()
+    }
+
     /// A bond that breaks after the list was built: its pair, unbonded now, is in contact
-    /// at once (a sub-step that broke bonds rebuilds the list), as the cell search finds it.
+    /// at once (the sub-step that broke it puts its pair into the list, without a rebuild),
+    /// as the cell search finds it.
     #[test]
     fn a_pair_whose_bond_breaks_enters_the_list() {
-        let text = "version = 1\n[solid]\nspacing = 1.0\nthreads = 1\n\
-            [[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [2.0, 1.0, 1.0]\n\
-            [solid.material]\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 1.0\nfracture = false\n\
-            [solid.contact]\nenabled = true\n";
-        let case = crate::schema::SolidCase::from_toml_str(text, "c.toml".as_ref()).unwrap();
-        let mut s = Solid::new(case.solid.as_ref().unwrap()).unwrap();
+        let mut s = contact_box([2.0, 1.0, 1.0], 1);
         assert_eq!(s.len(), 2);
         // The two particles 0.8 apart: bonded, so no contact.
         s.set_state(0, [0.1, 0.0, 0.0], [0.0; 3]);
@@ -735,12 +743,7 @@ mod tests {
     /// half-stencil kernels count it), again.
     #[test]
     fn the_broken_bonds_pairs_give_the_bits_of_a_fresh_list() {
-        let text = "version = 1\n[solid]\nspacing = 1.0\nthreads = 2\n\
-            [[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [16.0, 8.0, 24.0]\n\
-            [solid.material]\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 1.0\nfracture = false\n\
-            [solid.contact]\nenabled = true\n";
-        let case = crate::schema::SolidCase::from_toml_str(text, "c.toml".as_ref()).unwrap();
-        let mut s = Solid::new(case.solid.as_ref().unwrap()).unwrap();
+        let mut s = contact_box([16.0, 8.0, 24.0], 2);
         let mut seed = 11u64;
         let mut rnd = move || {
             seed = seed
