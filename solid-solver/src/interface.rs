@@ -82,6 +82,11 @@ pub struct InterfaceState {
     /// Scratch: the displacements as one (x, y, z, 0) vector per particle, filled before the
     /// markers are built (a neighbour's is then one load from one cache line, not three).
     pub u4: Vec<[f64; 4]>,
+    /// The stencil offset of each entry of the model's neighbour list (`nbr`, in family
+    /// order): [`family_u_sums`] walks the two lists side by side instead of the mask's bits.
+    pub fam_off: Vec<u16>,
+    /// Γ dV of each stencil offset, in one table of the first-level cache.
+    pub gdv: Vec<f64>,
 }
 
 /// The unit vectors of the six faces, in the order of [`InterfaceState::faces`].
@@ -144,6 +149,16 @@ impl InterfaceState {
             classified: vec![],
             on_list: vec![],
             u4: vec![],
+            fam_off: {
+                assert!(
+                    s.model.bonds.len() <= usize::from(u16::MAX),
+                    "a stencil of over 2^16 offsets"
+                );
+                let mut off = Vec::with_capacity(s.model.nbr.len());
+                (0..n).for_each(|c| off.extend(s.family(c).map(|o| o as u16)));
+                off
+            },
+            gdv: s.model.bonds.iter().map(|b| b.gamma_dv).collect(),
             family_sums: (0..n)
                 .map(|c| {
                     let (mut xi, mut w) = ([0.0; 3], 0.0);
@@ -484,28 +499,113 @@ pub fn frame(s: View<'_>, c: usize) -> [[f64; 3]; 3] {
 }
 
 /// [`frame`] of a particle whose bonds are all intact (none broken: it is not in
-/// [`InterfaceProgress::cracked`]): Σ ξ g and Σ g from the set-up's
-/// [`InterfaceState::family_sums`], the displacements from [`InterfaceState::u4`] (filled from
-/// the state), and no bond state read (one particle's states lie `CHUNK` bytes apart, in a few
-/// sets of the first-level cache: a miss per bond). The same sums in the same order, so the
-/// same bits.
-pub fn frame_all_intact(s: View<'_>, tables: &InterfaceState, c: usize) -> [[f64; 3]; 3] {
-    let u4 = &tables.u4[..];
-    let bonds = &s.model.bonds[..];
+/// [`InterfaceProgress::cracked`]), from `ul`, its Σ_l u_l Γ dV by [`family_u_sums`]: Σ ξ g
+/// and Σ g from the set-up's [`InterfaceState::family_sums`], and no bond state read (one
+/// particle's states lie `CHUNK` bytes apart, in a few sets of the first-level cache: a miss
+/// per bond). The same sums in the same order, so the same bits.
+pub fn frame_all_intact(
+    s: View<'_>,
+    tables: &InterfaceState,
+    c: usize,
+    ul: [f64; 4],
+) -> [[f64; 3]; 3] {
     let (xi, w) = tables.family_sums[c];
-    let mut ul = [0.0; 3];
-    for (o, l) in s.family_with_neighbours(c) {
-        let g = bonds[o].gamma_dv;
-        let ulv = u4[l];
-        for d in 0..3 {
-            ul[d] += ulv[d] * g;
-        }
-    }
-    let uh = u4[c];
+    let uh = tables.u4[c];
     let eta: [f64; 3] = std::array::from_fn(|d| xi[d] + (ul[d] - uh[d] * w));
     finish_frame(s, eta, w)
 }
+/// Σ_l u_l Γ dV over the whole reference family of each particle of `cs`, into `out`, from
+/// [`InterfaceState::u4`] (filled from the state): the sums [`frame`] takes of a particle
+/// whose bonds are all intact, in its order (stencil order, one running sum a component,
+/// starting from +0), so the same bits. Two particles at a time, so that their two chains
+/// of additions overlap (a particle's 51 on the fibre block are one chain); an AVX2 build
+/// where the CPU has it unless `portable` (the same operations lane by lane).
+pub fn family_u_sums(
+    s: View<'_>,
+    tables: &InterfaceState,
+    cs: &[u32],
+    out: &mut [[f64; 4]],
+    portable: bool,
+) {
+    assert_eq!(cs.len(), out.len());
+    let (m, t) = (s.model, tables);
+    assert_eq!(t.fam_off.len(), m.nbr.len());
+    #[cfg(target_arch = "x86_64")]
+    if !portable && std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports the features the function was compiled for.
+        return unsafe { u_sums_avx2(&m.nbr_start, &m.nbr, &t.fam_off, &t.gdv, &t.u4, cs, out) };
+    }
+    let _ = portable;
+    u_sums(&m.nbr_start, &m.nbr, &t.fam_off, &t.gdv, &t.u4, cs, out)
+}
 
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn u_sums_avx2(
+    start: &[u32],
+    nbr: &[u32],
+    off: &[u16],
+    gdv: &[f64],
+    u4: &[[f64; 4]],
+    cs: &[u32],
+    out: &mut [[f64; 4]],
+) {
+    u_sums(start, nbr, off, gdv, u4, cs, out)
+}
+
+#[inline(always)]
+fn u_sums(
+    start: &[u32],
+    nbr: &[u32],
+    off: &[u16],
+    gdv: &[f64],
+    u4: &[[f64; 4]],
+    cs: &[u32],
+    out: &mut [[f64; 4]],
+) {
+    #[inline(always)]
+    fn add(acc: &mut [f64; 4], u: [f64; 4], g: f64) {
+        for d in 0..4 {
+            acc[d] += u[d] * g;
+        }
+    }
+    let entries = |c: u32| {
+        let c = c as usize;
+        let r = start[c] as usize..start[c + 1] as usize;
+        (&nbr[r.clone()], &off[r])
+    };
+    let mut pairs = cs.chunks_exact(2);
+    let mut outs = out.chunks_exact_mut(2);
+    for (c, o) in (&mut pairs).zip(&mut outs) {
+        let ((na, oa), (nb, ob)) = (entries(c[0]), entries(c[1]));
+        let (mut a, mut b) = ([0.0; 4], [0.0; 4]);
+        let k = na.len().min(nb.len());
+        let both = (na[..k].iter().zip(&oa[..k])).zip(nb[..k].iter().zip(&ob[..k]));
+        for ((&la, &qa), (&lb, &qb)) in both {
+            add(&mut a, u4[la as usize], gdv[qa as usize]);
+            add(&mut b, u4[lb as usize], gdv[qb as usize]);
+        }
+        for (&l, &q) in na[k..].iter().zip(&oa[k..]) {
+            add(&mut a, u4[l as usize], gdv[q as usize]);
+        }
+        for (&l, &q) in nb[k..].iter().zip(&ob[k..]) {
+            add(&mut b, u4[l as usize], gdv[q as usize]);
+        }
+        (o[0], o[1]) = (a, b);
+    }
+    for (&c, o) in pairs.remainder().iter().zip(outs.into_remainder()) {
+        let (n, of) = entries(c);
+        let mut a = [0.0; 4];
+        for (&l, &q) in n.iter().zip(of) {
+            add(&mut a, u4[l as usize], gdv[q as usize]);
+        }
+        *o = a;
+    }
+}
+
+// Inlined: called, its η went through memory as three stores read back as one load of two,
+// which the store buffer cannot forward (a fifth of the markers' build waited there).
+#[inline(always)]
 fn finish_frame(s: View<'_>, eta: [f64; 3], w: f64) -> [[f64; 3]; 3] {
     let norm = (eta[0] * eta[0] + eta[1] * eta[1] + eta[2] * eta[2]).sqrt();
     let n = if w > 0.0 && norm > 1e-12 * s.model.lat.spacing * w {
@@ -517,8 +617,8 @@ fn finish_frame(s: View<'_>, eta: [f64; 3], w: f64) -> [[f64; 3]; 3] {
     let k = (0..3)
         .min_by(|&a, &b| n[a].abs().total_cmp(&n[b].abs()))
         .unwrap();
-    let mut e = [0.0; 3];
-    e[k] = 1.0;
+    // e_k by selects, not stored at an index and read back (the same values).
+    let e: [f64; 3] = std::array::from_fn(|d| if d == k { 1.0 } else { 0.0 });
     let t = cross(n, e);
     let tn = (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt();
     let t = t.map(|x| x / tn);
@@ -610,5 +710,48 @@ pub(crate) mod tests {
             }
         }
         assert!(with_bonds > s.len() * 9 / 10, "{with_bonds} of {}", s.len());
+    }
+
+    /// The neighbour sums taken two particles at a time (lists of unequal lengths in lockstep,
+    /// then the longer one's tail; an odd particle alone) have the bits of one particle's walk
+    /// in family order, in the AVX2 build and the portable one alike.
+    #[test]
+    fn the_sums_two_at_a_time_have_the_bits_of_one_walk() {
+        let mut s = displaced_fibre_block();
+        let mut m = Vec::new();
+        s.interface_markers(&mut m); // fills the tables' u4
+        let v = s.view();
+        // Every particle, then every third one (other pairs, an odd count).
+        let all: Vec<u32> = (0..s.len() as u32).collect();
+        let thirds: Vec<u32> = all.iter().copied().step_by(3).collect();
+        assert_eq!(
+            thirds.len() % 2,
+            1,
+            "an odd count, to reach the lone particle"
+        );
+        let mut unequal = 0;
+        for cs in [&all, &thirds] {
+            for portable in [false, true] {
+                let mut out = vec![[f64::NAN; 4]; cs.len()];
+                family_u_sums(v, &s.iface, cs, &mut out, portable);
+                for (i, (&c, got)) in cs.iter().zip(&out).enumerate() {
+                    let c = c as usize;
+                    let mut want = [0.0f64; 3];
+                    for (o, l) in v.family_with_neighbours(c) {
+                        let (g, ul) = (v.model.bonds[o].gamma_dv, v.displacement(l));
+                        for d in 0..3 {
+                            want[d] += ul[d] * g;
+                        }
+                    }
+                    for d in 0..3 {
+                        assert_eq!(got[d].to_bits(), want[d].to_bits(), "c={c} d={d}");
+                    }
+                    if i % 2 == 1 && v.family(c).count() != v.family(cs[i - 1] as usize).count() {
+                        unequal += 1;
+                    }
+                }
+            }
+        }
+        assert!(unequal > 100, "{unequal} pairs of unequal lists");
     }
 }

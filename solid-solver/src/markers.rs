@@ -3,12 +3,15 @@
 //! has caught up with the bonds broken since the last call.
 
 use crate::bond::CHUNK;
-use crate::interface::{InterfaceState, frame, frame_all_intact};
+use crate::interface::{InterfaceState, family_u_sums, frame, frame_all_intact};
 use crate::schema::AreaRule;
 use crate::solid::Solid;
 use crate::view::View;
 use coupler_proto::messages::{MARKER_CRACK_SURFACE, MARKER_FORCED, Marker};
 use rayon::prelude::*;
+
+/// Markers built a batch at a time (the neighbour sums of the batch, then its markers).
+const MARKER_BATCH: usize = 32;
 
 /// What a marker carries of its particle's surface (see [`Solid::interface_markers`]).
 struct MarkerSurface {
@@ -118,15 +121,23 @@ impl Solid {
                 .for_each(|(c, p)| *p = [ux[c], uy[c], uz[c], 0.0]);
             self.iface.u4 = u4;
             let this = &*self;
-            out.par_iter_mut()
-                .zip(list.par_iter())
-                .with_min_len(256)
-                .for_each(|(m, &c)| {
-                    let c = c as usize;
-                    // `cracked` lists, in order, every particle with a broken bond (the
-                    // detection above caught up with the bonds broken since the last call).
-                    let all_intact = this.state.iface.cracked.binary_search(&c).is_err();
-                    *m = marker(this.view(), &this.iface, c, all_intact)
+            out.par_chunks_mut(MARKER_BATCH)
+                .zip(list.par_chunks(MARKER_BATCH))
+                .for_each(|(ms, cs)| {
+                    // The batch's neighbour sums first, then its markers: a marker's frame
+                    // (two square roots, six divisions in a chain) then overlaps the next
+                    // one's instead of waiting behind a walk of its 51 bonds.
+                    let mut ul = [[0.0; 4]; MARKER_BATCH];
+                    let ul = &mut ul[..cs.len()];
+                    family_u_sums(this.view(), &this.iface, cs, ul, false);
+                    for ((m, &c), &ul) in ms.iter_mut().zip(cs).zip(&*ul) {
+                        let c = c as usize;
+                        // `cracked` lists, in order, every particle with a broken bond (the
+                        // detection above caught up with the bonds broken since the last
+                        // call).
+                        let all_intact = this.state.iface.cracked.binary_search(&c).is_err();
+                        *m = marker(this.view(), &this.iface, c, all_intact.then_some(ul));
+                    }
                 });
             self.iface.on_list = list;
         });
@@ -180,9 +191,11 @@ fn marker_surface(
     }
 }
 
-/// The marker of interface particle `c`; `all_intact`: it has no broken bond (its frame and
-/// faces are then taken without reading the bond states: the same bits).
-fn marker(v: View<'_>, tables: &InterfaceState, c: usize, all_intact: bool) -> Marker {
+/// The marker of interface particle `c`; `intact_sum`: it has no broken bond, and this is its
+/// neighbours' Σ u_l Γ dV ([`family_u_sums`]): its frame and faces are then taken without
+/// reading the bond states (the same bits).
+fn marker(v: View<'_>, tables: &InterfaceState, c: usize, intact_sum: Option<[f64; 4]>) -> Marker {
+    let all_intact = intact_sum.is_some();
     let df = if v.model.terms.fluid_spacing > 0.0 {
         v.model.terms.fluid_spacing
     } else {
@@ -190,10 +203,9 @@ fn marker(v: View<'_>, tables: &InterfaceState, c: usize, all_intact: bool) -> M
     };
     let gap_min = v.model.terms.gap_factor * df;
     let crack = !tables.initial[c];
-    let [n, t, b] = if all_intact {
-        frame_all_intact(v, tables, c)
-    } else {
-        frame(v, c)
+    let [n, t, b] = match intact_sum {
+        Some(ul) => frame_all_intact(v, tables, c, ul),
+        None => frame(v, c),
     };
     let mut flags = 0;
     if crack {
@@ -242,7 +254,7 @@ mod tests {
         let mut fast = 0;
         for mk in &m {
             let c = mk.id as usize;
-            let general = marker(v, &s.iface, c, false);
+            let general = marker(v, &s.iface, c, None);
             assert_eq!(format!("{mk:?}"), format!("{general:?}"), "particle {c}");
             fast += usize::from(cracked.binary_search(&c).is_err());
         }

@@ -832,8 +832,8 @@ pub const SOLID_BYTES_PER_PARTICLE: f64 = 72.0 * 8.0;
 /// Bytes per directed bond: its state (u8) and the interface detection's copy of it (u8),
 /// stiffness and effective stiffness (f32 each), the neighbour list (u32), and half a
 /// compact-kernel entry (neighbour, offset, state index, stiffness and half the pair stream's
-/// particle: 16 bytes per pair).
-pub const SOLID_BYTES_PER_BOND: f64 = 22.0;
+/// particle: 16 bytes per pair), and the markers' offset list beside the neighbour list (u16).
+pub const SOLID_BYTES_PER_BOND: f64 = 24.0;
 /// Bytes per site of the lattice's box, occupied or not: the padded mirrors and force sums
 /// (u, v, f: 9 f64), the occupancy (u32) and the set-up's padded temporaries (4 f64).
 pub const SOLID_BYTES_PER_SITE: f64 = 13.0 * 8.0 + 4.0;

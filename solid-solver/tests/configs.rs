@@ -54,14 +54,14 @@ fn thesis_block_has_the_thesis_particle_count() {
 }
 
 /// `launcher check`'s memory figure for the thesis block follows its solid fraction: about the
-/// 0.48 GiB (VmHWM) the solid peaked at in a coupled run (README), not the 2.05 GiB of a box full
-/// of particles, which a box of the same bounds still gets.
+/// 612 MB (VmHWM, 2026-12-24) the solid peaked at in a coupled run (README), not the 2.05 GiB
+/// of a box full of particles, which a box of the same bounds still gets.
 #[test]
 fn the_memory_estimate_follows_the_fibres_solid_fraction() {
     let case = SolidCase::load(root().join("thesis-ablator")).unwrap();
     let mut sec = case.solid.unwrap();
     let fibres = solid_solver::schema::solid_facts(&sec, 0).memory_bytes;
-    assert!((0.3e9..0.6e9).contains(&fibres), "{fibres:e} bytes");
+    assert!((0.4e9..0.75e9).contains(&fibres), "{fibres:e} bytes");
     sec.geometry = vec![solid_solver::schema::Shape::Box {
         min: [0.0055, 0.0055, 0.0],
         max: [0.9945, 0.4945, 0.25],
