@@ -173,10 +173,15 @@ pub struct Ibm {
     force: Vec<[f64; 3]>,
     /// Scratch, in marker order: each marker's forcing point and its slab.
     point: Vec<([f64; 3], u32)>,
+    /// In marker order: each marker's position and dV_h, what the impulse's pass reads of it
+    /// (32 bytes, not the marker's 232), copied as the stencils' build reads the markers.
+    position_volume: Vec<[f64; 4]>,
     /// Per body: Σ_r gamma_r dt Σ_h F_h dV_h (the impulse given to the fluid) and its torque.
     impulse: Vec<([f64; 3], [f64; 3])>,
     /// Per marker: Σ_r gamma_r dt F_h dV_h (its share of the impulse) over the current step.
     marker_impulse: Vec<[f64; 3]>,
+    /// Scratch, in marker order: F_h dV_h and its torque in the current substep.
+    impulse_parts: Vec<([f64; 3], [f64; 3])>,
     inside: Vec<Inside>,
     momentum_prev: Vec<Option<[f64; 3]>>,
     /// The spreading's plan: slab s holds the sweep positions `slab_start[s]..slab_start[s +
@@ -388,8 +393,10 @@ impl Ibm {
             u_marker: vec![[0.0; 3]; n],
             force: vec![[0.0; 3]; n],
             point: vec![([0.0; 3], 0); n],
+            position_volume: vec![[0.0; 4]; n],
             impulse: vec![([0.0; 3], [0.0; 3]); nb],
             marker_impulse: vec![[0.0; 3]; n],
+            impulse_parts: vec![([0.0; 3], [0.0; 3]); n],
             inside,
             momentum_prev: vec![None; nb],
             slab_start: vec![0; grid.n[2].div_ceil(SLAB) + 1],
@@ -455,12 +462,14 @@ impl Ibm {
         self.u_marker.resize(n, [0.0; 3]);
         self.force.resize(n, [0.0; 3]);
         self.point.resize(n, ([0.0; 3], 0));
+        self.position_volume.resize(n, [0.0; 4]);
         // Room for every marker to be irregular, so that a step never allocates (the pages are
         // touched only as far as the table fills).
         self.irregular
             .reserve_exact(n.saturating_sub(self.irregular.len()));
         self.marker_impulse.clear();
         self.marker_impulse.resize(n, [0.0; 3]);
+        self.impulse_parts.resize(n, ([0.0; 3], [0.0; 3]));
         self.ranges.clear();
         self.ranges.push(0..n);
         self.build_stencils(grid);
@@ -493,7 +502,12 @@ impl Ibm {
         // and targets are compared with it as they are computed.
         let built = self.built_for == Some((self.markers.len(), r.to_bits()));
         let (target, position_of) = (&self.target, &self.position_of);
-        let key = |(h, (p, m)): (usize, (&mut ([f64; 3], u32), &Marker))| -> bool {
+        type Key<'a> = (
+            usize,
+            ((&'a mut ([f64; 3], u32), &'a mut [f64; 4]), &'a Marker),
+        );
+        let key = |(h, ((p, pv), m)): Key| -> bool {
+            *pv = [m.position[0], m.position[1], m.position[2], m.volume];
             let x: [f64; 3] =
                 std::array::from_fn(|a| m.position[a] + (r - m.surface_offset) * m.normal[a]);
             let z = if periodic { x[2].rem_euclid(lz) } else { x[2] };
@@ -513,6 +527,7 @@ impl Ibm {
         let changed = if self.parallel {
             self.point
                 .par_iter_mut()
+                .zip(self.position_volume.par_iter_mut())
                 .zip(self.markers.par_iter())
                 .enumerate()
                 .with_min_len(1024)
@@ -521,6 +536,7 @@ impl Ibm {
         } else {
             self.point
                 .iter_mut()
+                .zip(self.position_volume.iter_mut())
                 .zip(&self.markers)
                 .enumerate()
                 .map(key)
@@ -734,20 +750,50 @@ impl Ibm {
         }
         let t0 = Instant::now();
         // The impulse given to the fluid, per body: Σ_h F_h dV_h (times the kernel weight that
-        // was spread, so that it equals the grid integral of f exactly).
+        // was spread, so that it equals the grid integral of f exactly). Each marker's share and
+        // its torque in parallel, then the body's sums over them in marker order: the sums of
+        // one pass marker after marker, bit for bit. The pass waits on memory: it reads the
+        // markers' positions and volumes from their copy, not from the markers.
+        let inv = (
+            &self.position_volume,
+            &self.position_of,
+            &self.force,
+            &self.spread_weight,
+        );
         for (b, r) in self.ranges.iter().enumerate() {
             let c0 = self.reference_point(b);
+            let (position_volume, position_of, force, spread_weight) = inv;
+            let share = |(h, (part, imp)): (usize, (&mut ([f64; 3], [f64; 3]), &mut [f64; 3]))| {
+                let h = r.start + h;
+                let (x, p) = (&position_volume[h], position_of[h] as usize);
+                let f: [f64; 3] = std::array::from_fn(|c| force[p][c] * x[3] * spread_weight[p][c]);
+                let arm: [f64; 3] = std::array::from_fn(|c| x[c] - c0[c]);
+                *part = (f, cross(arm, f));
+                for c in 0..3 {
+                    imp[c] += gamma_dt * f[c];
+                }
+            };
+            let parts = &mut self.impulse_parts[r.clone()];
+            let imp = &mut self.marker_impulse[r.clone()];
+            if self.parallel {
+                parts
+                    .par_iter_mut()
+                    .zip(imp.par_iter_mut())
+                    .enumerate()
+                    .with_min_len(SWEEP_CHUNK)
+                    .for_each(share);
+            } else {
+                parts
+                    .iter_mut()
+                    .zip(imp.iter_mut())
+                    .enumerate()
+                    .for_each(share);
+            }
             let (mut fi, mut ti) = ([0.0; 3], [0.0; 3]);
-            for h in r.clone() {
-                let (m, p) = (&self.markers[h], self.position_of[h] as usize);
-                let f: [f64; 3] =
-                    std::array::from_fn(|c| self.force[p][c] * m.volume * self.spread_weight[p][c]);
-                let arm: [f64; 3] = std::array::from_fn(|c| m.position[c] - c0[c]);
-                let t = cross(arm, f);
+            for (f, t) in parts.iter() {
                 for c in 0..3 {
                     fi[c] += f[c];
                     ti[c] += t[c];
-                    self.marker_impulse[h][c] += gamma_dt * f[c];
                 }
             }
             for c in 0..3 {
@@ -1042,14 +1088,18 @@ mod tests {
 
     #[test]
     fn forcing_does_not_depend_on_parallelism() {
-        let g = Grid::new([20, 20, 20], [1.0; 3], [true; 3]);
+        let g = Grid::new([40, 40, 40], [1.0; 3], [true; 3]);
         let run = |par: bool| {
             let b = sphere(&g, [0.4, 0.55, 0.5], 0.5, [0.1, 0.0, 0.0]);
             let mut ibm = Ibm::with_bodies(&g, vec![b], 3, 0.3, 2.0, 0.01);
+            // More markers than one task of the impulse's parallel pass takes.
+            assert!(ibm.markers.len() > 2 * SWEEP_CHUNK, "{}", ibm.markers.len());
             ibm.parallel = par;
             let mut vel = random_velocity(&g, 9);
             ibm.force_substep(&g, &mut vel, 0.02);
-            vel
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            let (i, t) = ibm.impulse[0];
+            (vel, bits(&i), bits(&t), ibm.marker_impulse.clone())
         };
         assert!(run(true) == run(false));
     }
