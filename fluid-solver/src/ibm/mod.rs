@@ -763,7 +763,8 @@ impl Ibm {
         for (b, r) in self.ranges.iter().enumerate() {
             let c0 = self.reference_point(b);
             let (position_volume, position_of, force, spread_weight) = inv;
-            let share = |(h, (part, imp)): (usize, (&mut ([f64; 3], [f64; 3]), &mut [f64; 3]))| {
+            type Share<'a> = (usize, (&'a mut ([f64; 3], [f64; 3]), &'a mut [f64; 3]));
+            let share = |(h, (part, imp)): Share| {
                 let h = r.start + h;
                 let (x, p) = (&position_volume[h], position_of[h] as usize);
                 let f: [f64; 3] = std::array::from_fn(|c| force[p][c] * x[3] * spread_weight[p][c]);
