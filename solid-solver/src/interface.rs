@@ -530,75 +530,78 @@ pub fn family_u_sums(
     assert_eq!(cs.len(), out.len());
     let (m, t) = (s.model, tables);
     assert_eq!(t.fam_off.len(), m.nbr.len());
+    let lists = SumLists {
+        start: &m.nbr_start,
+        nbr: &m.nbr,
+        off: &t.fam_off,
+        gdv: &t.gdv,
+        u4: &t.u4,
+    };
     #[cfg(target_arch = "x86_64")]
     if !portable && std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports the features the function was compiled for.
-        return unsafe { u_sums_avx2(&m.nbr_start, &m.nbr, &t.fam_off, &t.gdv, &t.u4, cs, out) };
+        return unsafe { u_sums_avx2(lists, cs, out) };
     }
     let _ = portable;
-    u_sums(&m.nbr_start, &m.nbr, &t.fam_off, &t.gdv, &t.u4, cs, out)
+    u_sums(lists, cs, out)
+}
+
+/// What [`family_u_sums`] reads: each particle's entries (`start`), their neighbours and
+/// stencil offsets, Γ dV by offset, and the displacements.
+#[derive(Clone, Copy)]
+struct SumLists<'a> {
+    start: &'a [u32],
+    nbr: &'a [u32],
+    off: &'a [u16],
+    gdv: &'a [f64],
+    u4: &'a [[f64; 4]],
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn u_sums_avx2(
-    start: &[u32],
-    nbr: &[u32],
-    off: &[u16],
-    gdv: &[f64],
-    u4: &[[f64; 4]],
-    cs: &[u32],
-    out: &mut [[f64; 4]],
-) {
-    u_sums(start, nbr, off, gdv, u4, cs, out)
+fn u_sums_avx2(t: SumLists<'_>, cs: &[u32], out: &mut [[f64; 4]]) {
+    u_sums(t, cs, out)
 }
 
 #[inline(always)]
-fn u_sums(
-    start: &[u32],
-    nbr: &[u32],
-    off: &[u16],
-    gdv: &[f64],
-    u4: &[[f64; 4]],
-    cs: &[u32],
-    out: &mut [[f64; 4]],
-) {
-    #[inline(always)]
-    fn add(acc: &mut [f64; 4], u: [f64; 4], g: f64) {
+fn u_sums(t: SumLists<'_>, cs: &[u32], out: &mut [[f64; 4]]) {
+    // One bond into a running sum, all four lanes (the fourth is 0).
+    let add = |acc: &mut [f64; 4], l: u32, o: u16| {
+        let (u, g) = (t.u4[l as usize], t.gdv[o as usize]);
         for d in 0..4 {
             acc[d] += u[d] * g;
         }
-    }
+    };
     let entries = |c: u32| {
         let c = c as usize;
-        let r = start[c] as usize..start[c + 1] as usize;
-        (&nbr[r.clone()], &off[r])
+        let r = t.start[c] as usize..t.start[c + 1] as usize;
+        (&t.nbr[r.clone()], &t.off[r])
+    };
+    let walk = |acc: &mut [f64; 4], n: &[u32], o: &[u16]| {
+        for (&l, &q) in n.iter().zip(o) {
+            add(acc, l, q);
+        }
     };
     let mut pairs = cs.chunks_exact(2);
     let mut outs = out.chunks_exact_mut(2);
     for (c, o) in (&mut pairs).zip(&mut outs) {
         let ((na, oa), (nb, ob)) = (entries(c[0]), entries(c[1]));
         let (mut a, mut b) = ([0.0; 4], [0.0; 4]);
+        // Both lists' bonds in lockstep while both have one, then the longer one's tail.
         let k = na.len().min(nb.len());
         let both = (na[..k].iter().zip(&oa[..k])).zip(nb[..k].iter().zip(&ob[..k]));
         for ((&la, &qa), (&lb, &qb)) in both {
-            add(&mut a, u4[la as usize], gdv[qa as usize]);
-            add(&mut b, u4[lb as usize], gdv[qb as usize]);
+            add(&mut a, la, qa);
+            add(&mut b, lb, qb);
         }
-        for (&l, &q) in na[k..].iter().zip(&oa[k..]) {
-            add(&mut a, u4[l as usize], gdv[q as usize]);
-        }
-        for (&l, &q) in nb[k..].iter().zip(&ob[k..]) {
-            add(&mut b, u4[l as usize], gdv[q as usize]);
-        }
+        walk(&mut a, &na[k..], &oa[k..]);
+        walk(&mut b, &nb[k..], &ob[k..]);
         (o[0], o[1]) = (a, b);
     }
     for (&c, o) in pairs.remainder().iter().zip(outs.into_remainder()) {
         let (n, of) = entries(c);
         let mut a = [0.0; 4];
-        for (&l, &q) in n.iter().zip(of) {
-            add(&mut a, u4[l as usize], gdv[q as usize]);
-        }
+        walk(&mut a, n, of);
         *o = a;
     }
 }
