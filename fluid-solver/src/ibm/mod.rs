@@ -754,7 +754,7 @@ impl Ibm {
         // its torque in parallel, then the body's sums over them in marker order: the sums of
         // one pass marker after marker, bit for bit. The pass waits on memory: it reads the
         // markers' positions and volumes from their copy, not from the markers.
-        let inv = (
+        let reads = (
             &self.position_volume,
             &self.position_of,
             &self.force,
@@ -762,7 +762,7 @@ impl Ibm {
         );
         for (b, r) in self.ranges.iter().enumerate() {
             let c0 = self.reference_point(b);
-            let (position_volume, position_of, force, spread_weight) = inv;
+            let (position_volume, position_of, force, spread_weight) = reads;
             type Share<'a> = (usize, (&'a mut ([f64; 3], [f64; 3]), &'a mut [f64; 3]));
             let share = |(h, (part, imp)): Share| {
                 let h = r.start + h;
