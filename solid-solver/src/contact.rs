@@ -140,18 +140,7 @@ impl CellList {
     /// kernels cut them), so that the bonds broken in a pass are looked for only in the chunks
     /// of the slabs that broke them and the next ones (the chunks they write).
     pub fn with_slabs(mut self, lat: &crate::lattice::Lattice) -> CellList {
-        let (reach, plane) = (lat.pad.max(1), lat.padded[0] * lat.padded[1]);
-        let n_slabs = lat.n[2].div_ceil(reach);
-        let mut first = vec![lat.len(); n_slabs + 1];
-        for c in (0..lat.len()).rev() {
-            let s = (lat.pad_of[c] / plane - lat.pad) / reach;
-            first[s] = c;
-        }
-        // A slab without particles starts where the next one does.
-        for s in (0..n_slabs).rev() {
-            first[s] = first[s].min(first[s + 1]);
-        }
-        self.slab_first = first;
+        self.slab_first = lat.z_slab_starts();
         self
     }
 

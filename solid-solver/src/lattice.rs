@@ -103,6 +103,26 @@ impl Lattice {
         self.sites.is_empty()
     }
 
+    /// The first particle of each z-slab of `max(pad, 1)` planes (the half-stencil kernels'
+    /// cut: a slab's pairs reach only the next one), and one past the last particle at the
+    /// end: slab s holds particles `first[s]..first[s + 1]` (particles are in lattice order,
+    /// z outermost; an empty slab starts where the next one does).
+    pub fn z_slab_starts(&self) -> Vec<usize> {
+        let (reach, plane) = (self.pad.max(1), self.padded[0] * self.padded[1]);
+        let n_slabs = self.n[2].div_ceil(reach);
+        let mut first = Vec::with_capacity(n_slabs + 1);
+        let mut at = 0;
+        for s in 0..n_slabs {
+            first.push(at);
+            let k_end = (s + 1) * reach;
+            while at < self.len() && self.pad_of[at] / plane - self.pad < k_end {
+                at += 1;
+            }
+        }
+        first.push(self.len());
+        first
+    }
+
     /// Number of padded sites.
     pub fn padded_len(&self) -> usize {
         self.padded[0] * self.padded[1] * self.padded[2]

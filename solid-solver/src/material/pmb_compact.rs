@@ -104,8 +104,6 @@ impl CompactPlan {
     /// Builds the lists from the lattice, the stencil, the state layout and the occupancy.
     pub fn new(lat: &Lattice, bonds: &[BondConst], layout: &Layout, occ: &[u32]) -> CompactPlan {
         let np = lat.len();
-        let plane = lat.padded[0] * lat.padded[1];
-        let reach = lat.pad.max(1);
         let mut start = Vec::with_capacity(np + 1);
         let (mut nbr, mut off, mut sidx, mut own) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
@@ -133,18 +131,7 @@ impl CompactPlan {
             start.push(nbr.len() as u32);
         }
         own.push(u32::MAX);
-        let nz = lat.n[2];
-        let n_slabs = nz.div_ceil(reach);
-        let mut slabs = vec![0..0; n_slabs];
-        let mut at = 0;
-        for (s, r) in slabs.iter_mut().enumerate() {
-            let k_end = ((s + 1) * reach).min(nz);
-            let first = at;
-            while at < np && lat.pad_of[at] / plane - lat.pad < k_end {
-                at += 1;
-            }
-            *r = first..at;
-        }
+        let slabs = lat.z_slab_starts().windows(2).map(|w| w[0]..w[1]).collect();
         assert!(
             bonds.len() < u16::MAX as usize,
             "stencil of {} offsets",
