@@ -514,6 +514,7 @@ pub fn frame_all_intact(
     let eta: [f64; 3] = std::array::from_fn(|d| xi[d] + (ul[d] - uh[d] * w));
     finish_frame(s, eta, w)
 }
+
 /// Σ_l u_l Γ dV over the whole reference family of each particle of `cs`, into `out`, from
 /// [`InterfaceState::u4`] (filled from the state): the sums [`frame`] takes of a particle
 /// whose bonds are all intact, in its order (stencil order, one running sum a component,
@@ -607,7 +608,8 @@ fn u_sums(t: SumLists<'_>, cs: &[u32], out: &mut [[f64; 4]]) {
 }
 
 // Inlined: called, its η went through memory as three stores read back as one load of two,
-// which the store buffer cannot forward (a fifth of the markers' build waited there).
+// which the store buffer cannot forward (the frame's hottest instruction in a profile; the
+// build's time with and without the inlining did not differ beyond the machine's noise).
 #[inline(always)]
 fn finish_frame(s: View<'_>, eta: [f64; 3], w: f64) -> [[f64; 3]; 3] {
     let norm = (eta[0] * eta[0] + eta[1] * eta[1] + eta[2] * eta[2]).sqrt();
