@@ -86,7 +86,11 @@ pub(crate) fn apply_ghosts(model: &Model, state: &mut State, t: f64) {
 }
 
 /// Evaluates all force densities at the current (synced) state and sets a = F / ρ.
-/// Returns the bonds broken (only when `may_break` and fracture is on).
+/// Returns the bonds broken (only when `may_break` and fracture is on). `kick` = Some(h):
+/// Verlet's closing half kick V += h A; with it, `open_next` = Some(dt): the next sub-step's
+/// opening half kick and drift too, V += h A and U += dt V (done where the tractions do not
+/// come between; `work.opened` says whether it was).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn compute_forces(
     model: &Model,
     state: &mut State,
@@ -95,12 +99,15 @@ pub(crate) fn compute_forces(
     pool: &ThreadPool,
     may_break: bool,
     kick: Option<f64>,
+    open_next: Option<f64>,
 ) -> u64 {
     if reads_pads(model) {
         sync_padded(model, state, work);
     }
     let fracture = may_break && state.fracture;
-    let broken = internal_forces(model, state, work, pool, fracture);
+    // Whether the lines hold u already (taken here, whatever kernel runs).
+    let lines_fresh = std::mem::take(&mut work.lines_fresh);
+    let broken = internal_forces(model, state, work, pool, fracture, lines_fresh);
     if model.terms.pair_damping > 0.0 {
         crate::damping::add_damping(model, state, work, pool);
     }
@@ -118,7 +125,7 @@ pub(crate) fn compute_forces(
         }
         None => false,
     };
-    finish_accelerations(model, state, work, ext, pool, kick, contact);
+    finish_accelerations(model, state, work, ext, pool, kick, open_next, contact);
     work.forces_stale = false;
     broken
 }
@@ -131,7 +138,10 @@ pub(crate) const PARTICLE_CHUNK: usize = 4096;
 /// tractions, A = F / ρ (0 off the free particles), and with `kick` = Some(h) Verlet's closing
 /// half kick V += h A. Where the compact kernel left its sums in `work.uf`, F starts from them
 /// (zeroing them for the next pass); with `contact`, the contact forces are added to F first:
-/// F = bonds (+ pair damping) + contact, as the separate passes summed it.
+/// F = bonds (+ pair damping) + contact, as the separate passes summed it. With the kick in
+/// this pass and `open_next` = Some(dt), the next sub-step's V += h A and U += dt V follow
+/// each value's kick, and the compact kernel's lines take the new u (see `verlet`).
+#[allow(clippy::too_many_arguments)]
 fn finish_accelerations(
     model: &Model,
     state: &mut State,
@@ -139,6 +149,7 @@ fn finish_accelerations(
     ext: &[Vec<f64>; 3],
     pool: &ThreadPool,
     kick: Option<f64>,
+    open_next: Option<f64>,
     contact: bool,
 ) {
     const K: usize = PARTICLE_CHUNK;
@@ -158,12 +169,18 @@ fn finish_accelerations(
     };
     // The tractions come between the sum and the acceleration: with any, the kick waits.
     let fused_kick = if model.loads.is_empty() { kick } else { None };
+    let open_next = fused_kick.and(open_next);
     // The three components in one pass over the particles (a task per chunk of particles;
     // three passes, one per component, took 1.2-1.25 times as long on the fibre block).
     let free = &model.free[..];
     // The sums' source: the compact kernel's lines, or the force arrays; then the contact
     // forces, if any, added in the same chunk.
-    let sums = std::mem::take(&mut work.sums_in_uf).then_some(SendUf(work.uf.as_mut_ptr()));
+    let sums = std::mem::take(&mut work.sums_in_uf);
+    let n = state.u[0].len();
+    let lines = (work.uf.len() == n).then_some(SendUf(work.uf.as_mut_ptr()));
+    // The lines are written where the sums are taken from them or the next u goes in.
+    let lines = lines.filter(|_| sums || open_next.is_some());
+    let new_lines = open_next.is_some() && lines.is_some();
     let cf = work
         .contact
         .as_ref()
@@ -172,6 +189,7 @@ fn finish_accelerations(
     let [fx, fy, fz] = &mut work.force;
     let [ax, ay, az] = &mut state.a;
     let [vx, vy, vz] = &mut state.v;
+    let [ux, uy, uz] = &mut state.u;
     let [ex, ey, ez] = ext;
     pool.install(|| {
         (
@@ -191,14 +209,23 @@ fn finish_accelerations(
                 vz.par_chunks_mut(K),
             ))
             .zip((ex.par_chunks(K), ey.par_chunks(K), ez.par_chunks(K)))
+            .zip((
+                ux.par_chunks_mut(K),
+                uy.par_chunks_mut(K),
+                uz.par_chunks_mut(K),
+            ))
             .enumerate()
             .for_each(
-                |(j, ((((fx, fy, fz), (ax, ay, az)), (vx, vy, vz)), (ex, ey, ez)))| {
+                |(
+                    j,
+                    (((((fx, fy, fz), (ax, ay, az)), (vx, vy, vz)), (ex, ey, ez)), (ux, uy, uz)),
+                )| {
                     let m = &free[j * K..][..fx.len()];
-                    if let Some(uf) = &sums {
-                        // SAFETY: chunk j's lines, which no other task touches.
-                        let uf =
-                            unsafe { std::slice::from_raw_parts_mut(uf.0.add(j * K), fx.len()) };
+                    // SAFETY: chunk j's lines, which no other task touches.
+                    let mut uf = lines.as_ref().map(|l| unsafe {
+                        std::slice::from_raw_parts_mut(l.0.add(j * K), fx.len())
+                    });
+                    if let Some(uf) = uf.as_deref_mut().filter(|_| sums) {
                         crate::material::pmb_compact::take_sums(uf, [fx, fy, fz]);
                     }
                     if let Some(cf) = cf {
@@ -208,9 +235,13 @@ fn finish_accelerations(
                             }
                         }
                     }
-                    for (d, (f, a, v, e)) in [(fx, ax, vx, ex), (fy, ay, vy, ey), (fz, az, vz, ez)]
-                        .into_iter()
-                        .enumerate()
+                    for (d, (f, a, v, e, u)) in [
+                        (fx, ax, vx, ex, &mut *ux),
+                        (fy, ay, vy, ey, &mut *uy),
+                        (fz, az, vz, ez, &mut *uz),
+                    ]
+                    .into_iter()
+                    .enumerate()
                     {
                         let bd = b[d];
                         for i in 0..f.len() {
@@ -218,12 +249,23 @@ fn finish_accelerations(
                             a[i] = if m[i] { f[i] * inv_rho } else { 0.0 };
                             if let Some(h) = fused_kick {
                                 v[i] += h * a[i];
+                                if let Some(dt) = open_next {
+                                    v[i] += h * a[i];
+                                    u[i] += dt * v[i];
+                                }
                             }
+                        }
+                    }
+                    if let Some(uf) = uf.filter(|_| new_lines) {
+                        for (i, p) in uf.iter_mut().enumerate() {
+                            p.u = crate::material::pmb_compact::P4([ux[i], uy[i], uz[i], 0.0]);
                         }
                     }
                 },
             )
     });
+    work.opened = open_next.is_some();
+    work.lines_fresh = new_lines;
     if model.loads.is_empty() {
         return;
     }
@@ -254,20 +296,22 @@ fn half_kick(state: &mut State, pool: &ThreadPool, h: f64) {
     });
 }
 
-/// Bond forces of the model into `work.force`; returns bonds broken.
+/// Bond forces of the model into `work.force`; returns bonds broken. `lines_fresh`: the
+/// compact kernel's lines hold u already.
 pub(crate) fn internal_forces(
     model: &Model,
     state: &mut State,
     work: &mut Work,
     pool: &ThreadPool,
     fracture: bool,
+    lines_fresh: bool,
 ) -> u64 {
     let state_chunk = CHUNK * model.layout.n_off;
     let layout = &model.layout;
     let [fx, fy, fz] = &mut work.force;
     match model.mat.model {
         Law::Pmb if model.kernel == PmbKernel::Compact => {
-            compact_pass(model, state, work, pool, fracture)
+            compact_pass(model, state, work, pool, fracture, lines_fresh)
         }
         Law::Pmb if model.kernel != PmbKernel::Full => {
             half_pass(model, state, work, pool, fracture)
@@ -365,6 +409,7 @@ fn compact_pass(
     work: &mut Work,
     pool: &ThreadPool,
     fracture: bool,
+    lines_fresh: bool,
 ) -> u64 {
     use crate::material::pmb_compact::{self, P4, UF};
     const K: usize = PARTICLE_CHUNK;
@@ -388,15 +433,18 @@ fn compact_pass(
         }));
         work.kb_stale = false;
     }
-    let [ux, uy, uz] = &state.u;
-    pool.install(|| {
-        work.uf.par_chunks_mut(K).enumerate().for_each(|(j, uf)| {
-            let (x, y, z) = (&ux[j * K..], &uy[j * K..], &uz[j * K..]);
-            for (i, p) in uf.iter_mut().enumerate() {
-                p.u = P4([x[i], y[i], z[i], 0.0]);
-            }
-        })
-    });
+    // Unless the Verlet pass that moved the particles wrote them (see `verlet`).
+    if !lines_fresh {
+        let [ux, uy, uz] = &state.u;
+        pool.install(|| {
+            work.uf.par_chunks_mut(K).enumerate().for_each(|(j, uf)| {
+                let (x, y, z) = (&ux[j * K..], &uy[j * K..], &uz[j * K..]);
+                for (i, p) in uf.iter_mut().enumerate() {
+                    p.u = P4([x[i], y[i], z[i], 0.0]);
+                }
+            })
+        });
+    }
     let sh = pmb_compact::Shared {
         uf: work.uf.as_mut_ptr(),
         st: state.intact.as_mut_ptr(),
@@ -547,7 +595,7 @@ fn by_colour(
 struct SendState(*mut u8);
 
 /// The compact kernel's lines, for the closing pass's chunks.
-struct SendUf(*mut crate::material::pmb_compact::UF);
+pub(crate) struct SendUf(pub(crate) *mut crate::material::pmb_compact::UF);
 // SAFETY: the closing pass's tasks touch disjoint chunks.
 unsafe impl Send for SendUf {}
 unsafe impl Sync for SendUf {}

@@ -51,7 +51,7 @@ pub(crate) fn step(
         }
         state.time = t0 + STAGE_END[r] * dt;
         apply_ghosts(model, state, state.time);
-        broken += compute_forces(model, state, work, ext, pool, true, None);
+        broken += compute_forces(model, state, work, ext, pool, true, None, None);
     }
     broken
 }

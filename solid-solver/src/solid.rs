@@ -110,6 +110,9 @@ impl Solid {
                 compact: None,
                 uf: Vec::new(),
                 sums_in_uf: false,
+                lines_fresh: false,
+                opened: false,
+                split_passes: false,
                 portable: false,
                 // The padded mirrors and sums: on first use (see `forces::sync_padded`).
                 f_pad: [vec![], vec![], vec![]],
@@ -413,8 +416,9 @@ impl Solid {
         pool.install(|| {
             for k in 0..r {
                 let (m, st, w, ext) = (&self.model, &mut self.state, &mut self.work, &self.ext);
+                let more = k + 1 < r && !w.split_passes;
                 broken += match m.terms.integrator {
-                    Integrator::Verlet => crate::verlet::step(m, st, w, ext, &pool, dt),
+                    Integrator::Verlet => crate::verlet::step(m, st, w, ext, &pool, dt, more),
                     Integrator::Rk3 => crate::rk3::step(m, st, w, ext, &pool, dt),
                 };
                 self.state.time = t0 + (k + 1) as f64 * dt;
@@ -540,7 +544,16 @@ impl Solid {
             &pool,
             may_break,
             None,
+            None,
         )
+    }
+
+    /// Makes each Verlet sub-step's passes apart: its opening half kick and drift, then the
+    /// kernel's copy of u, then the forces and the closing half kick, as they were before the
+    /// closing pass took on the next sub-step's opening and the copy (for the test that both
+    /// give the same bits).
+    pub fn use_separate_verlet_passes(&mut self) {
+        self.work.split_passes = true;
     }
 
     /// Runs the compact PMB kernel's portable build even on a CPU with AVX2 (for the test that

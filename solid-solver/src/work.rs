@@ -44,6 +44,16 @@ pub(crate) struct Work {
     /// Whether the last compact pass left its sums in `uf` for the closing pass to take
     /// (without pair damping), instead of copying them out into the force arrays.
     pub(crate) sums_in_uf: bool,
+    /// The lines in `uf` hold the state's u: the Verlet pass that moved the particles wrote
+    /// them, so the next force evaluation's compact pass need not copy u in (it takes the flag
+    /// whatever kernel runs).
+    pub(crate) lines_fresh: bool,
+    /// The last force evaluation's closing pass also made the next Verlet sub-step's opening
+    /// half kick and drift (see `verlet::step`).
+    pub(crate) opened: bool,
+    /// Make each Verlet sub-step's passes apart, as they were before the closing pass took the
+    /// next one's opening (tests: both give the same bits).
+    pub(crate) split_passes: bool,
     /// Run the compact kernel's portable build even where the CPU has the vector one (tests:
     /// both give the same bits).
     pub(crate) portable: bool,

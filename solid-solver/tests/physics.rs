@@ -846,6 +846,48 @@ fn the_compact_kernel_sees_the_ghosts_where_their_motion_puts_them() {
     );
 }
 
+/// Velocity Verlet's closing half kick and the next sub-step's opening half kick and drift
+/// in one pass (with the compact kernel's copy of u written there) give the bits of the
+/// passes apart: a fibre block whose bottom layer a ramp moves (the drift would put those
+/// ghosts elsewhere) and whose bonds break, advanced by four sub-steps at a time, with the
+/// compact and the half kernel. It fails when the lookahead leaves the ghosts' entries in the
+/// kernel's copy where the drift put them, or kicks by another h (both tried).
+#[test]
+fn one_pass_between_two_verlet_sub_steps_gives_the_bits_of_two() {
+    use solid_solver::PmbKernel;
+    let sec = section(
+        "spacing = 1.0\nthreads = 2\n[[solid.geometry]]\nkind = \"fibres\"\nmin = [0.0, 0.0, 0.0]\nmax = [24.0, 20.0, 10.0]\ndiameter = 3.0\nlength = 14.0\nspread_deg = 10.0\nsolid_fraction = 0.12\nseed = 3\n[[solid.boundary]]\nmin = [-1.0, -1.0, -1.0]\nmax = [30.0, 30.0, 2.0]\ndisplacement = [0.3, 0.0, 0.1]\nramp_time = 2.0\n[solid.material]\nmodel = \"pmb\"\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 0.004\nfracture = true\n",
+    );
+    for kernel in [PmbKernel::Compact, PmbKernel::Half] {
+        let mut s = [Solid::new(&sec).unwrap(), Solid::new(&sec).unwrap()];
+        s[1].use_separate_verlet_passes();
+        for k in &mut s {
+            k.set_pmb_kernel(kernel);
+        }
+        let dt = 4.0 * s[0].stable_dt();
+        for _ in 0..15 {
+            for k in &mut s {
+                assert_eq!(k.advance(dt).unwrap().substeps, 4);
+            }
+        }
+        assert!(s[0].broken_total() > 0, "{kernel:?}: no bond broke");
+        assert_eq!(s[0].broken_total(), s[1].broken_total(), "{kernel:?}");
+        for c in 0..s[0].len() {
+            let a = [s[0].position(c), s[0].velocity(c), s[0].force_density(c)];
+            let b = [s[1].position(c), s[1].velocity(c), s[1].force_density(c)];
+            for (q, (a, b)) in a.iter().zip(&b).enumerate() {
+                for d in 0..3 {
+                    assert_eq!(
+                        a[d].to_bits(),
+                        b[d].to_bits(),
+                        "{kernel:?} c={c} q={q} d={d}"
+                    );
+                }
+            }
+        }
+    }
+}
+
 fn half_and_full_agree(sec: &SolidSection, x_mid: f64) {
     use solid_solver::PmbKernel;
     let mut s = [
