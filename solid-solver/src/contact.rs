@@ -16,8 +16,10 @@
 //! holds what a rebuild at the build's positions would, and every unbonded pair closer than
 //! r_c: the same sums). A rebuild there took 56-71 ms on SPEC §4's fibre block, five to seven
 //! sub-steps; the look, 0.1-0.2 ms. In an intact body the
-//! list is empty, so a sub-step costs a displacement check per particle, not the 27-cell
-//! search (which was half of the solid's time on SPEC §4's fibre block). A particle
+//! list is empty, so a sub-step costs a displacement check per particle (its u against its u
+//! at the build: 48 bytes), not the 27-cell search (which was half of the solid's time on
+//! SPEC §4's fibre block); with candidates, the forces are taken for the particles that have
+//! some, at the positions x0 + u of the pair's two ends. A particle
 //! with more than `CAND_MAX` candidates (a dense pile of fragments) makes the sub-step search
 //! the cells directly instead.
 //!
@@ -40,10 +42,16 @@ pub struct CellList {
     start: Vec<u32>,
     /// Fill cursor of the counting sort.
     cursor: Vec<u32>,
-    /// Current positions.
+    /// The positions at the last build or cell search (the sub-steps between compute theirs
+    /// where a pair needs them).
     x: Vec<[f64; 3]>,
-    /// Contact force densities.
+    /// Contact force densities: 0 off the particles of `active`, unless `f_dense`.
     f: [Vec<f64>; 3],
+    /// The particles with candidates, in increasing order: the only ones a force from the
+    /// list acts on.
+    active: Vec<u32>,
+    /// `f` was written for every particle (by the cell search) and is not 0 off `active`.
+    f_dense: bool,
     /// The stencil offset of each lattice difference d in [-reach, reach]³ (u16::MAX where
     /// none): the bond of a candidate pair is found in constant time, not by a scan of the
     /// whole stencil.
@@ -54,9 +62,10 @@ pub struct CellList {
     /// the last build, in increasing order.
     cand: Vec<u32>,
     ncand: Vec<u8>,
-    /// The positions at the last build.
-    x_built: Vec<[f64; 3]>,
-    /// Whether the list is valid for `x_built` (false before the first build, and after a
+    /// The displacements at the last build (the positions there are x0 + these, the bits of
+    /// the positions the build took); infinite to ask for a build.
+    u_built: Vec<[f64; 3]>,
+    /// Whether the list is valid for `u_built` (false before the first build, and after a
     /// build in which some particle had more than `CAND_MAX` candidates).
     listed: bool,
     /// Builds so far (for tests and logs).
@@ -121,11 +130,13 @@ impl CellList {
             cursor: vec![0; t + 1],
             x: vec![[0.0; 3]; n],
             f: [vec![0.0; n], vec![0.0; n], vec![0.0; n]],
+            active: Vec::with_capacity(n),
+            f_dense: false,
             offset_of,
             reach,
             cand: vec![0; n * CAND_MAX],
             ncand: vec![0; n],
-            x_built: vec![[f64::INFINITY; 3]; n],
+            u_built: vec![[f64::INFINITY; 3]; n],
             listed: false,
             builds: 0,
             total: 0,
@@ -178,6 +189,25 @@ fn offset_in(table: &[u16], reach: i32, a: [i64; 3], b: [i64; 3]) -> Option<usiz
     ];
     let o = table[table_index(d, reach)?];
     (o != u16::MAX).then_some(o as usize)
+}
+
+/// The three force arrays, written at distinct particles by the tasks of one pass.
+struct SendF([*mut f64; 3]);
+// SAFETY: the tasks write disjoint entries (see `contact_from_list`).
+unsafe impl Send for SendF {}
+unsafe impl Sync for SendF {}
+
+impl SendF {
+    /// Writes particle h's three values.
+    ///
+    /// # Safety
+    /// h indexes the arrays, and no other task writes h.
+    unsafe fn put(&self, h: usize, v: [f64; 3]) {
+        for (p, v) in self.0.iter().zip(v) {
+            // SAFETY: as the function says.
+            unsafe { *p.add(h) = v };
+        }
+    }
 }
 
 /// What the contact pass reads: the model, the state and the pool.
@@ -239,39 +269,11 @@ pub(crate) fn contact_forces(
 ) -> bool {
     let ctx = Ctx { model, state, pool };
     let rc = ctx.model.terms.contact_radius;
-    let half_skin2 = (0.5 * SKIN * rc) * (0.5 * SKIN * rc);
-    // The positions and whether any moved half a skin since the build, in one parallel pass
-    // (each sub-step, so it is most of contact's cost while the body is intact); `store`: keep
-    // the positions in `cl.x`.
-    const K: usize = crate::forces::PARTICLE_CHUNK;
-    let check = |cl: &mut CellList, store: bool| {
-        pool.install(|| {
-            cl.x.par_chunks_mut(K)
-                .zip(cl.x_built.par_chunks(K))
-                .enumerate()
-                .map(|(j, (x, built))| {
-                    let mut moved = false;
-                    for (i, (x, b)) in x.iter_mut().zip(built).enumerate() {
-                        let p = ctx.position(j * K + i);
-                        if store {
-                            *x = p;
-                        }
-                        let d: [f64; 3] = std::array::from_fn(|k| p[k] - b[k]);
-                        moved |= d[0] * d[0] + d[1] * d[1] + d[2] * d[2] > half_skin2;
-                    }
-                    moved
-                })
-                .reduce(|| false, |a, b| a || b)
-        })
-    };
-    // An intact body with a valid list needs the positions only if some particle moved (or a
-    // bond broke): the check then reads them without keeping them, and the same test on the
-    // same values decides.
-    if cl.listed && cl.total == 0 && !broke.any() && !check(cl, false) {
-        return false;
-    }
-    let moved = check(cl, true);
-    if moved || !cl.listed {
+    // A build wherever some particle moved half a skin since the last one (the check, each
+    // sub-step, is most of contact's cost while the body is intact).
+    let build = !cl.listed || ctx.moved_since_build(cl);
+    if build {
+        ctx.store_positions(cl);
         ctx.build_candidates(cl, rc * (1.0 + SKIN));
     } else if broke.any() {
         ctx.take_broken_bonds(cl, rc * (1.0 + SKIN), broke);
@@ -283,6 +285,10 @@ pub(crate) fn contact_forces(
     if cl.listed {
         ctx.contact_from_list(cl);
     } else {
+        if !build {
+            // The list went off in the broken bonds' look: the cells need the positions.
+            ctx.store_positions(cl);
+        }
         ctx.contact_by_cells(cl);
     }
     true
@@ -298,6 +304,58 @@ impl CellList {
 impl Ctx<'_> {
     fn position(&self, c: usize) -> [f64; 3] {
         std::array::from_fn(|d| self.model.x0[c][d] + self.state.u[d][c])
+    }
+
+    /// Whether some particle's displacement differs from its displacement at the last build
+    /// by more than half the skin (in parallel over chunks of particles: 48 bytes a particle).
+    fn moved_since_build(&self, cl: &CellList) -> bool {
+        const K: usize = crate::forces::PARTICLE_CHUNK;
+        let rc = self.model.terms.contact_radius;
+        let half_skin2 = (0.5 * SKIN * rc) * (0.5 * SKIN * rc);
+        let [ux, uy, uz] = &self.state.u;
+        self.pool.install(|| {
+            cl.u_built
+                .par_chunks(K)
+                .zip(ux.par_chunks(K))
+                .zip(uy.par_chunks(K))
+                .zip(uz.par_chunks(K))
+                .any(|(((b, x), y), z)| {
+                    let mut moved = false;
+                    for i in 0..b.len() {
+                        let d = [x[i] - b[i][0], y[i] - b[i][1], z[i] - b[i][2]];
+                        moved |= d[0] * d[0] + d[1] * d[1] + d[2] * d[2] > half_skin2;
+                    }
+                    moved
+                })
+        })
+    }
+
+    /// `cl.x` = the positions now, in parallel (for a build or a cell search).
+    fn store_positions(&self, cl: &mut CellList) {
+        self.pool.install(|| {
+            cl.x.par_chunks_mut(CHUNK).enumerate().for_each(|(j, x)| {
+                for (i, x) in x.iter_mut().enumerate() {
+                    *x = self.position(j * CHUNK + i);
+                }
+            })
+        });
+    }
+
+    /// `cl.active` = the particles with candidates, after a build or an insertion; the old
+    /// ones' forces zeroed first (unless the cell search wrote them all, which the next
+    /// pass from the list zeroes).
+    fn refresh_active(cl: &mut CellList) {
+        if !cl.f_dense {
+            for &h in &cl.active {
+                for f in &mut cl.f {
+                    f[h as usize] = 0.0;
+                }
+            }
+        }
+        cl.active.clear();
+        let ncand = &cl.ncand;
+        cl.active
+            .extend((0..ncand.len() as u32).filter(|&h| ncand[h as usize] > 0));
     }
 
     fn is_intact(&self, c: usize, o: usize) -> bool {
@@ -316,12 +374,12 @@ impl Ctx<'_> {
         .is_some_and(|o| self.is_intact(h, o))
     }
 
-    /// The contact force of the pair (h at `xh`, l at `xl`) on h, added to `acc`, if they are
-    /// closer than r_c and not joined by an intact bond.
+    /// The contact force of the pair (h, l) on h, added to `acc`, if they are closer than
+    /// r_c and not joined by an intact bond.
     #[inline]
     fn pair_contact(&self, cl: &CellList, h: usize, l: usize, acc: &mut [f64; 3]) {
         let rc = self.model.terms.contact_radius;
-        let (xh, xl) = (cl.x[h], cl.x[l]);
+        let (xh, xl) = (self.position(h), self.position(l));
         let d: [f64; 3] = std::array::from_fn(|k| xh[k] - xl[k]);
         let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
         if r2 >= rc * rc || r2 == 0.0 {
@@ -441,7 +499,11 @@ impl Ctx<'_> {
         cl.total = ncand.iter().map(|&k| k as usize).sum();
         cl.cand = cand;
         cl.ncand = ncand;
-        cl.x_built.copy_from_slice(&cl.x);
+        Self::refresh_active(cl);
+        let [ux, uy, uz] = &self.state.u;
+        for (c, b) in cl.u_built.iter_mut().enumerate() {
+            *b = [ux[c], uy[c], uz[c]];
+        }
         cl.seen.copy_from_slice(&self.state.intact);
         cl.listed = !overflow;
         cl.builds += 1;
@@ -469,6 +531,7 @@ impl Ctx<'_> {
             _ => changed.fill(true),
         }
         let seen = &cl.seen;
+        let total = cl.total;
         self.pool.install(|| {
             changed
                 .par_iter_mut()
@@ -505,19 +568,26 @@ impl Ctx<'_> {
                         continue;
                     }
                     let l = l as usize;
-                    let (a, b) = (cl.x_built[c], cl.x_built[l]);
+                    // The positions at the build, as the build took them.
+                    let built = |c: usize| -> [f64; 3] {
+                        std::array::from_fn(|q| m.x0[c][q] + cl.u_built[c][q])
+                    };
+                    let (a, b) = (built(c), built(l));
                     let d: [f64; 3] = std::array::from_fn(|q| a[q] - b[q]);
                     if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < rl2
                         && !(cl.insert(c, l) && cl.insert(l, c))
                     {
-                        // Off until the next build (the next check finds x_built infinite).
+                        // Off until the next build (the next check finds u_built infinite).
                         cl.listed = false;
-                        cl.x_built.fill([f64::INFINITY; 3]);
+                        cl.u_built.fill([f64::INFINITY; 3]);
                     }
                 }
             }
         }
         cl.changed = changed;
+        if cl.total != total {
+            Self::refresh_active(cl);
+        }
     }
 
     /// `cl.f[.][h] = c(h)` for every particle, in parallel over chunks (each particle's own
@@ -540,15 +610,32 @@ impl Ctx<'_> {
         cl.f = f;
     }
 
-    /// C_h from the candidate list.
+    /// C_h from the candidate list, for the particles that have candidates (the others' C_h
+    /// stays 0), in parallel over them.
     fn contact_from_list(&self, cl: &mut CellList) {
-        self.gather_contact(cl, |cl, h| {
-            let mut acc = [0.0; 3];
-            for &l in &cl.cand[h * CAND_MAX..][..cl.ncand[h] as usize] {
-                self.pair_contact(cl, h, l as usize, &mut acc);
+        if std::mem::take(&mut cl.f_dense) {
+            for f in &mut cl.f {
+                f.fill(0.0);
             }
-            acc
+        }
+        let mut f = std::mem::take(&mut cl.f);
+        let out = SendF(f.each_mut().map(|f| f.as_mut_ptr()));
+        let cl_ref = &*cl;
+        self.pool.install(|| {
+            cl_ref.active.par_chunks(256).for_each(|hs| {
+                for &h in hs {
+                    let h = h as usize;
+                    let mut acc = [0.0; 3];
+                    for &l in &cl_ref.cand[h * CAND_MAX..][..cl_ref.ncand[h] as usize] {
+                        self.pair_contact(cl_ref, h, l as usize, &mut acc);
+                    }
+                    // SAFETY: h < n, and each particle is in `active` once: the tasks write
+                    // disjoint entries.
+                    unsafe { out.put(h, acc) };
+                }
+            })
         });
+        cl.f = f;
     }
 
     /// C_h by a search of the cells of size r_c (when the list overflowed).
@@ -561,7 +648,8 @@ impl Ctx<'_> {
             acc
         });
         // The list is rebuilt at the next sub-step's check (it is off until it fits).
-        cl.x_built.fill([f64::INFINITY; 3]);
+        cl.u_built.fill([f64::INFINITY; 3]);
+        cl.f_dense = true;
     }
 }
 
@@ -623,26 +711,22 @@ mod tests {
             }
             let mut cl = s.work.contact.take().unwrap();
             let n = s.len();
-            for c in 0..n {
-                cl.x[c] = s.position(c);
-            }
             let rc = s.model.terms.contact_radius;
-            let moved = cl.x.iter().zip(&cl.x_built).any(|(a, b)| {
-                (0..3).map(|q| (a[q] - b[q]).powi(2)).sum::<f64>() > (0.5 * SKIN * rc).powi(2)
-            });
             let pool = s.pool.clone();
             let ctx = Ctx {
                 model: &s.model,
                 state: &s.state,
                 pool: &pool,
             };
-            if moved || !cl.listed {
+            if !cl.listed || ctx.moved_since_build(&cl) {
+                ctx.store_positions(&mut cl);
                 ctx.build_candidates(&mut cl, rc * (1.0 + SKIN));
             }
             assert!(cl.listed, "the list fits");
             ctx.contact_from_list(&mut cl);
             let listed = cl.f.clone();
-            let (built, builds) = (cl.x_built.clone(), cl.builds);
+            let (built, builds) = (cl.u_built.clone(), cl.builds);
+            ctx.store_positions(&mut cl);
             ctx.contact_by_cells(&mut cl);
             for d in 0..3 {
                 for c in 0..n {
@@ -651,7 +735,7 @@ mod tests {
                 }
             }
             // Put back the list state the cell search invalidated.
-            cl.x_built = built;
+            cl.u_built = built;
             cl.builds = builds;
             s.work.contact = Some(cl);
         }
@@ -666,6 +750,66 @@ mod tests {
             (2..=4).contains(&builds),
             "{builds} builds for 6 evaluations"
         );
+    }
+
+    /// The list's forces act only on the particles with candidates, the others' staying 0:
+    /// two unbonded blocks pressed together, then the upper half of one drawn back out of
+    /// reach (a rebuild in which those particles leave the list): the forces have the bits of
+    /// a fresh list's, every particle's. It fails when a particle that left keeps its last
+    /// force (tried).
+    #[test]
+    fn a_particle_that_leaves_the_list_feels_no_force() {
+        let text = "version = 1\n[solid]\nspacing = 1.0\nthreads = 2\n\
+            [[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [4.0, 4.0, 4.0]\n\
+            [[solid.geometry]]\nkind = \"box\"\nmin = [8.0, 0.0, 0.0]\nmax = [12.0, 4.0, 4.0]\n\
+            [solid.material]\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 1.0\nfracture = false\n\
+            [solid.contact]\nenabled = true\n";
+        let case = crate::schema::SolidCase::from_toml_str(text, "c.toml".as_ref()).unwrap();
+        let mut s = Solid::new(case.solid.as_ref().unwrap()).unwrap();
+        let pool = s.pool.clone();
+        let (n, state_len) = (s.len(), s.model.layout.state_len());
+        let mut cl = s.work.contact.take().unwrap();
+        let b0 = cl.builds();
+        let mut forces = Vec::new();
+        for back in [0.0, 2.0] {
+            for c in 0..n {
+                let x = s.reference_position(c);
+                let u = match (x[0] > 6.0, x[2] > 2.0) {
+                    (false, _) => [0.0; 3],
+                    (true, false) => [-4.3, 0.0, 0.0],
+                    (true, true) => [-4.3 + back, 0.0, 0.0],
+                };
+                s.set_state(c, u, [0.0; 3]);
+            }
+            assert!(contact_forces(
+                &s.model,
+                &s.state,
+                &mut cl,
+                &pool,
+                Broke::No
+            ));
+            let mut fresh = CellList::new(n, &s.model.stencil, state_len);
+            assert!(contact_forces(
+                &s.model,
+                &s.state,
+                &mut fresh,
+                &pool,
+                Broke::No
+            ));
+            for d in 0..3 {
+                for c in 0..n {
+                    assert_eq!(cl.f[d][c].to_bits(), fresh.f[d][c].to_bits(), "c={c} d={d}");
+                }
+            }
+            forces.push(cl.f.clone());
+        }
+        // The drawn-back particles felt a force before and none after.
+        let left = (0..n).filter(|&c| {
+            let x = s.reference_position(c);
+            x[0] > 6.0 && x[2] > 2.0 && forces[0][0][c] != 0.0 && forces[1][0][c] == 0.0
+        });
+        assert!(left.count() > 0, "some particle should leave the list");
+        assert_eq!(cl.builds(), b0 + 2, "a build for each arrangement");
     }
 
     /// A box from the origin to `max` (spacing 1, no fracture, contact on) on `threads`.
