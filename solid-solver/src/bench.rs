@@ -114,9 +114,9 @@ pub struct BenchResult {
     pub particles: usize,
     /// Threads used.
     pub threads: usize,
-    /// Median ns per bond per step.
+    /// Median ns per bond per sub-step.
     pub median_ns: f64,
-    /// Fastest step, ns per bond.
+    /// Fastest advance, ns per bond per sub-step.
     pub min_ns: f64,
     /// The PMB kernel that ran.
     pub kernel: crate::PmbKernel,
@@ -139,11 +139,15 @@ pub fn process_cpu_seconds() -> Option<f64> {
     Some(ticks / 100.0)
 }
 
-/// Builds the block, gives it a smooth velocity field, and times `steps` Verlet steps.
+/// Builds the block, gives it a smooth velocity field, and times `steps` advances of
+/// `substeps` Verlet sub-steps each (a coupled solid advances by R sub-steps a fluid step:
+/// between two of one advance the closing and opening passes are one); the times are per
+/// sub-step.
 pub fn run(
     geometry: BenchGeometry,
     horizon: f64,
     steps: usize,
+    substeps: usize,
     threads: usize,
     kernel: Option<crate::PmbKernel>,
     family: Option<FamilyConvention>,
@@ -167,19 +171,22 @@ pub fn run(
         ];
         solid.set_state(c, [0.0; 3], v);
     }
-    let dt = solid.stable_dt();
-    solid.advance(dt).expect("warm-up step");
+    let r = substeps.max(1);
+    let dt = solid.stable_dt() * r as f64;
+    let warm = solid.advance(dt).expect("warm-up step");
+    assert_eq!(warm.substeps, r as u64, "sub-steps of an advance");
     let bonds = solid.bond_count();
+    let per_sub_step = (bonds * r as u64) as f64;
     let mut t = Vec::with_capacity(steps);
     let cpu0 = process_cpu_seconds();
     for _ in 0..steps {
         let s = Instant::now();
         solid.advance(dt).expect("bench step");
-        t.push(s.elapsed().as_secs_f64() * 1e9 / bonds as f64);
+        t.push(s.elapsed().as_secs_f64() * 1e9 / per_sub_step);
     }
     let cpu_ns = match (cpu0, process_cpu_seconds()) {
         (Some(a), Some(b)) => {
-            Some((b - a) * 1e9 / (steps as f64 * bonds as f64 * solid.threads() as f64))
+            Some((b - a) * 1e9 / (steps as f64 * per_sub_step * solid.threads() as f64))
         }
         _ => None,
     };

@@ -52,6 +52,10 @@ enum Cmd {
         /// Timed steps.
         #[arg(long, default_value_t = 100)]
         steps: usize,
+        /// Verlet sub-steps a timed step (an advance of the solid, as a coupled run makes R of
+        /// them a fluid step: 29 in configs/thesis-ablator); the times are per sub-step.
+        #[arg(long, default_value_t = 1)]
+        substeps: usize,
         /// Threads (0: all cores).
         #[arg(long, default_value_t = 1)]
         threads: usize,
@@ -150,6 +154,7 @@ fn main() -> anyhow::Result<()> {
             n,
             horizon,
             steps,
+            substeps,
             threads,
             kernel,
             family,
@@ -178,13 +183,16 @@ fn main() -> anyhow::Result<()> {
                 "fibres" => bench::BenchGeometry::Fibres,
                 other => anyhow::bail!("bench --geometry: got {other:?}, expected cube or fibres"),
             };
-            let r = bench::run(geometry, horizon, steps, threads, kernel, family)?;
+            if substeps == 0 {
+                anyhow::bail!("bench --substeps: got 0, expected 1 or more");
+            }
+            let r = bench::run(geometry, horizon, steps, substeps, threads, kernel, family)?;
             let cpu = r
                 .cpu_ns
                 .map(|c| format!("{c:.3}"))
                 .unwrap_or_else(|| "n/a".into());
             println!(
-                "particles={} bonds={} steps={steps} kernel={:?} min_ns_per_bond_step={:.3} cpu_ns_per_bond_step_per_thread={cpu} markers={} marker_build_ms={:.2}",
+                "particles={} bonds={} steps={steps} substeps={substeps} kernel={:?} min_ns_per_bond_step={:.3} cpu_ns_per_bond_step_per_thread={cpu} markers={} marker_build_ms={:.2}",
                 r.particles, r.bonds, r.kernel, r.min_ns, r.markers, r.marker_ms
             );
             println!(
