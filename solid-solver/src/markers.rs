@@ -35,7 +35,9 @@ impl Solid {
         pool.install(|| self.update_interface_on_pool());
     }
 
-    fn update_interface_on_pool(&mut self) {
+    /// Catches the list of the particles with a broken bond (`InterfaceProgress::cracked`) up
+    /// with the bonds broken since the last call (on the pool's workers).
+    pub(crate) fn catch_up_cracked(&mut self) {
         let mut st = std::mem::take(&mut self.iface);
         let mut pr = std::mem::take(&mut self.state.iface);
         if pr.dirty {
@@ -74,6 +76,14 @@ impl Solid {
             pr.cracked.extend((0..n).filter(|&c| st.is_cracked[c]));
             pr.dirty = false;
         }
+        self.state.iface = pr;
+        self.iface = st;
+    }
+
+    fn update_interface_on_pool(&mut self) {
+        self.catch_up_cracked();
+        let mut st = std::mem::take(&mut self.iface);
+        let mut pr = std::mem::take(&mut self.state.iface);
         let this = &*self;
         let mut classified = std::mem::take(&mut st.classified);
         classified.resize(pr.cracked.len(), (false, 0.0));

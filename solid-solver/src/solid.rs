@@ -425,13 +425,13 @@ impl Solid {
                 self.state.substeps += 1;
             }
             self.state.broken_total += broken;
+            if broken > 0 {
+                self.state.iface.dirty = true;
+            }
             // On the pool's worker, so that its parallel pass enters the pool without the
             // injector (which allocates from outside).
             self.cached_max_damage();
         });
-        if broken > 0 {
-            self.state.iface.dirty = true;
-        }
         self.check_finite()?;
         Ok(AdvanceReport {
             substeps: r,
@@ -448,7 +448,7 @@ impl Solid {
         match self.work.damage_max {
             Some((at, m)) if at == n => m,
             _ => {
-                let m = self.max_damage();
+                let m = self.max_damage_of_cracked();
                 self.work.damage_max = Some((n, m));
                 m
             }
@@ -608,6 +608,25 @@ impl Solid {
                 .into_par_iter()
                 .with_min_len(1024)
                 .map(|c| self.damage(c))
+                .reduce(|| 0.0, f64::max)
+        })
+    }
+
+    /// [`Solid::max_damage`] over the particles with a broken bond only (the others' φ is 0),
+    /// the list of them caught up first: the same value, without a pass over every family.
+    fn max_damage_of_cracked(&mut self) -> f64 {
+        if self.state.broken_total == 0 {
+            return 0.0;
+        }
+        let pool = self.pool.clone();
+        pool.install(|| {
+            self.catch_up_cracked();
+            self.state
+                .iface
+                .cracked
+                .par_iter()
+                .with_min_len(256)
+                .map(|&c| self.damage(c))
                 .reduce(|| 0.0, f64::max)
         })
     }

@@ -888,6 +888,32 @@ fn one_pass_between_two_verlet_sub_steps_gives_the_bits_of_two() {
     }
 }
 
+/// The largest damage an advance reports, taken over the particles with a broken bond only,
+/// is the largest over every particle's family, at every advance while bonds break (the list
+/// of those particles must be caught up with each advance's breaks first: the test failed
+/// when the list was caught up after the report was taken).
+#[test]
+fn the_damage_an_advance_reports_is_the_largest_of_all_particles() {
+    let sec = section(
+        "spacing = 1.0\nthreads = 2\n[[solid.geometry]]\nkind = \"fibres\"\nmin = [0.0, 0.0, 0.0]\nmax = [24.0, 20.0, 10.0]\ndiameter = 3.0\nlength = 14.0\nspread_deg = 10.0\nsolid_fraction = 0.12\nseed = 3\n[[solid.boundary]]\nmin = [-1.0, -1.0, -1.0]\nmax = [30.0, 30.0, 2.0]\ndisplacement = [0.3, 0.0, 0.1]\nramp_time = 2.0\n[solid.material]\nmodel = \"pmb\"\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 0.004\nfracture = true\n",
+    );
+    let mut s = Solid::new(&sec).unwrap();
+    let dt = 4.0 * s.stable_dt();
+    let (mut rises, mut last) = (0, 0.0);
+    for _ in 0..15 {
+        let r = s.advance(dt).unwrap();
+        assert_eq!(r.max_damage.to_bits(), s.max_damage().to_bits());
+        if r.max_damage > last {
+            rises += 1;
+            last = r.max_damage;
+        }
+    }
+    assert!(
+        rises >= 2,
+        "the damage should grow over several advances: {rises}"
+    );
+}
+
 fn half_and_full_agree(sec: &SolidSection, x_mid: f64) {
     use solid_solver::PmbKernel;
     let mut s = [
