@@ -181,6 +181,11 @@ fn finish_accelerations(
     // The lines are written where the sums are taken from them or the next u goes in.
     let lines = lines.filter(|_| sums || open_next.is_some());
     let new_lines = open_next.is_some() && lines.is_some();
+    // Between two sub-steps of one advance nothing reads F or A: with the sums in the lines,
+    // they go from there through F and A in registers to V, U and the lines' u, and the force
+    // and acceleration arrays are written by the advance's last sub-step only (the same
+    // operations on each value as the general pass below).
+    let between = sums && new_lines;
     let cf = work
         .contact
         .as_ref()
@@ -225,6 +230,31 @@ fn finish_accelerations(
                     let mut uf = lines.as_ref().map(|l| unsafe {
                         std::slice::from_raw_parts_mut(l.0.add(j * K), fx.len())
                     });
+                    if let (true, Some(uf), Some(h), Some(dt)) =
+                        (between, uf.as_deref_mut(), fused_kick, open_next)
+                    {
+                        let (u3, v3, e3) = ([ux, uy, uz], [vx, vy, vz], [ex, ey, ez]);
+                        for (i, l) in uf.iter_mut().enumerate() {
+                            let s = l.f.0;
+                            l.f = crate::material::pmb_compact::P4::default();
+                            let mut un = [0.0; 4];
+                            for d in 0..3 {
+                                let mut f = s[d];
+                                if let Some(cf) = cf {
+                                    f += cf[d][j * K + i];
+                                }
+                                f += e3[d][i] + b[d] - gd * v3[d][i];
+                                let a = if m[i] { f * inv_rho } else { 0.0 };
+                                let mut v = v3[d][i] + h * a;
+                                v += h * a;
+                                v3[d][i] = v;
+                                u3[d][i] += dt * v;
+                                un[d] = u3[d][i];
+                            }
+                            l.u = crate::material::pmb_compact::P4(un);
+                        }
+                        return;
+                    }
                     if let Some(uf) = uf.as_deref_mut().filter(|_| sums) {
                         crate::material::pmb_compact::take_sums(uf, [fx, fy, fz]);
                     }

@@ -849,20 +849,33 @@ fn the_compact_kernel_sees_the_ghosts_where_their_motion_puts_them() {
 /// Velocity Verlet's closing half kick and the next sub-step's opening half kick and drift
 /// in one pass (with the compact kernel's copy of u written there) give the bits of the
 /// passes apart: a fibre block whose bottom layer a ramp moves (the drift would put those
-/// ghosts elsewhere) and whose bonds break, advanced by four sub-steps at a time, with the
-/// compact and the half kernel. It fails when the lookahead leaves the ghosts' entries in the
-/// kernel's copy where the drift put them, or kicks by another h (both tried).
+/// ghosts elsewhere), whose bonds break (and contact acts), with a fluid's load, a body force
+/// and global damping, advanced by four sub-steps at a time, with the compact and the half kernel. It
+/// fails when the lookahead leaves the ghosts' entries in the kernel's copy where the drift
+/// put them, kicks by another h, leaves out the contact forces or adds the body force in
+/// another order between two sub-steps (all tried).
 #[test]
 fn one_pass_between_two_verlet_sub_steps_gives_the_bits_of_two() {
     use solid_solver::PmbKernel;
     let sec = section(
-        "spacing = 1.0\nthreads = 2\n[[solid.geometry]]\nkind = \"fibres\"\nmin = [0.0, 0.0, 0.0]\nmax = [24.0, 20.0, 10.0]\ndiameter = 3.0\nlength = 14.0\nspread_deg = 10.0\nsolid_fraction = 0.12\nseed = 3\n[[solid.boundary]]\nmin = [-1.0, -1.0, -1.0]\nmax = [30.0, 30.0, 2.0]\ndisplacement = [0.3, 0.0, 0.1]\nramp_time = 2.0\n[solid.material]\nmodel = \"pmb\"\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 0.004\nfracture = true\n",
+        "spacing = 1.0\nthreads = 2\n[[solid.geometry]]\nkind = \"fibres\"\nmin = [0.0, 0.0, 0.0]\nmax = [24.0, 20.0, 10.0]\ndiameter = 3.0\nlength = 14.0\nspread_deg = 10.0\nsolid_fraction = 0.12\nseed = 3\n[[solid.boundary]]\nmin = [-1.0, -1.0, -1.0]\nmax = [30.0, 30.0, 2.0]\ndisplacement = [0.3, 0.0, 0.1]\nramp_time = 2.0\n[solid.material]\nmodel = \"pmb\"\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 0.004\nfracture = true\n[solid.damping]\nglobal = 0.05\n[solid.loads]\nbody_force = [0.0, 0.0, -0.01]\n",
     );
     for kernel in [PmbKernel::Compact, PmbKernel::Half] {
         let mut s = [Solid::new(&sec).unwrap(), Solid::new(&sec).unwrap()];
         s[1].use_separate_verlet_passes();
+        // A fluid's load on every third particle.
+        let loads: Vec<_> = (0..s[0].len() as u64)
+            .step_by(3)
+            .map(|id| coupler_proto::messages::Traction {
+                force: [1e-3, -2e-3, 5e-4],
+                traction: [0.0; 3],
+                pressure: 0.0,
+                id,
+            })
+            .collect();
         for k in &mut s {
             k.set_pmb_kernel(kernel);
+            k.set_external_forces(&loads);
         }
         let dt = 4.0 * s[0].stable_dt();
         for _ in 0..15 {
