@@ -685,18 +685,23 @@ mod tests {
         }
     }
 
-    /// Two unbonded blocks pressed together, then slid: the Verlet list gives the cell
-    /// search's contact forces (to round-off: the sums run in another order), and it is
-    /// rebuilt only once the particles have moved half the skin.
-    #[test]
-    fn the_candidate_list_gives_the_cell_search_forces_and_is_rebuilt_rarely() {
+    /// Two unbonded 4 x 4 x 4 blocks 4 apart along x (spacing 1, no fracture, contact on).
+    fn two_blocks() -> Solid {
         let text = "version = 1\n[solid]\nspacing = 1.0\nthreads = 2\n\
             [[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [4.0, 4.0, 4.0]\n\
             [[solid.geometry]]\nkind = \"box\"\nmin = [8.0, 0.0, 0.0]\nmax = [12.0, 4.0, 4.0]\n\
             [solid.material]\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 1.0\nfracture = false\n\
             [solid.contact]\nenabled = true\n";
         let case = crate::schema::SolidCase::from_toml_str(text, "c.toml".as_ref()).unwrap();
-        let mut s = Solid::new(case.solid.as_ref().unwrap()).unwrap();
+        Solid::new(case.solid.as_ref().unwrap()).unwrap()
+    }
+
+    /// Two unbonded blocks pressed together, then slid: the Verlet list gives the cell
+    /// search's contact forces (to round-off: the sums run in another order), and it is
+    /// rebuilt only once the particles have moved half the skin.
+    #[test]
+    fn the_candidate_list_gives_the_cell_search_forces_and_is_rebuilt_rarely() {
+        let mut s = two_blocks();
         let mut worst = 0.0f64;
         let mut fmax = 0.0f64;
         for (k, shift) in [4.2, 4.25, 4.3, 4.31, 4.32, 4.45].into_iter().enumerate() {
@@ -759,13 +764,7 @@ mod tests {
     /// force (tried).
     #[test]
     fn a_particle_that_leaves_the_list_feels_no_force() {
-        let text = "version = 1\n[solid]\nspacing = 1.0\nthreads = 2\n\
-            [[solid.geometry]]\nkind = \"box\"\nmin = [0.0, 0.0, 0.0]\nmax = [4.0, 4.0, 4.0]\n\
-            [[solid.geometry]]\nkind = \"box\"\nmin = [8.0, 0.0, 0.0]\nmax = [12.0, 4.0, 4.0]\n\
-            [solid.material]\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 1.0\nfracture = false\n\
-            [solid.contact]\nenabled = true\n";
-        let case = crate::schema::SolidCase::from_toml_str(text, "c.toml".as_ref()).unwrap();
-        let mut s = Solid::new(case.solid.as_ref().unwrap()).unwrap();
+        let mut s = two_blocks();
         let pool = s.pool.clone();
         let (n, state_len) = (s.len(), s.model.layout.state_len());
         let mut cl = s.work.contact.take().unwrap();

@@ -552,6 +552,7 @@ impl Solid {
     /// kernel's copy of u, then the forces and the closing half kick, as they were before the
     /// closing pass took on the next sub-step's opening and the copy (for the test that both
     /// give the same bits).
+    #[doc(hidden)]
     pub fn use_separate_verlet_passes(&mut self) {
         self.work.split_passes = true;
     }

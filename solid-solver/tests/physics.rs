@@ -846,6 +846,14 @@ fn the_compact_kernel_sees_the_ghosts_where_their_motion_puts_them() {
     );
 }
 
+/// A fibre block whose bottom layer a ramp moves (the drift would put those ghosts elsewhere)
+/// and whose bonds break (contact on, by default with fracture), `more` appended.
+fn breaking_fibres(more: &str) -> SolidSection {
+    section(&format!(
+        "spacing = 1.0\nthreads = 2\n[[solid.geometry]]\nkind = \"fibres\"\nmin = [0.0, 0.0, 0.0]\nmax = [24.0, 20.0, 10.0]\ndiameter = 3.0\nlength = 14.0\nspread_deg = 10.0\nsolid_fraction = 0.12\nseed = 3\n[[solid.boundary]]\nmin = [-1.0, -1.0, -1.0]\nmax = [30.0, 30.0, 2.0]\ndisplacement = [0.3, 0.0, 0.1]\nramp_time = 2.0\n[solid.material]\nmodel = \"pmb\"\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 0.004\nfracture = true\n{more}"
+    ))
+}
+
 /// Velocity Verlet's closing half kick and the next sub-step's opening half kick and drift
 /// in one pass (with the compact kernel's copy of u written there) give the bits of the
 /// passes apart: a fibre block whose bottom layer a ramp moves (the drift would put those
@@ -857,8 +865,8 @@ fn the_compact_kernel_sees_the_ghosts_where_their_motion_puts_them() {
 #[test]
 fn one_pass_between_two_verlet_sub_steps_gives_the_bits_of_two() {
     use solid_solver::PmbKernel;
-    let sec = section(
-        "spacing = 1.0\nthreads = 2\n[[solid.geometry]]\nkind = \"fibres\"\nmin = [0.0, 0.0, 0.0]\nmax = [24.0, 20.0, 10.0]\ndiameter = 3.0\nlength = 14.0\nspread_deg = 10.0\nsolid_fraction = 0.12\nseed = 3\n[[solid.boundary]]\nmin = [-1.0, -1.0, -1.0]\nmax = [30.0, 30.0, 2.0]\ndisplacement = [0.3, 0.0, 0.1]\nramp_time = 2.0\n[solid.material]\nmodel = \"pmb\"\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 0.004\nfracture = true\n[solid.damping]\nglobal = 0.05\n[solid.loads]\nbody_force = [0.0, 0.0, -0.01]\n",
+    let sec = breaking_fibres(
+        "[solid.damping]\nglobal = 0.05\n[solid.loads]\nbody_force = [0.0, 0.0, -0.01]\n",
     );
     for kernel in [PmbKernel::Compact, PmbKernel::Half] {
         let mut s = [Solid::new(&sec).unwrap(), Solid::new(&sec).unwrap()];
@@ -907,9 +915,7 @@ fn one_pass_between_two_verlet_sub_steps_gives_the_bits_of_two() {
 /// when the list was caught up after the report was taken).
 #[test]
 fn the_damage_an_advance_reports_is_the_largest_of_all_particles() {
-    let sec = section(
-        "spacing = 1.0\nthreads = 2\n[[solid.geometry]]\nkind = \"fibres\"\nmin = [0.0, 0.0, 0.0]\nmax = [24.0, 20.0, 10.0]\ndiameter = 3.0\nlength = 14.0\nspread_deg = 10.0\nsolid_fraction = 0.12\nseed = 3\n[[solid.boundary]]\nmin = [-1.0, -1.0, -1.0]\nmax = [30.0, 30.0, 2.0]\ndisplacement = [0.3, 0.0, 0.1]\nramp_time = 2.0\n[solid.material]\nmodel = \"pmb\"\nE = 1.0\nnu = 0.25\nrho = 1.0\ns0 = 0.004\nfracture = true\n",
-    );
+    let sec = breaking_fibres("");
     let mut s = Solid::new(&sec).unwrap();
     let dt = 4.0 * s.stable_dt();
     let (mut rises, mut last) = (0, 0.0);
