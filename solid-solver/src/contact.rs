@@ -685,6 +685,19 @@ mod tests {
         }
     }
 
+    /// The contact forces of a list built from scratch at the solid's state.
+    fn fresh_list_forces(s: &Solid, pool: &ThreadPool) -> [Vec<f64>; 3] {
+        let mut fresh = CellList::new(s.len(), &s.model.stencil, s.model.layout.state_len());
+        assert!(contact_forces(
+            &s.model,
+            &s.state,
+            &mut fresh,
+            pool,
+            Broke::No
+        ));
+        fresh.f
+    }
+
     /// Two unbonded 4 x 4 x 4 blocks 4 apart along x (spacing 1, no fracture, contact on).
     fn two_blocks() -> Solid {
         let text = "version = 1\n[solid]\nspacing = 1.0\nthreads = 2\n\
@@ -766,7 +779,7 @@ mod tests {
     fn a_particle_that_leaves_the_list_feels_no_force() {
         let mut s = two_blocks();
         let pool = s.pool.clone();
-        let (n, state_len) = (s.len(), s.model.layout.state_len());
+        let n = s.len();
         let mut cl = s.work.contact.take().unwrap();
         let b0 = cl.builds();
         let mut forces = Vec::new();
@@ -787,17 +800,10 @@ mod tests {
                 &pool,
                 Broke::No
             ));
-            let mut fresh = CellList::new(n, &s.model.stencil, state_len);
-            assert!(contact_forces(
-                &s.model,
-                &s.state,
-                &mut fresh,
-                &pool,
-                Broke::No
-            ));
+            let fresh = fresh_list_forces(&s, &pool);
             for d in 0..3 {
                 for c in 0..n {
-                    assert_eq!(cl.f[d][c].to_bits(), fresh.f[d][c].to_bits(), "c={c} d={d}");
+                    assert_eq!(cl.f[d][c].to_bits(), fresh[d][c].to_bits(), "c={c} d={d}");
                 }
             }
             forces.push(cl.f.clone());
@@ -893,7 +899,7 @@ mod tests {
             s.set_state(c, u, [0.0; 3]);
         }
         let pool = s.pool.clone();
-        let (n, state_len) = (s.len(), s.model.layout.state_len());
+        let n = s.len();
         let mut cl = s.work.contact.take().unwrap();
         contact_forces(&s.model, &s.state, &mut cl, &pool, Broke::No);
         assert_eq!(cl.total, 0, "every pair within reach is bonded");
@@ -928,17 +934,7 @@ mod tests {
             }
             counts
         };
-        let fresh = |s: &Solid| {
-            let mut fresh = CellList::new(n, &s.model.stencil, state_len);
-            assert!(contact_forces(
-                &s.model,
-                &s.state,
-                &mut fresh,
-                &pool,
-                Broke::No
-            ));
-            fresh.f
-        };
+        let fresh = |s: &Solid| fresh_list_forces(s, &pool);
         type Cut = dyn Fn([f64; 3], [f64; 3]) -> bool;
         // Across the plane z = 8 (the first two chunks' seam) and the bonds along x of the
         // particles at z < 4; then across the plane x = 8 (every slab).
