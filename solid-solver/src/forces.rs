@@ -287,9 +287,7 @@ fn finish_accelerations(
                         }
                     }
                     if let Some(uf) = uf.filter(|_| new_lines) {
-                        for (i, p) in uf.iter_mut().enumerate() {
-                            p.u = crate::material::pmb_compact::P4([ux[i], uy[i], uz[i], 0.0]);
-                        }
+                        crate::material::pmb_compact::put_u(uf, [ux, uy, uz]);
                     }
                 },
             )
@@ -441,7 +439,7 @@ fn compact_pass(
     fracture: bool,
     lines_fresh: bool,
 ) -> u64 {
-    use crate::material::pmb_compact::{self, P4, UF};
+    use crate::material::pmb_compact::{self, UF};
     const K: usize = PARTICLE_CHUNK;
     refresh_keff(model, state, work, pool);
     if work.compact.is_none() {
@@ -468,10 +466,7 @@ fn compact_pass(
         let [ux, uy, uz] = &state.u;
         pool.install(|| {
             work.uf.par_chunks_mut(K).enumerate().for_each(|(j, uf)| {
-                let (x, y, z) = (&ux[j * K..], &uy[j * K..], &uz[j * K..]);
-                for (i, p) in uf.iter_mut().enumerate() {
-                    p.u = P4([x[i], y[i], z[i], 0.0]);
-                }
+                pmb_compact::put_u(uf, [&ux[j * K..], &uy[j * K..], &uz[j * K..]])
             })
         });
     }

@@ -88,9 +88,7 @@ fn open(state: &mut State, work: &mut Work, pool: &ThreadPool, h: f64, dt: f64) 
                 if let Some(l) = &lines {
                     // SAFETY: chunk j's lines, which no other task touches.
                     let uf = unsafe { std::slice::from_raw_parts_mut(l.0.add(j * K), ux.len()) };
-                    for (i, p) in uf.iter_mut().enumerate() {
-                        p.u = P4([ux[i], uy[i], uz[i], 0.0]);
-                    }
+                    crate::material::pmb_compact::put_u(uf, [ux, uy, uz]);
                 }
             })
     });

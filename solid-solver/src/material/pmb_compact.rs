@@ -55,6 +55,15 @@ pub fn take_sums(lines: &mut [UF], [x, y, z]: [&mut [f64]; 3]) {
     }
 }
 
+/// Puts the particles' u into their lines (the lines and arrays of one chunk of particles:
+/// `x[i]`, `y[i]`, `z[i]` into line i).
+#[inline]
+pub fn put_u(lines: &mut [UF], [x, y, z]: [&[f64]; 3]) {
+    for (i, l) in lines.iter_mut().enumerate() {
+        l.u = P4([x[i], y[i], z[i], 0.0]);
+    }
+}
+
 /// A stencil offset's constants as the kernel reads them, in one cache line.
 #[derive(Debug, Clone, Copy, Default)]
 #[repr(C, align(64))]
