@@ -21,8 +21,8 @@
 //! walk a slab as one stream of pairs of entries (`own`).
 //! Determinism as in the padded kernel: z-slabs of particles of thickness ≥ the stencil's reach,
 //! so a slab's pairs write into that slab and the next only; even slabs in parallel, then odd
-//! ones, each slab's particles in order: every particle receives its contributions in a fixed
-//! sequence whatever the thread count.
+//! ones, each slab's particles in a fixed walk (tiles of rows, see [`CompactPlan::new`]):
+//! every particle receives its contributions in a fixed sequence whatever the thread count.
 
 use crate::bond::{BondConst, Layout};
 use crate::lattice::Lattice;
@@ -92,8 +92,6 @@ pub const IDLE: u32 = u32::MAX;
 /// The per-particle bond lists and the slab cut, built once at set-up.
 #[derive(Debug, Clone)]
 pub struct CompactPlan {
-    /// `start[h]..start[h + 1]`: particle h's entries in the lists below.
-    pub start: Vec<u32>,
     /// The neighbour l (compact index, > h).
     pub nbr: Vec<u32>,
     /// The stencil offset of the bond (index into the solid's bonds).
@@ -103,44 +101,60 @@ pub struct CompactPlan {
     /// The particle of each pair of entries (`own[i / 2]` for entry i), and `u32::MAX` after
     /// the last: the pipelined kernel's walk is one stream of pairs.
     pub own: Vec<u32>,
-    /// The particles of each slab (compact indices are in lattice order, z outermost).
-    pub slabs: Vec<Range<usize>>,
+    /// Each slab's pairs of entries (`own`'s indices): a slab's particles (compact indices
+    /// are in lattice order, z outermost) in the walk's order, each one's list whole.
+    pub slab_pairs: Vec<Range<usize>>,
     /// The stencil's constants per offset (indexed by `off`).
     pub consts: Vec<OffsetConst>,
 }
 
+/// The rows (lattice y) of a tile of the walk: a slab's particles are walked tile by tile,
+/// each tile's z-planes in turn (see [`CompactPlan::new`]).
+pub const TILE_ROWS: i64 = 16;
+
 impl CompactPlan {
     /// Builds the lists from the lattice, the stencil, the state layout and the occupancy.
+    /// A slab's particles are walked in tiles of [`TILE_ROWS`] rows (y), each tile's planes
+    /// in turn and each plane's particles in lattice order: a particle's neighbours after it
+    /// lie within the reach in z and y, so a tile keeps the lines the next planes' particles
+    /// read again in the core's L2, where the whole slab's planes in turn (with the lists
+    /// streaming through) pushed them out to L3.
     pub fn new(lat: &Lattice, bonds: &[BondConst], layout: &Layout, occ: &[u32]) -> CompactPlan {
-        let np = lat.len();
-        let mut start = Vec::with_capacity(np + 1);
+        let slabs: Vec<Range<usize>> = lat.z_slab_starts().windows(2).map(|w| w[0]..w[1]).collect();
         let (mut nbr, mut off, mut sidx, mut own) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        start.push(0u32);
-        for c in 0..np {
-            let p = lat.pad_of[c];
-            for (o, b) in bonds.iter().enumerate() {
-                if b.delta <= 0 {
-                    continue;
+        let mut slab_pairs = Vec::with_capacity(slabs.len());
+        let mut walk = Vec::new();
+        for r in &slabs {
+            walk.clear();
+            walk.extend(r.clone());
+            walk.sort_by_key(|&c| ((lat.sites[c][1] - lat.lo[1]).div_euclid(TILE_ROWS), c));
+            let first = own.len();
+            for &c in &walk {
+                let p = lat.pad_of[c];
+                for (o, b) in bonds.iter().enumerate() {
+                    if b.delta <= 0 {
+                        continue;
+                    }
+                    let l = occ[(p as isize + b.delta) as usize];
+                    if l != u32::MAX {
+                        nbr.push(l);
+                        off.push(o as u16);
+                        sidx.push(layout.state_index(c, o) as u32);
+                    }
                 }
-                let l = occ[(p as isize + b.delta) as usize];
-                if l != u32::MAX {
-                    nbr.push(l);
-                    off.push(o as u16);
-                    sidx.push(layout.state_index(c, o) as u32);
+                // An odd list gets the idle bond (see `IDLE`), so that every list is whole
+                // pairs.
+                if nbr.len() % 2 == 1 {
+                    nbr.push(c as u32);
+                    off.push(bonds.len() as u16);
+                    sidx.push(IDLE);
                 }
+                own.resize(nbr.len() / 2, c as u32);
             }
-            // An odd list gets the idle bond (see `IDLE`), so that every list is whole pairs.
-            if nbr.len() % 2 == 1 {
-                nbr.push(c as u32);
-                off.push(bonds.len() as u16);
-                sidx.push(IDLE);
-            }
-            own.resize(nbr.len() / 2, c as u32);
-            start.push(nbr.len() as u32);
+            slab_pairs.push(first..own.len());
         }
         own.push(u32::MAX);
-        let slabs = lat.z_slab_starts().windows(2).map(|w| w[0]..w[1]).collect();
         assert!(
             bonds.len() < u16::MAX as usize,
             "stencil of {} offsets",
@@ -160,12 +174,11 @@ impl CompactPlan {
             }))
             .collect();
         CompactPlan {
-            start,
             nbr,
             off,
             sidx,
             own,
-            slabs,
+            slab_pairs,
             consts,
         }
     }
@@ -204,8 +217,8 @@ unsafe impl Sync for Shared {}
 
 /// The pairs of slab `slab`, added into the lines' force sums (which are zero between passes);
 /// returns the pairs broken. Runs an AVX2 build where the CPU has it unless `portable` (the same
-/// arithmetic, in the same order, as the portable one: no fused operations in either, so the
-/// same bits).
+/// arithmetic, in the same order, as the portable one, fused multiply-adds where the portable
+/// one has `mul_add`: the same bits).
 ///
 /// # Safety
 /// `sh` must point at the arrays of the plan's solid (a line per particle), and no other task may concurrently touch the particles of slabs `slab` and `slab + 1` or their
@@ -218,7 +231,7 @@ pub unsafe fn slab(
     portable: bool,
 ) -> u64 {
     #[cfg(target_arch = "x86_64")]
-    if !portable && std::is_x86_feature_detected!("avx2") {
+    if !portable && std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU supports the features the function was compiled for.
         return unsafe {
             if fracture {
@@ -295,14 +308,10 @@ unsafe fn break_past(
 /// and 0.93-0.95 again once a pair's two bonds were checked for breaking in one compare and
 /// one branch instead of a scalar compare and branch each.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 unsafe fn slab_avx2<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, slab: usize) -> u64 {
     use std::arch::x86_64::*;
-    let range = plan.slabs[slab].clone();
-    let (p0, p1) = (
-        plan.start[range.start] as usize / 2,
-        plan.start[range.end] as usize / 2,
-    );
+    let (p0, p1) = (plan.slab_pairs[slab].start, plan.slab_pairs[slab].end);
     if p0 == p1 {
         return 0;
     }
@@ -362,17 +371,16 @@ unsafe fn slab_avx2<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, slab: 
     let mut forces = |p: usize, (la, lb, za, zb): (usize, usize, __m256d, __m256d), c: __m128d| {
         // SAFETY: as above.
         unsafe {
-            let fa = _mm256_mul_pd(_mm256_broadcastsd_pd(c), za);
-            let fb = _mm256_mul_pd(
-                _mm256_permute4x64_pd::<0b01_01_01_01>(_mm256_castpd128_pd256(c)),
-                zb,
-            );
-            acc = _mm256_add_pd(acc, fa);
-            acc2 = _mm256_add_pd(acc2, fb);
+            // Each bond's force into the particle's sum and out of its neighbour's, one
+            // fused multiply-add each (the portable build's `mul_add`: the same bits).
+            let ca = _mm256_broadcastsd_pd(c);
+            let cb = _mm256_permute4x64_pd::<0b01_01_01_01>(_mm256_castpd128_pd256(c));
+            acc = _mm256_fmadd_pd(ca, za, acc);
+            acc2 = _mm256_fmadd_pd(cb, zb, acc2);
             let pa = f(la);
-            _mm256_store_pd(pa, _mm256_sub_pd(_mm256_load_pd(pa), fa));
+            _mm256_store_pd(pa, _mm256_fnmadd_pd(ca, za, _mm256_load_pd(pa)));
             let pb = f(lb);
-            _mm256_store_pd(pb, _mm256_sub_pd(_mm256_load_pd(pb), fb));
+            _mm256_store_pd(pb, _mm256_fnmadd_pd(cb, zb, _mm256_load_pd(pb)));
             let next = *own.add(p + 1) as usize;
             if next != h {
                 let fh = f(h);
@@ -408,17 +416,19 @@ unsafe fn slab_avx2<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, slab: 
 }
 
 /// The portable build of [`slab`]: the vector build's operations lane by lane, in its order
-/// (the bonds in twos, the even ones' sum and the odd ones' kept apart until the end).
+/// (the slab's pairs of entries in turn, the even entries' sum and the odd ones' kept apart
+/// until the particle's list ends).
 #[inline(always)]
 unsafe fn slab_portable<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, slab: usize) -> u64 {
     let mut broken = 0;
     let (u, f) = (sh.u(), sh.f());
-    for h in plan.slabs[slab].clone() {
+    let mut acc = [[0.0; 4]; 2];
+    for p in plan.slab_pairs[slab].clone() {
+        let h = plan.own[p] as usize;
         // SAFETY: h is a particle of the slab (see `slab`).
         let uh = unsafe { *(u(h) as *const [f64; 4]) };
-        let mut acc = [[0.0; 4]; 2];
-        let (a, e) = (plan.start[h] as usize, plan.start[h + 1] as usize);
-        for i in a..e {
+        for (k, acc) in acc.iter_mut().enumerate() {
+            let i = 2 * p + k;
             let l = plan.nbr[i] as usize;
             let b = &plan.consts[plan.off[i] as usize];
             // SAFETY: l is a particle (see `slab`).
@@ -433,20 +443,20 @@ unsafe fn slab_portable<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, sl
                 w = 0.0;
             }
             let c = super::pmb::pair_scale(w, b.inv_len, r2);
-            // The vector build's odd sum takes the second of each two (the lists are whole
-            // pairs).
-            let k = (i - a) % 2;
             // SAFETY: slab s's pairs write particles of slabs s and s + 1 only (see `slab`).
             let fl = unsafe { &mut *(f(l) as *mut [f64; 4]) };
             for d in 0..4 {
-                let fb = c * z[d];
-                acc[k][d] += fb;
-                fl[d] -= fb;
+                acc[d] = c.mul_add(z[d], acc[d]);
+                fl[d] = (-c).mul_add(z[d], fl[d]);
             }
         }
-        let fh = unsafe { &mut *(f(h) as *mut [f64; 4]) };
-        for d in 0..4 {
-            fh[d] += acc[0][d] + acc[1][d];
+        if plan.own[p + 1] as usize != h {
+            // SAFETY: as above.
+            let fh = unsafe { &mut *(f(h) as *mut [f64; 4]) };
+            for d in 0..4 {
+                fh[d] += acc[0][d] + acc[1][d];
+            }
+            acc = [[0.0; 4]; 2];
         }
     }
     broken
