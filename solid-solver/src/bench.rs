@@ -139,6 +139,21 @@ pub fn process_cpu_seconds() -> Option<f64> {
     Some(ticks / 100.0)
 }
 
+/// The sub-steps a fluid step makes `configs/thesis-ablator`'s solid take (R = ceil(dt /
+/// dt_s) at its fluid's time step): the fibre bench's default, so that it times the advance
+/// the application runs (test `thesis_ablator_runs_at_its_own_settings` checks it against the
+/// case).
+pub const THESIS_SUBSTEPS: usize = 29;
+
+/// The bench's sub-steps an advance unless asked: 1 for the cube, [`THESIS_SUBSTEPS`] for the
+/// fibre block.
+pub fn default_substeps(geometry: BenchGeometry) -> usize {
+    match geometry {
+        BenchGeometry::Cube(_) => 1,
+        BenchGeometry::Fibres => THESIS_SUBSTEPS,
+    }
+}
+
 /// Builds the block, gives it a smooth velocity field, and times `steps` advances of
 /// `substeps` Verlet sub-steps each (a coupled solid advances by R sub-steps a fluid step:
 /// between two of one advance the closing and opening passes are one); the times are per

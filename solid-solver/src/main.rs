@@ -49,13 +49,14 @@ enum Cmd {
         /// Horizon m (δ = m Δs).
         #[arg(long, default_value_t = 3.0)]
         horizon: f64,
-        /// Timed steps.
-        #[arg(long, default_value_t = 100)]
-        steps: usize,
+        /// Timed steps (advances) [default: 100 sub-steps' worth, at least 10].
+        #[arg(long)]
+        steps: Option<usize>,
         /// Verlet sub-steps a timed step (an advance of the solid, as a coupled run makes R of
-        /// them a fluid step: 29 in configs/thesis-ablator); the times are per sub-step.
-        #[arg(long, default_value_t = 1)]
-        substeps: usize,
+        /// them a fluid step); the times are per sub-step [default: 1 for the cube; for the
+        /// fibre block 29, the R of configs/thesis-ablator's coupled run].
+        #[arg(long)]
+        substeps: Option<usize>,
         /// Threads (0: all cores).
         #[arg(long, default_value_t = 1)]
         threads: usize,
@@ -183,8 +184,13 @@ fn main() -> anyhow::Result<()> {
                 "fibres" => bench::BenchGeometry::Fibres,
                 other => anyhow::bail!("bench --geometry: got {other:?}, expected cube or fibres"),
             };
+            let substeps = substeps.unwrap_or(bench::default_substeps(geometry));
             if substeps == 0 {
                 anyhow::bail!("bench --substeps: got 0, expected 1 or more");
+            }
+            let steps = steps.unwrap_or((100 / substeps).max(10));
+            if steps == 0 {
+                anyhow::bail!("bench --steps: got 0, expected 1 or more");
             }
             let r = bench::run(geometry, horizon, steps, substeps, threads, kernel, family)?;
             let cpu = r

@@ -378,6 +378,12 @@ impl Solid {
         std::array::from_fn(|d| self.ext[d].iter().sum::<f64>() * self.model.dv)
     }
 
+    /// R = ceil(dt_outer / dt_s), at least 1: the sub-steps [`Solid::advance`] takes for
+    /// `dt_outer` (when not held fixed).
+    pub fn substeps_for(&self, dt_outer: f64) -> u64 {
+        (dt_outer / self.model.dt_s * (1.0 - 1e-12)).ceil().max(1.0) as u64
+    }
+
     /// Advances t → t + dt_outer in R = ceil(dt_outer / dt_s) equal substeps.
     ///
     /// On return the state is at t + dt_outer (unless held fixed, when only the clock moves),
@@ -396,7 +402,7 @@ impl Solid {
                 max_damage: self.cached_max_damage(),
             });
         }
-        let r = (dt_outer / self.model.dt_s * (1.0 - 1e-12)).ceil().max(1.0) as u64;
+        let r = self.substeps_for(dt_outer);
         let dt = dt_outer / r as f64;
         let t0 = self.state.time;
         if let Some(s) = &mut self.state.step_start {

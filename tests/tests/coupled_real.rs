@@ -743,14 +743,9 @@ fn stability_study_density_ratios() {
     let _ = lines;
 }
 
-/// The thesis case `configs/thesis-ablator` at its own settings, as the README times it
-/// (`launcher start --steps N`, here 3 steps, about a minute on 2 cores): it starts, stops after
-/// the steps asked with a checkpoint to resume from, and the load on the fixed block points
-/// downstream at the size of the fluid's forcing integral.
-/// `cargo test --release -p e2e-tests --test coupled_real -- --ignored --nocapture thesis`
-#[test]
-#[ignore]
-fn thesis_ablator_runs_at_its_own_settings() {
+/// Runs `configs/thesis-ablator` (its case file through `edit`, the test's programs) for
+/// `steps` steps in a new temporary folder; returns the folder and the launcher's output.
+fn run_thesis(steps: usize, edit: impl Fn(String) -> String) -> (PathBuf, String) {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/thesis-ablator/case.toml");
     let text = std::fs::read_to_string(src).unwrap().replace(
         "solid_program = \"solid-solver\"",
@@ -762,9 +757,9 @@ fn thesis_ablator_runs_at_its_own_settings() {
     );
     let dir = std::env::temp_dir().join(format!("fsi-thesis-{}", RunId::new_unique()));
     std::fs::create_dir_all(&dir).unwrap();
-    std::fs::write(dir.join("case.toml"), text).unwrap();
+    std::fs::write(dir.join("case.toml"), edit(text)).unwrap();
     let o = Command::new(e2e_tests::launcher())
-        .args(["start", "--no-progress", "--steps", "3"])
+        .args(["start", "--no-progress", "--steps", &steps.to_string()])
         .arg(&dir)
         .output()
         .unwrap();
@@ -774,6 +769,44 @@ fn thesis_ablator_runs_at_its_own_settings() {
     );
     println!("{out}");
     assert!(o.status.success(), "{err}");
+    (dir, out)
+}
+
+/// The fibre bench's default sub-steps (`solid-solver bench --geometry fibres`) are those the
+/// thesis case's solid takes a fluid step once free: the case with its fibres free from the
+/// start (`fixed_steps = 0`, so the fluid's CFL is the free phase's), two steps.
+/// `cargo test --release -p e2e-tests --test coupled_real -- --ignored --nocapture thesis`
+#[test]
+#[ignore]
+fn the_fibre_bench_takes_the_free_thesis_cases_sub_steps() {
+    let (dir, _) = run_thesis(2, |t| {
+        assert!(t.contains("\nfixed_steps = 23000\n"));
+        t.replace("\nfixed_steps = 23000\n", "\nfixed_steps = 0\n")
+    });
+    let csv = std::fs::read_to_string(dir.join("output/coupling-steps.csv")).unwrap();
+    let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = head.iter().position(|h| *h == "substeps").unwrap();
+    let r: Vec<usize> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(col).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(r.len(), 2, "{csv}");
+    for k in r {
+        assert_eq!(k, solid_solver::bench::THESIS_SUBSTEPS, "{csv}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The thesis case `configs/thesis-ablator` at its own settings, as the README times it
+/// (`launcher start --steps N`, here 3 steps, about a minute on 2 cores): it starts, stops after
+/// the steps asked with a checkpoint to resume from, and the load on the fixed block points
+/// downstream at the size of the fluid's forcing integral.
+/// `cargo test --release -p e2e-tests --test coupled_real -- --ignored --nocapture thesis`
+#[test]
+#[ignore]
+fn thesis_ablator_runs_at_its_own_settings() {
+    let (dir, out) = run_thesis(3, |t| t);
     assert!(out.contains("stopped after step 3 of 70000"), "{out}");
     let o_dir = dir.join("output");
     assert!(!coupler_proto::checkpoint::list(&o_dir.join("checkpoints")).is_empty());
