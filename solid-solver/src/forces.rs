@@ -452,13 +452,9 @@ fn compact_pass(
         work.kb_stale = true;
         work.uf = vec![UF::default(); state.u[0].len()];
     }
-    let plan = work.compact.as_ref().expect("built above");
+    let plan = work.compact.as_mut().expect("built above");
     if work.kb_stale {
-        work.kb.clear();
-        work.kb.extend(plan.sidx.iter().map(|&s| match s {
-            pmb_compact::IDLE => 0.0,
-            s => work.keff[s as usize],
-        }));
+        plan.refresh_kb(&work.keff);
         work.kb_stale = false;
     }
     // Unless the Verlet pass that moved the particles wrote them (see `verlet`).
@@ -474,8 +470,10 @@ fn compact_pass(
         uf: work.uf.as_mut_ptr(),
         st: state.intact.as_mut_ptr(),
         keff: work.keff.as_mut_ptr(),
-        kb: work.kb.as_mut_ptr(),
+        recs: plan.recs.as_mut_ptr(),
+        consts: plan.consts.as_ptr(),
     };
+    let plan = &*plan;
     let portable = work.portable;
     by_colour(pool, &mut work.slab_broken, |s, _| {
         // SAFETY: slabs of one colour touch disjoint particles and bonds (slab s writes only

@@ -122,7 +122,6 @@ impl Solid {
                     vec![]
                 },
                 keff_stale: true,
-                kb: Vec::new(),
                 kb_stale: true,
                 slab_broken: vec![0; n_slabs],
                 u_pad: [vec![], vec![], vec![]],

@@ -29,9 +29,8 @@ pub(crate) struct Work {
     /// the half kernel).
     pub(crate) keff: Vec<f32>,
     pub(crate) keff_stale: bool,
-    /// The compact kernel's copy of `keff` in list order, and whether it must be refreshed
+    /// Whether the compact kernel's copy of `keff` (in its plan's records) must be refreshed
     /// from `keff`.
-    pub(crate) kb: Vec<f32>,
     pub(crate) kb_stale: bool,
     /// The half-stencil plan (PMB: the half kernel's units and slabs, and the mirror pass of
     /// both pair kernels).

@@ -15,10 +15,10 @@
 //! ζz²) + ζy², the order the vector's halves give, in both builds.
 //!
 //! Each particle h keeps the bonds to the neighbours l after it in lattice order (the upper half
-//! of its stencil), with the bond's stencil offset and its index in the state layout, and a copy
-//! of the effective stiffness in list order (`kb`, refreshed with the state layout's `keff`).
-//! A list of odd length is closed by an idle bond (see [`IDLE`]), so that the vector build can
-//! walk a slab as one stream of pairs of entries (`own`).
+//! of its stencil), with the bond's stencil offset, its index in the state layout and a copy of
+//! its effective stiffness (refreshed with the state layout's `keff`), two bonds a 32-byte
+//! record ([`PairRec`], with h): a list of odd length is closed by an idle bond (see [`IDLE`]),
+//! so that the vector build walks a slab as one stream of records from one base register.
 //! Determinism as in the padded kernel: z-slabs of particles of thickness ≥ the stencil's reach,
 //! so a slab's pairs write into that slab and the next only; even slabs in parallel, then odd
 //! ones, each slab's particles in a fixed walk (tiles of rows, see [`CompactPlan::new`]):
@@ -89,22 +89,38 @@ const _: () = assert!(
 /// +0: adding it changes no bit of any sum (a sum that starts at +0 is never −0).
 pub const IDLE: u32 = u32::MAX;
 
+/// One pair of list entries (two bonds of one particle h, in its list's order), as the kernel
+/// streams them: one aligned 32-byte record, read from one base register. Indices are kept
+/// times 8, so that the kernel's addresses (64-byte lines, 64-byte constants) take them with a
+/// scale of 8 and no shift.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[repr(C, align(32))]
+pub struct PairRec {
+    /// The two neighbours l (compact index, > h), as 8 l.
+    pub nbr8: [u32; 2],
+    /// The two bonds' effective stiffness (the state layout's `keff`, refreshed with it).
+    pub kb: [f32; 2],
+    /// The two bonds' indices in the state layout (`intact`, `keff`); [`IDLE`] for the idle
+    /// bond.
+    pub sidx: [u32; 2],
+    /// The two bonds' stencil offsets o (indices into the solid's bonds), as 8 o.
+    pub off8: [u16; 2],
+    /// The particle h, as 8 h; `u32::MAX` in the record after the last.
+    pub own8: u32,
+}
+
+const _: () = assert!(std::mem::size_of::<PairRec>() == 32);
+
 /// The per-particle bond lists and the slab cut, built once at set-up.
 #[derive(Debug, Clone)]
 pub struct CompactPlan {
-    /// The neighbour l (compact index, > h).
-    pub nbr: Vec<u32>,
-    /// The stencil offset of the bond (index into the solid's bonds).
-    pub off: Vec<u16>,
-    /// The bond's index in the state layout (`intact`, `keff`); [`IDLE`] for the idle bond.
-    pub sidx: Vec<u32>,
-    /// The particle of each pair of entries (`own[i / 2]` for entry i), and `u32::MAX` after
-    /// the last: the pipelined kernel's walk is one stream of pairs.
-    pub own: Vec<u32>,
-    /// Each slab's pairs of entries (`own`'s indices): a slab's particles (compact indices
-    /// are in lattice order, z outermost) in the walk's order, each one's list whole.
+    /// Every particle's upper-half bonds that exist, two entries a record (a list of odd
+    /// length closed by the idle bond), the lists in the walk's order, and one closing record.
+    pub recs: Vec<PairRec>,
+    /// Each slab's records: a slab's particles (compact indices are in lattice order, z
+    /// outermost) in the walk's order, each one's list whole.
     pub slab_pairs: Vec<Range<usize>>,
-    /// The stencil's constants per offset (indexed by `off`).
+    /// The stencil's constants per offset (indexed by `off8 / 8`).
     pub consts: Vec<OffsetConst>,
 }
 
@@ -120,46 +136,53 @@ impl CompactPlan {
     /// read again in the core's L2, where the whole slab's planes in turn (with the lists
     /// streaming through) pushed them out to L3.
     pub fn new(lat: &Lattice, bonds: &[BondConst], layout: &Layout, occ: &[u32]) -> CompactPlan {
+        let np = lat.len();
+        assert!(np < (u32::MAX / 8) as usize, "{np} particles");
+        assert!(
+            bonds.len() < (u16::MAX / 8) as usize,
+            "stencil of {} offsets",
+            bonds.len()
+        );
         let slabs: Vec<Range<usize>> = lat.z_slab_starts().windows(2).map(|w| w[0]..w[1]).collect();
-        let (mut nbr, mut off, mut sidx, mut own) =
-            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut recs = Vec::new();
         let mut slab_pairs = Vec::with_capacity(slabs.len());
-        let mut walk = Vec::new();
+        let (mut walk, mut list) = (Vec::new(), Vec::new());
         for r in &slabs {
             walk.clear();
             walk.extend(r.clone());
             walk.sort_by_key(|&c| ((lat.sites[c][1] - lat.lo[1]).div_euclid(TILE_ROWS), c));
-            let first = own.len();
+            let first = recs.len();
             for &c in &walk {
                 let p = lat.pad_of[c];
+                list.clear();
                 for (o, b) in bonds.iter().enumerate() {
                     if b.delta <= 0 {
                         continue;
                     }
                     let l = occ[(p as isize + b.delta) as usize];
                     if l != u32::MAX {
-                        nbr.push(l);
-                        off.push(o as u16);
-                        sidx.push(layout.state_index(c, o) as u32);
+                        list.push((l, o as u16, layout.state_index(c, o) as u32));
                     }
                 }
                 // An odd list gets the idle bond (see `IDLE`), so that every list is whole
                 // pairs.
-                if nbr.len() % 2 == 1 {
-                    nbr.push(c as u32);
-                    off.push(bonds.len() as u16);
-                    sidx.push(IDLE);
+                if list.len() % 2 == 1 {
+                    list.push((c as u32, bonds.len() as u16, IDLE));
                 }
-                own.resize(nbr.len() / 2, c as u32);
+                recs.extend(list.chunks(2).map(|e| PairRec {
+                    nbr8: [8 * e[0].0, 8 * e[1].0],
+                    kb: [0.0; 2],
+                    sidx: [e[0].2, e[1].2],
+                    off8: [8 * e[0].1, 8 * e[1].1],
+                    own8: 8 * c as u32,
+                }));
             }
-            slab_pairs.push(first..own.len());
+            slab_pairs.push(first..recs.len());
         }
-        own.push(u32::MAX);
-        assert!(
-            bonds.len() < u16::MAX as usize,
-            "stencil of {} offsets",
-            bonds.len()
-        );
+        recs.push(PairRec {
+            own8: u32::MAX,
+            ..PairRec::default()
+        });
         let consts = bonds
             .iter()
             .map(|b| OffsetConst {
@@ -174,12 +197,19 @@ impl CompactPlan {
             }))
             .collect();
         CompactPlan {
-            nbr,
-            off,
-            sidx,
-            own,
+            recs,
             slab_pairs,
             consts,
+        }
+    }
+
+    /// The records' stiffnesses from the state layout's `keff` (0 for the idle bond).
+    pub fn refresh_kb(&mut self, keff: &[f32]) {
+        for r in &mut self.recs {
+            r.kb = r.sidx.map(|s| match s {
+                IDLE => 0.0,
+                s => keff[s as usize],
+            });
         }
     }
 }
@@ -193,21 +223,25 @@ pub struct Shared {
     pub st: *mut u8,
     /// Effective stiffness, state layout.
     pub keff: *mut f32,
-    /// Effective stiffness, list order.
-    pub kb: *mut f32,
+    /// The plan's records (their stiffnesses are written where bonds break).
+    pub recs: *mut PairRec,
+    /// The plan's constants.
+    pub consts: *const OffsetConst,
 }
 
 impl Shared {
-    /// Where particle l's u starts (four f64).
+    /// Where the line of the particle `x8 / 8` starts (its u: four f64; its force sum four
+    /// more).
     #[inline(always)]
-    fn u(self) -> impl Fn(usize) -> *const f64 {
-        // SAFETY (of the callers' reads): l indexes the particles (see `slab`).
-        move |l| unsafe { self.uf.add(l) as *const f64 }
+    fn line(self) -> impl Fn(u32) -> *mut f64 {
+        // SAFETY (of the callers' accesses): x8 / 8 indexes the particles (see `slab`).
+        move |x8| unsafe { (self.uf as *mut u8).add(x8 as usize * 8) as *mut f64 }
     }
-    /// Where particle l's force sum starts (four f64).
+    /// The constants of the offset `o8 / 8`.
     #[inline(always)]
-    fn f(self) -> impl Fn(usize) -> *mut f64 {
-        move |l| unsafe { (self.uf.add(l) as *mut f64).add(4) }
+    fn cst(self) -> impl Fn(u16) -> *const OffsetConst {
+        // SAFETY (of the callers' reads): o8 / 8 indexes the constants (see `slab`).
+        move |o8| unsafe { (self.consts as *const u8).add(o8 as usize * 8) as *const OffsetConst }
     }
 }
 
@@ -221,8 +255,9 @@ unsafe impl Sync for Shared {}
 /// one has `mul_add`: the same bits).
 ///
 /// # Safety
-/// `sh` must point at the arrays of the plan's solid (a line per particle), and no other task may concurrently touch the particles of slabs `slab` and `slab + 1` or their
-/// bonds.
+/// `sh` must point at the arrays of the plan's solid (a line per particle) and at the plan's
+/// records and constants, and no other task may concurrently touch the particles of slabs
+/// `slab` and `slab + 1` or their bonds.
 pub unsafe fn slab(
     plan: &CompactPlan,
     sh: Shared,
@@ -230,37 +265,39 @@ pub unsafe fn slab(
     fracture: bool,
     portable: bool,
 ) -> u64 {
+    let pairs = plan.slab_pairs[slab].clone();
     #[cfg(target_arch = "x86_64")]
     if !portable && std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU supports the features the function was compiled for.
         return unsafe {
             if fracture {
-                slab_avx2::<true>(plan, sh, slab)
+                slab_avx2::<true>(sh, pairs)
             } else {
-                slab_avx2::<false>(plan, sh, slab)
+                slab_avx2::<false>(sh, pairs)
             }
         };
     }
     unsafe {
         if fracture {
-            slab_portable::<true>(plan, sh, slab)
+            slab_portable::<true>(sh, pairs)
         } else {
-            slab_portable::<false>(plan, sh, slab)
+            slab_portable::<false>(sh, pairs)
         }
     }
 }
 
-/// Breaks bond `i` of the lists (state index `sidx[i]`) if it is intact and not a no-fail
-/// one; returns whether it did.
+/// Breaks bond `e` of record `p` if it is intact and not a no-fail one; returns whether it
+/// did.
 #[inline(always)]
-unsafe fn break_bond(plan: &CompactPlan, sh: Shared, i: usize) -> bool {
-    // SAFETY: i indexes the lists, its state index the state layout (see `slab`).
+unsafe fn break_bond(sh: Shared, p: usize, e: usize) -> bool {
+    // SAFETY: p indexes the records, their state indices the state layout (see `slab`).
     unsafe {
-        let s = *plan.sidx.get_unchecked(i) as usize;
+        let r = sh.recs.add(p);
+        let s = (*r).sidx[e] as usize;
         if *sh.st.add(s) == 1 {
             *sh.st.add(s) = 0;
             *sh.keff.add(s) = 0.0;
-            *sh.kb.add(i) = 0.0;
+            (*r).kb[e] = 0.0;
             true
         } else {
             false
@@ -268,16 +305,15 @@ unsafe fn break_bond(plan: &CompactPlan, sh: Shared, i: usize) -> bool {
     }
 }
 
-/// Breaks the bonds `i0 + e` of the lists whose bit e of `past` is set (past their breaking
-/// length) where they are intact; returns the pair's stiffnesses `w` with those it broke at 0.
+/// Breaks the bonds e of record `p` whose bit e of `past` is set (past their breaking length)
+/// where they are intact; returns the pair's stiffnesses `w` with those it broke at 0.
 #[cfg(target_arch = "x86_64")]
 #[cold]
 #[inline(never)]
 #[target_feature(enable = "avx2")]
 unsafe fn break_past(
-    plan: &CompactPlan,
     sh: Shared,
-    i0: usize,
+    p: usize,
     past: i32,
     w: std::arch::x86_64::__m128d,
     broken: &mut u64,
@@ -287,8 +323,8 @@ unsafe fn break_past(
     // SAFETY: two f64 into a two-element array.
     unsafe { _mm_storeu_pd(lanes.as_mut_ptr(), w) };
     for (e, lane) in lanes.iter_mut().enumerate() {
-        // SAFETY: i0 + e indexes the lists (see `slab`).
-        if past >> e & 1 == 1 && unsafe { break_bond(plan, sh, i0 + e) } {
+        // SAFETY: p indexes the records (see `slab`).
+        if past >> e & 1 == 1 && unsafe { break_bond(sh, p, e) } {
             *broken += 1;
             *lane = 0.0;
         }
@@ -297,8 +333,8 @@ unsafe fn break_past(
     unsafe { _mm_loadu_pd(lanes.as_ptr()) }
 }
 
-/// The pipelined AVX2 build: the slab's pairs of entries as one stream (every list is whole
-/// pairs, `own` names each pair's particle), in three stages a pair apart: the loads, ζ and
+/// The pipelined AVX2 build: the slab's records as one stream (every list is whole pairs, each
+/// record names its particle), in three stages a pair apart: the loads, ζ and
 /// |ζ|² of pair p + 2, the square roots and division of pair p + 1, the forces of pair p. Each
 /// stage's inputs were computed an iteration earlier, so the long chain of a pair (the
 /// neighbour's load, |ζ|², the square root, the division, the scatter) does not hold the
@@ -306,53 +342,56 @@ unsafe fn break_past(
 /// each sum, as the portable build: the same bits. On the fibre block (AMD EPYC, 1 and 2
 /// threads) the bench's step took 0.92-0.94 of the time of the same loop without the stages,
 /// and 0.93-0.95 again once a pair's two bonds were checked for breaking in one compare and
-/// one branch instead of a scalar compare and branch each.
+/// one branch instead of a scalar compare and branch each; 0.87-0.92 again once the lists'
+/// four streams (neighbour, offset, stiffness, particle) became one of 32-byte records with
+/// indices kept times 8 (62 instructions a pair instead of 69: no pointers reloaded from the
+/// stack, no shifts to scale the indices).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn slab_avx2<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, slab: usize) -> u64 {
+unsafe fn slab_avx2<const FRACTURE: bool>(sh: Shared, pairs: Range<usize>) -> u64 {
     use std::arch::x86_64::*;
-    let (p0, p1) = (plan.slab_pairs[slab].start, plan.slab_pairs[slab].end);
+    let (p0, p1) = (pairs.start, pairs.end);
     if p0 == p1 {
         return 0;
     }
-    let (nbr, off, own) = (plan.nbr.as_ptr(), plan.off.as_ptr(), plan.own.as_ptr());
-    let (consts, kb) = (plan.consts.as_ptr(), sh.kb);
-    let (u, f) = (sh.u(), sh.f());
+    let (recs, line, cst) = (sh.recs, sh.line(), sh.cst());
     let mut broken = 0;
-    // ζ and |ζ|² of bond i, and its offset's (1 / |ξ|, breaking length²).
-    let bond = |i: usize, uh: __m256d| {
-        // SAFETY: the lists index the particles, the offsets the constants (see `slab`).
+    // ζ and |ζ|² of the bond to l (as 8 l) along offset o (as 8 o), and its offset's
+    // (1 / |ξ|, breaking length²).
+    let bond = |l8: u32, o8: u16, uh: __m256d| {
+        // SAFETY: the records index the particles and the constants (see `slab`).
         unsafe {
-            let l = *nbr.add(i) as usize;
-            let b = &*consts.add(*off.add(i) as usize);
-            let ul = _mm256_load_pd(u(l));
-            let z = _mm256_add_pd(_mm256_load_pd(b.xi.0.as_ptr()), _mm256_sub_pd(ul, uh));
+            let b = cst(o8);
+            let ul = _mm256_load_pd(line(l8));
+            let z = _mm256_add_pd(_mm256_load_pd((*b).xi.0.as_ptr()), _mm256_sub_pd(ul, uh));
             let q = _mm256_mul_pd(z, z);
             // (ζx² + ζz², ζy² + 0), then the two added.
             let s = _mm_add_pd(_mm256_castpd256_pd128(q), _mm256_extractf128_pd::<1>(q));
             let r2 = _mm_add_sd(s, _mm_unpackhi_pd(s, s));
             // (1 / |ξ|, breaking length²): side by side in the offset's constants.
-            (l, z, r2, _mm_load_pd(&b.inv_len))
+            (z, r2, _mm_load_pd(&(*b).inv_len))
         }
     };
     // Stage 1: pair p's two bonds up to |ζ|²; with fracture, the two compared with their
     // breaking lengths at once (one branch a pair, taken only where a bond is past s0; the
     // bonds that break there get stiffness 0).
     let load = |p: usize, broken: &mut u64| {
-        // SAFETY: p < p1 indexes `own`, its particle the vectors (see `slab`).
+        // SAFETY: p < p1 indexes the records, their particles the lines (see `slab`).
         unsafe {
-            let uh = _mm256_load_pd(u(*own.add(p) as usize));
-            let (la, za, r2a, ca) = bond(2 * p, uh);
-            let (lb, zb, r2b, cb) = bond(2 * p + 1, uh);
+            let r = recs.add(p);
+            let uh = _mm256_load_pd(line((*r).own8));
+            let (la, lb) = ((*r).nbr8[0], (*r).nbr8[1]);
+            let (za, r2a, ca) = bond(la, (*r).off8[0], uh);
+            let (zb, r2b, cb) = bond(lb, (*r).off8[1], uh);
             let r2 = _mm_unpacklo_pd(r2a, r2b);
-            // The pair's two stiffnesses, side by side in the list: one 8-byte load.
+            // The pair's two stiffnesses, side by side in the record: one 8-byte load.
             let mut w = _mm_cvtps_pd(_mm_castsi128_ps(_mm_loadl_epi64(
-                kb.add(2 * p) as *const __m128i
+                std::ptr::addr_of!((*r).kb) as *const __m128i,
             )));
             if FRACTURE {
                 let past = _mm_movemask_pd(_mm_cmpgt_pd(r2, _mm_unpackhi_pd(ca, cb)));
                 if past != 0 {
-                    w = break_past(plan, sh, 2 * p, past, w, broken);
+                    w = break_past(sh, p, past, w, broken);
                 }
             }
             ((la, lb, za, zb), r2, w, _mm_unpacklo_pd(ca, cb))
@@ -365,10 +404,10 @@ unsafe fn slab_avx2<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, slab: 
     };
     let (mut acc, mut acc2) = (_mm256_setzero_pd(), _mm256_setzero_pd());
     // SAFETY: as above; slab s's pairs write particles of slabs s and s + 1 only.
-    let mut h = unsafe { *own.add(p0) as usize };
+    let mut h8 = unsafe { (*recs.add(p0)).own8 };
     // Stage 3: pair p's forces, into the particle's sums and its neighbours'; the particle's
     // sums out when its list ends.
-    let mut forces = |p: usize, (la, lb, za, zb): (usize, usize, __m256d, __m256d), c: __m128d| {
+    let mut forces = |p: usize, (la, lb, za, zb): (u32, u32, __m256d, __m256d), c: __m128d| {
         // SAFETY: as above.
         unsafe {
             // Each bond's force into the particle's sum and out of its neighbour's, one
@@ -377,19 +416,19 @@ unsafe fn slab_avx2<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, slab: 
             let cb = _mm256_permute4x64_pd::<0b01_01_01_01>(_mm256_castpd128_pd256(c));
             acc = _mm256_fmadd_pd(ca, za, acc);
             acc2 = _mm256_fmadd_pd(cb, zb, acc2);
-            let pa = f(la);
+            let pa = line(la).add(4);
             _mm256_store_pd(pa, _mm256_fnmadd_pd(ca, za, _mm256_load_pd(pa)));
-            let pb = f(lb);
+            let pb = line(lb).add(4);
             _mm256_store_pd(pb, _mm256_fnmadd_pd(cb, zb, _mm256_load_pd(pb)));
-            let next = *own.add(p + 1) as usize;
-            if next != h {
-                let fh = f(h);
+            let next = (*recs.add(p + 1)).own8;
+            if next != h8 {
+                let fh = line(h8).add(4);
                 _mm256_store_pd(
                     fh,
                     _mm256_add_pd(_mm256_load_pd(fh), _mm256_add_pd(acc, acc2)),
                 );
                 (acc, acc2) = (_mm256_setzero_pd(), _mm256_setzero_pd());
-                h = next;
+                h8 = next;
             }
         }
     };
@@ -419,40 +458,38 @@ unsafe fn slab_avx2<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, slab: 
 /// (the slab's pairs of entries in turn, the even entries' sum and the odd ones' kept apart
 /// until the particle's list ends).
 #[inline(always)]
-unsafe fn slab_portable<const FRACTURE: bool>(plan: &CompactPlan, sh: Shared, slab: usize) -> u64 {
+unsafe fn slab_portable<const FRACTURE: bool>(sh: Shared, pairs: Range<usize>) -> u64 {
     let mut broken = 0;
-    let (u, f) = (sh.u(), sh.f());
+    let (line, cst) = (sh.line(), sh.cst());
     let mut acc = [[0.0; 4]; 2];
-    for p in plan.slab_pairs[slab].clone() {
-        let h = plan.own[p] as usize;
-        // SAFETY: h is a particle of the slab (see `slab`).
-        let uh = unsafe { *(u(h) as *const [f64; 4]) };
-        for (k, acc) in acc.iter_mut().enumerate() {
-            let i = 2 * p + k;
-            let l = plan.nbr[i] as usize;
-            let b = &plan.consts[plan.off[i] as usize];
-            // SAFETY: l is a particle (see `slab`).
-            let ul = unsafe { *(u(l) as *const [f64; 4]) };
+    for p in pairs {
+        // SAFETY: p indexes the records, their particles the lines (see `slab`).
+        let r = unsafe { *sh.recs.add(p) };
+        let uh = unsafe { *(line(r.own8) as *const [f64; 4]) };
+        for (e, acc) in acc.iter_mut().enumerate() {
+            // SAFETY: as above.
+            let (ul, b) = unsafe { (*(line(r.nbr8[e]) as *const [f64; 4]), &*cst(r.off8[e])) };
             let z: [f64; 4] = std::array::from_fn(|d| b.xi.0[d] + (ul[d] - uh[d]));
             let q = z.map(|x| x * x);
             let r2 = (q[0] + q[2]) + (q[1] + q[3]);
-            // SAFETY: i indexes the lists (see `slab`).
-            let mut w = unsafe { *sh.kb.add(i) } as f64;
-            if FRACTURE && r2 > b.break_len2 && unsafe { break_bond(plan, sh, i) } {
+            let mut w = r.kb[e] as f64;
+            // SAFETY: as above.
+            if FRACTURE && r2 > b.break_len2 && unsafe { break_bond(sh, p, e) } {
                 broken += 1;
                 w = 0.0;
             }
             let c = super::pmb::pair_scale(w, b.inv_len, r2);
             // SAFETY: slab s's pairs write particles of slabs s and s + 1 only (see `slab`).
-            let fl = unsafe { &mut *(f(l) as *mut [f64; 4]) };
+            let fl = unsafe { &mut *(line(r.nbr8[e]).add(4) as *mut [f64; 4]) };
             for d in 0..4 {
                 acc[d] = c.mul_add(z[d], acc[d]);
                 fl[d] = (-c).mul_add(z[d], fl[d]);
             }
         }
-        if plan.own[p + 1] as usize != h {
+        // SAFETY: as above.
+        if unsafe { (*sh.recs.add(p + 1)).own8 } != r.own8 {
             // SAFETY: as above.
-            let fh = unsafe { &mut *(f(h) as *mut [f64; 4]) };
+            let fh = unsafe { &mut *(line(r.own8).add(4) as *mut [f64; 4]) };
             for d in 0..4 {
                 fh[d] += acc[0][d] + acc[1][d];
             }
