@@ -6,17 +6,21 @@
 #
 # Each round (default 3) runs a copy of the thesis case whose phases start at steps 0,
 # PHASE_STEPS and 2 PHASE_STEPS (default 10: fixed, free, fracture), outputs and checkpoints
-# off, for 3 PHASE_STEPS steps (`launcher start --steps`), then right after it the two parts
-# alone on the same machine:
+# off, for 3 PHASE_STEPS steps (`launcher start --steps`), with the two parts alone on the
+# same machine right before it and right after it:
 #
 #   fluid-solver bench --grid 256x128x256 --threads T --steps 10          (no bodies)
 #   solid-solver bench --geometry fibres --threads T --steps 10 --substeps R
 #
 # (T = $THREADS, default 2, the case's threads on a 2-core machine; R = the free phase's
-# sub-steps a fluid step). Per phase it prints the median coupled step (`wall_s` of the
-# run's coupling-steps.csv, the first step, the set-up, left out) and the ratio
+# sub-steps a fluid step, before the first run the bench's default, the case's R). Per phase
+# it prints the median coupled step (`wall_s` of the run's coupling-steps.csv, the first step,
+# the set-up, left out) and the ratio
 #
 #   coupled step / (fluid bench step + R x solid bench ns per bond x the case's bonds)
+#
+# with each bench the mean of its runs before and after the coupled run: the machine's pace
+# drifts over the minute a round takes, and the mean brackets the run.
 #
 # and, at the end, the medians of the rounds. The immersed boundary's and the solid's split
 # per step are the programs' own log lines (shown per round).
@@ -51,16 +55,27 @@ column() { awk -F, -v name="$2" -v a="$3" -v b="$4" 'NR == 1 {for (i = 1; i <= N
 
 summary="$work/summary"
 : >"$summary"
+# The two benches (fluid s a step, solid ns a bond), R sub-steps an advance (empty: the
+# bench's default).
+benches() {
+  local f s
+  f=$("$bin/fluid-solver" bench --grid 256x128x256 --threads "$threads" --steps 10 | grep -o "median_step_s=[0-9.e+-]*" | cut -d= -f2)
+  s=$("$bin/solid-solver" bench --geometry fibres --threads "$threads" --steps 10 ${1:+--substeps "$1"} | tail -1 | grep -o "ns_per_bond_step=[0-9.]*" | cut -d= -f2)
+  echo "$f $s"
+}
+sub=""
 for r in $(seq "$rounds"); do
+  read -r fl0 sl0 < <(benches "${sub%.*}")
   "$bin/launcher" start --replace --no-progress --steps $((3 * k)) "$case_dir" >"$work/run.log" 2>&1 \
     || { tail -20 "$work/run.log" >&2; exit 1; }
   out="$case_dir/output"
   csv="$out/coupling-steps.csv"
   bonds=$(grep -ho "bonds=[0-9]*" "$out/solid.log" | head -1 | cut -d= -f2)
   sub=$(column "$csv" substeps $((k + 1)) $((2 * k + 1)) | median)
-  fl=$("$bin/fluid-solver" bench --grid 256x128x256 --threads "$threads" --steps 10 | grep -o "median_step_s=[0-9.e+-]*" | cut -d= -f2)
-  sl=$("$bin/solid-solver" bench --geometry fibres --threads "$threads" --steps 10 --substeps "${sub%.*}" | tail -1 | grep -o "ns_per_bond_step=[0-9.]*" | cut -d= -f2)
-  line="round $r: fluid bench $fl s, solid bench $sl ns (R = ${sub%.*}, $bonds bonds)"
+  read -r fl1 sl1 < <(benches "${sub%.*}")
+  fl=$(awk -v a="$fl0" -v b="$fl1" 'BEGIN {print (a + b) / 2}')
+  sl=$(awk -v a="$sl0" -v b="$sl1" 'BEGIN {print (a + b) / 2}')
+  line="round $r: fluid bench $fl0 / $fl1 s, solid bench $sl0 / $sl1 ns (before / after; R = ${sub%.*}, $bonds bonds)"
   for phase in fixed:2:$((k + 1)) free:$((k + 1)):$((2 * k + 1)) fracture:$((2 * k + 1)):$((3 * k + 1)); do
     IFS=: read -r name a b <<<"$phase"
     wall=$(column "$csv" wall_s "$a" "$b" | median)
