@@ -472,6 +472,7 @@ fn compact_pass(
         keff: work.keff.as_mut_ptr(),
         recs: plan.recs.as_mut_ptr(),
         consts: plan.consts.as_ptr(),
+        sidx: plan.sidx.as_ptr(),
     };
     let plan = &*plan;
     let portable = work.portable;

@@ -16,8 +16,9 @@
 //!
 //! Each particle h keeps the bonds to the neighbours l after it in lattice order (the upper half
 //! of its stencil), with the bond's stencil offset, its index in the state layout and a copy of
-//! its effective stiffness (refreshed with the state layout's `keff`), two bonds a 32-byte
-//! record ([`PairRec`], with h): a list of odd length is closed by an idle bond (see [`IDLE`]),
+//! its effective stiffness (refreshed with the state layout's `keff`), two bonds a 24-byte
+//! record ([`PairRec`], with h; the state indices, read where a bond breaks, beside them): a
+//! list of odd length is closed by an idle bond (see [`IDLE`]),
 //! so that the vector build walks a slab as one stream of records from one base register.
 //! Determinism as in the padded kernel: z-slabs of particles of thickness ≥ the stencil's reach,
 //! so a slab's pairs write into that slab and the next only; even slabs in parallel, then odd
@@ -90,26 +91,23 @@ const _: () = assert!(
 pub const IDLE: u32 = u32::MAX;
 
 /// One pair of list entries (two bonds of one particle h, in its list's order), as the kernel
-/// streams them: one aligned 32-byte record, read from one base register. Indices are kept
+/// streams them: one 24-byte record, read from one base register. Indices are kept
 /// times 8, so that the kernel's addresses (64-byte lines, 64-byte constants) take them with a
 /// scale of 8 and no shift.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-#[repr(C, align(32))]
+#[repr(C)]
 pub struct PairRec {
     /// The two neighbours l (compact index, > h), as 8 l.
     pub nbr8: [u32; 2],
     /// The two bonds' effective stiffness (the state layout's `keff`, refreshed with it).
     pub kb: [f32; 2],
-    /// The two bonds' indices in the state layout (`intact`, `keff`); [`IDLE`] for the idle
-    /// bond.
-    pub sidx: [u32; 2],
     /// The two bonds' stencil offsets o (indices into the solid's bonds), as 8 o.
     pub off8: [u16; 2],
     /// The particle h, as 8 h; `u32::MAX` in the record after the last.
     pub own8: u32,
 }
 
-const _: () = assert!(std::mem::size_of::<PairRec>() == 32);
+const _: () = assert!(std::mem::size_of::<PairRec>() == 24);
 
 /// The per-particle bond lists and the slab cut, built once at set-up.
 #[derive(Debug, Clone)]
@@ -117,6 +115,9 @@ pub struct CompactPlan {
     /// Every particle's upper-half bonds that exist, two entries a record (a list of odd
     /// length closed by the idle bond), the lists in the walk's order, and one closing record.
     pub recs: Vec<PairRec>,
+    /// Each record's two bonds' indices in the state layout (`intact`, `keff`); [`IDLE`] for
+    /// the idle bond.
+    pub sidx: Vec<[u32; 2]>,
     /// Each slab's records: a slab's particles (compact indices are in lattice order, z
     /// outermost) in the walk's order, each one's list whole.
     pub slab_pairs: Vec<Range<usize>>,
@@ -144,7 +145,7 @@ impl CompactPlan {
             bonds.len()
         );
         let slabs: Vec<Range<usize>> = lat.z_slab_starts().windows(2).map(|w| w[0]..w[1]).collect();
-        let mut recs = Vec::new();
+        let (mut recs, mut sidx) = (Vec::new(), Vec::new());
         let mut slab_pairs = Vec::with_capacity(slabs.len());
         let (mut walk, mut list) = (Vec::new(), Vec::new());
         for r in &slabs {
@@ -169,10 +170,10 @@ impl CompactPlan {
                 if list.len() % 2 == 1 {
                     list.push((c as u32, bonds.len() as u16, IDLE));
                 }
+                sidx.extend(list.chunks(2).map(|e| [e[0].2, e[1].2]));
                 recs.extend(list.chunks(2).map(|e| PairRec {
                     nbr8: [8 * e[0].0, 8 * e[1].0],
                     kb: [0.0; 2],
-                    sidx: [e[0].2, e[1].2],
                     off8: [8 * e[0].1, 8 * e[1].1],
                     own8: 8 * c as u32,
                 }));
@@ -198,6 +199,7 @@ impl CompactPlan {
             .collect();
         CompactPlan {
             recs,
+            sidx,
             slab_pairs,
             consts,
         }
@@ -205,8 +207,8 @@ impl CompactPlan {
 
     /// The records' stiffnesses from the state layout's `keff` (0 for the idle bond).
     pub fn refresh_kb(&mut self, keff: &[f32]) {
-        for r in &mut self.recs {
-            r.kb = r.sidx.map(|s| match s {
+        for (r, sidx) in self.recs.iter_mut().zip(&self.sidx) {
+            r.kb = sidx.map(|s| match s {
                 IDLE => 0.0,
                 s => keff[s as usize],
             });
@@ -227,6 +229,8 @@ pub struct Shared {
     pub recs: *mut PairRec,
     /// The plan's constants.
     pub consts: *const OffsetConst,
+    /// The plan's state indices.
+    pub sidx: *const [u32; 2],
 }
 
 impl Shared {
@@ -293,7 +297,7 @@ unsafe fn break_bond(sh: Shared, p: usize, e: usize) -> bool {
     // SAFETY: p indexes the records, their state indices the state layout (see `slab`).
     unsafe {
         let r = sh.recs.add(p);
-        let s = (*r).sidx[e] as usize;
+        let s = (*sh.sidx.add(p))[e] as usize;
         if *sh.st.add(s) == 1 {
             *sh.st.add(s) = 0;
             *sh.keff.add(s) = 0.0;
@@ -343,9 +347,10 @@ unsafe fn break_past(
 /// threads) the bench's step took 0.92-0.94 of the time of the same loop without the stages,
 /// and 0.93-0.95 again once a pair's two bonds were checked for breaking in one compare and
 /// one branch instead of a scalar compare and branch each; 0.87-0.92 again once the lists'
-/// four streams (neighbour, offset, stiffness, particle) became one of 32-byte records with
-/// indices kept times 8 (62 instructions a pair instead of 69: no pointers reloaded from the
-/// stack, no shifts to scale the indices).
+/// four streams (neighbour, offset, stiffness, particle) became one of records with indices
+/// kept times 8 (62 instructions a pair instead of 69: no pointers reloaded from the stack, no
+/// shifts to scale the indices), and 0.98 again (medians of six runs) once the records left
+/// their state indices beside them (24 bytes a record instead of 32).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn slab_avx2<const FRACTURE: bool>(sh: Shared, pairs: Range<usize>) -> u64 {
