@@ -18,8 +18,8 @@
 //! of its stencil), with the bond's stencil offset, its index in the state layout and a copy of
 //! its effective stiffness (refreshed with the state layout's `keff`), two bonds a 24-byte
 //! record ([`PairRec`], with h; the state indices, read where a bond breaks, beside them): a
-//! list of odd length is closed by an idle bond (see [`IDLE`]),
-//! so that the vector build walks a slab as one stream of records from one base register.
+//! list of odd length is closed by an idle bond (see [`IDLE`]), so that the vector build walks
+//! a slab as one stream of records from one base register.
 //! Determinism as in the padded kernel: z-slabs of particles of thickness ≥ the stencil's reach,
 //! so a slab's pairs write into that slab and the next only; even slabs in parallel, then odd
 //! ones, each slab's particles in a fixed walk (tiles of rows, see [`CompactPlan::new`]):
