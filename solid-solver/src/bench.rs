@@ -141,8 +141,8 @@ pub fn process_cpu_seconds() -> Option<f64> {
 
 /// The sub-steps a fluid step makes `configs/thesis-ablator`'s solid take (R = ceil(dt /
 /// dt_s) at its fluid's time step): the fibre bench's default, so that it times the advance
-/// the application runs (test `thesis_ablator_runs_at_its_own_settings` checks it against the
-/// case).
+/// the application runs (test `the_fibre_bench_takes_the_free_thesis_cases_sub_steps`, ignored,
+/// checks it against the case's log).
 pub const THESIS_SUBSTEPS: usize = 29;
 
 /// The bench's sub-steps an advance unless asked: 1 for the cube, [`THESIS_SUBSTEPS`] for the
