@@ -12,7 +12,7 @@
 //! the two ends' sums are then one vector operation each instead of three scalar ones (the
 //! kernel ran out of instruction slots, not of memory: the same loop with every neighbour in
 //! L1 was no faster), and a bond's neighbour is one line to fetch, not two. |ζ|² is (ζx² +
-//! ζz²) + ζy², the order the vector's halves give, in both builds.
+//! ζy²) + ζz², the order a horizontal add of two bonds' squares gives, in both builds.
 //!
 //! Each particle h keeps the bonds to the neighbours l after it in lattice order (the upper half
 //! of its stencil), with the bond's stencil offset, its index in the state layout and a copy of
@@ -337,6 +337,12 @@ unsafe fn break_past(
     unsafe { _mm_loadu_pd(lanes.as_ptr()) }
 }
 
+/// Pairs ahead of the walk whose neighbours' lines the vector build prefetches: 0.93 of the
+/// fibre bench's step at 64 (one process, 1 thread; 48 to 128 alike, 4 to 8 no gain), about
+/// 2 500 cycles ahead at the kernel's pace, an L3 access's latency many times over.
+#[cfg(target_arch = "x86_64")]
+const PREFETCH_AHEAD: usize = 64;
+
 /// The pipelined AVX2 build: the slab's records as one stream (every list is whole pairs, each
 /// record names its particle), in three stages a pair apart: the loads, ζ and
 /// |ζ|² of pair p + 2, the square roots and division of pair p + 1, the forces of pair p. Each
@@ -350,7 +356,13 @@ unsafe fn break_past(
 /// four streams (neighbour, offset, stiffness, particle) became one of records with indices
 /// kept times 8 (62 instructions a pair instead of 69: no pointers reloaded from the stack, no
 /// shifts to scale the indices), and 0.98 again (medians of six runs) once the records left
-/// their state indices beside them (24 bytes a record instead of 32).
+/// their state indices beside them (24 bytes a record instead of 32). Two changes then took
+/// 0.885-0.892 of the step together at 1 thread, 0.92-0.99 at 2 (three runs a thread count,
+/// the old and new loops at alternate advances of one process): a
+/// prefetch of the neighbours' lines [`PREFETCH_AHEAD`] pairs ahead (the hot spots had been
+/// the instructions waiting on those loads: a slab's walk meets a line first where it left
+/// the L2 since another slab's walk), and the two bonds' |ζ|² in one horizontal add (five
+/// instructions for the two instead of seven; the sum's order is (ζx² + ζy²) + ζz² since).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn slab_avx2<const FRACTURE: bool>(sh: Shared, pairs: Range<usize>) -> u64 {
@@ -361,20 +373,16 @@ unsafe fn slab_avx2<const FRACTURE: bool>(sh: Shared, pairs: Range<usize>) -> u6
     }
     let (recs, line, cst) = (sh.recs, sh.line(), sh.cst());
     let mut broken = 0;
-    // ζ and |ζ|² of the bond to l (as 8 l) along offset o (as 8 o), and its offset's
-    // (1 / |ξ|, breaking length²).
+    // ζ of the bond to l (as 8 l) along offset o (as 8 o), and its offset's (1 / |ξ|,
+    // breaking length²).
     let bond = |l8: u32, o8: u16, uh: __m256d| {
         // SAFETY: the records index the particles and the constants (see `slab`).
         unsafe {
             let b = cst(o8);
             let ul = _mm256_load_pd(line(l8));
             let z = _mm256_add_pd(_mm256_load_pd((*b).xi.0.as_ptr()), _mm256_sub_pd(ul, uh));
-            let q = _mm256_mul_pd(z, z);
-            // (ζx² + ζz², ζy² + 0), then the two added.
-            let s = _mm_add_pd(_mm256_castpd256_pd128(q), _mm256_extractf128_pd::<1>(q));
-            let r2 = _mm_add_sd(s, _mm_unpackhi_pd(s, s));
             // (1 / |ξ|, breaking length²): side by side in the offset's constants.
-            (z, r2, _mm_load_pd(&(*b).inv_len))
+            (z, _mm_load_pd(&(*b).inv_len))
         }
     };
     // Stage 1: pair p's two bonds up to |ζ|²; with fracture, the two compared with their
@@ -386,9 +394,12 @@ unsafe fn slab_avx2<const FRACTURE: bool>(sh: Shared, pairs: Range<usize>) -> u6
             let r = recs.add(p);
             let uh = _mm256_load_pd(line((*r).own8));
             let (la, lb) = ((*r).nbr8[0], (*r).nbr8[1]);
-            let (za, r2a, ca) = bond(la, (*r).off8[0], uh);
-            let (zb, r2b, cb) = bond(lb, (*r).off8[1], uh);
-            let r2 = _mm_unpacklo_pd(r2a, r2b);
+            let (za, ca) = bond(la, (*r).off8[0], uh);
+            let (zb, cb) = bond(lb, (*r).off8[1], uh);
+            // The two |ζ|² at once: (ζx² + ζy²) + (ζz² + 0) of each, one horizontal add of
+            // the two bonds' squares and one add of its halves.
+            let h = _mm256_hadd_pd(_mm256_mul_pd(za, za), _mm256_mul_pd(zb, zb));
+            let r2 = _mm_add_pd(_mm256_castpd256_pd128(h), _mm256_extractf128_pd::<1>(h));
             // The pair's two stiffnesses, side by side in the record: one 8-byte load.
             let mut w = _mm_cvtps_pd(_mm_castsi128_ps(_mm_loadl_epi64(
                 std::ptr::addr_of!((*r).kb) as *const __m128i,
@@ -446,6 +457,15 @@ unsafe fn slab_avx2<const FRACTURE: bool>(sh: Shared, pairs: Range<usize>) -> u6
     };
     let mut p = p0;
     while p + 2 < p1 {
+        // The neighbours' lines of the pair PREFETCH_AHEAD on, into L1.
+        if p + PREFETCH_AHEAD < p1 {
+            // SAFETY: p + PREFETCH_AHEAD < p1 indexes the records, their neighbours the lines.
+            unsafe {
+                let r = recs.add(p + PREFETCH_AHEAD);
+                _mm_prefetch::<_MM_HINT_T0>(line((*r).nbr8[0]) as *const i8);
+                _mm_prefetch::<_MM_HINT_T0>(line((*r).nbr8[1]) as *const i8);
+            }
+        }
         forces(p, ends, c);
         ends = next.0;
         c = scale(next.1, next.2, next.3);
@@ -476,7 +496,7 @@ unsafe fn slab_portable<const FRACTURE: bool>(sh: Shared, pairs: Range<usize>) -
             let (ul, b) = unsafe { (*(line(r.nbr8[e]) as *const [f64; 4]), &*cst(r.off8[e])) };
             let z: [f64; 4] = std::array::from_fn(|d| b.xi.0[d] + (ul[d] - uh[d]));
             let q = z.map(|x| x * x);
-            let r2 = (q[0] + q[2]) + (q[1] + q[3]);
+            let r2 = (q[0] + q[1]) + (q[2] + q[3]);
             let mut w = r.kb[e] as f64;
             // SAFETY: as above.
             if FRACTURE && r2 > b.break_len2 && unsafe { break_bond(sh, p, e) } {
