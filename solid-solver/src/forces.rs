@@ -105,6 +105,8 @@ pub(crate) fn compute_forces(
         sync_padded(model, state, work);
     }
     let fracture = may_break && state.fracture;
+    // Whatever kept internal forces there were, this evaluation's state is another's.
+    work.int_fresh = false;
     // Whether the lines hold u already (taken here, whatever kernel runs).
     let lines_fresh = std::mem::take(&mut work.lines_fresh);
     let broken = internal_forces(model, state, work, pool, fracture, lines_fresh);
@@ -125,9 +127,51 @@ pub(crate) fn compute_forces(
         }
         None => false,
     };
-    finish_accelerations(model, state, work, ext, pool, kick, open_next, contact);
+    // A closing pass that ends an advance keeps the internal forces, where they are the
+    // state's alone (u's: no pair damping) and no bond broke in the pass (whose forces are
+    // then those of a pass at the same u, bit for bit).
+    let keep = !work.no_int_reuse
+        && model.terms.pair_damping == 0.0
+        && broken == 0
+        && kick.is_some()
+        && open_next.is_none();
+    finish_accelerations(
+        model, state, work, ext, pool, kick, open_next, contact, keep,
+    );
+    work.int_fresh = keep;
     work.forces_stale = false;
     broken
+}
+
+/// The forces and accelerations at the current state where only the external force
+/// densities changed since the internal ones were kept (`work.int_fresh`, see
+/// `compute_forces`): the kept internal forces plus the other terms, the bits of
+/// `compute_forces(.., false, None, None)` without its pass over the bonds (a coupled
+/// advance's first forces, the fluid's new load in them). Returns false (nothing done) where
+/// none are kept.
+pub(crate) fn forces_from_kept(
+    model: &Model,
+    state: &mut State,
+    work: &mut Work,
+    ext: &[Vec<f64>; 3],
+    pool: &ThreadPool,
+) -> bool {
+    if !work.int_fresh || work.no_int_reuse {
+        return false;
+    }
+    debug_assert!(!work.sums_in_uf, "a closing pass took the sums");
+    const K: usize = PARTICLE_CHUNK;
+    pool.install(|| {
+        for (f, i) in work.force.iter_mut().zip(&work.f_int) {
+            f.par_chunks_mut(K)
+                .zip(i.par_chunks(K))
+                .for_each(|(f, i)| f.copy_from_slice(i));
+        }
+    });
+    finish_accelerations(model, state, work, ext, pool, None, None, false, false);
+    work.forces_stale = false;
+    work.int_reused += 1;
+    true
 }
 
 /// Particles per task of the element-wise passes over the particles.
@@ -151,6 +195,7 @@ fn finish_accelerations(
     kick: Option<f64>,
     open_next: Option<f64>,
     contact: bool,
+    keep: bool,
 ) {
     const K: usize = PARTICLE_CHUNK;
     let t = state.time;
@@ -191,6 +236,12 @@ fn finish_accelerations(
         .as_ref()
         .filter(|_| contact)
         .map(|cl| cl.forces());
+    let n_particles = work.force[0].len();
+    if keep && work.f_int[0].len() != n_particles {
+        work.f_int = std::array::from_fn(|_| vec![0.0; n_particles]);
+    }
+    // Where the internal forces are kept: each chunk's sums, contact added, go there too.
+    let kept = keep.then(|| SendF3(work.f_int.each_mut().map(|v| v.as_mut_ptr())));
     let [fx, fy, fz] = &mut work.force;
     let [ax, ay, az] = &mut state.a;
     let [vx, vy, vz] = &mut state.v;
@@ -263,6 +314,14 @@ fn finish_accelerations(
                             for (f, c) in f.iter_mut().zip(&c[j * K..]) {
                                 *f += c;
                             }
+                        }
+                    }
+                    if let Some(kept) = kept.as_ref() {
+                        for (f, &p) in [&*fx, &*fy, &*fz].into_iter().zip(&kept.0) {
+                            // SAFETY: chunk j of an array of the particles, which no other
+                            // task touches.
+                            unsafe { std::slice::from_raw_parts_mut(p.add(j * K), f.len()) }
+                                .copy_from_slice(f);
                         }
                     }
                     for (d, (f, a, v, e, u)) in [
@@ -620,6 +679,11 @@ struct SendState(*mut u8);
 
 /// The compact kernel's lines, for the closing pass's chunks.
 pub(crate) struct SendUf(pub(crate) *mut crate::material::pmb_compact::UF);
+/// The kept internal forces' three arrays, for the closing pass's chunks.
+struct SendF3([*mut f64; 3]);
+// SAFETY: the closing pass's tasks touch disjoint chunks.
+unsafe impl Send for SendF3 {}
+unsafe impl Sync for SendF3 {}
 // SAFETY: the closing pass's tasks touch disjoint chunks.
 unsafe impl Send for SendUf {}
 unsafe impl Sync for SendUf {}

@@ -63,7 +63,7 @@ impl Solid {
         // The detection's record of the bond states is of another state: the next one scans all.
         self.iface.seen.clear();
         self.work.keff_stale = true;
-        self.work.forces_stale = true;
+        self.work.state_changed();
         Ok(())
     }
 }

@@ -143,6 +143,10 @@ impl Solid {
                 contact,
                 forces_stale: true,
                 damage_max: None,
+                f_int: std::array::from_fn(|_| vec![]),
+                int_fresh: false,
+                no_int_reuse: false,
+                int_reused: 0,
             },
             ext: [zeros(), zeros(), zeros()],
             iface: Default::default(),
@@ -292,7 +296,7 @@ impl Solid {
             self.state.u[d][c] = u[d];
             self.state.v[d][c] = v[d];
         }
-        self.work.forces_stale = true;
+        self.work.state_changed();
     }
 
     /// Holds the solid fixed and rigid (`true`) or lets it move (`false`).
@@ -307,7 +311,7 @@ impl Solid {
         if let Some(s) = &mut self.state.step_start {
             s.dt = 0.0;
         }
-        self.work.forces_stale = true;
+        self.work.state_changed();
     }
 
     /// Whether contact is on (`[solid.contact]`, see `SolidSection::contact_on`).
@@ -354,7 +358,7 @@ impl Solid {
                 }
             }
         }
-        self.work.forces_stale = true;
+        self.work.external_changed();
     }
 
     /// Adds the inertia of the fluid inside the body, rho_f a per unit volume, to the fluid's
@@ -494,7 +498,7 @@ impl Solid {
         }
         self.state.broken_total += n;
         self.state.iface.dirty = true;
-        self.work.forces_stale = true;
+        self.work.state_changed();
         n
     }
 
@@ -541,6 +545,19 @@ impl Solid {
     /// Returns the bonds broken (only when `may_break` and fracture is on).
     pub(crate) fn compute_forces(&mut self, may_break: bool) -> u64 {
         let pool = self.pool.clone();
+        // Where only the external forces changed since an advance ended (a coupled advance's
+        // start, the fluid's new load in), its kept internal forces serve: the same bits.
+        if !may_break
+            && forces::forces_from_kept(
+                &self.model,
+                &mut self.state,
+                &mut self.work,
+                &self.ext,
+                &pool,
+            )
+        {
+            return 0;
+        }
         forces::compute_forces(
             &self.model,
             &mut self.state,
@@ -562,6 +579,20 @@ impl Solid {
         self.work.split_passes = true;
     }
 
+    /// Makes every force evaluation a full one, never from the internal forces an advance
+    /// kept (for the test that both give the same bits).
+    #[doc(hidden)]
+    pub fn never_reuse_kept_forces(&mut self) {
+        self.work.no_int_reuse = true;
+    }
+
+    /// Force evaluations taken from the internal forces an advance kept (where only the
+    /// external forces changed since) instead of a pass over the bonds.
+    #[doc(hidden)]
+    pub fn kept_force_reuses(&self) -> u64 {
+        self.work.int_reused
+    }
+
     /// Runs the compact PMB kernel's portable build even on a CPU with AVX2 (for the test that
     /// both builds give the same bits).
     #[doc(hidden)]
@@ -575,7 +606,7 @@ impl Solid {
         self.model.kernel = kernel;
         // The half kernel zeroes keff where it breaks bonds; the compact one's copy follows.
         self.work.kb_stale = true;
-        self.work.forces_stale = true;
+        self.work.state_changed();
     }
 
     /// The PMB kernel in use.

@@ -63,4 +63,32 @@ pub(crate) struct Work {
     pub(crate) damage_max: Option<(u64, f64)>,
     /// The forces are not those of the state (it changed since they were taken).
     pub(crate) forces_stale: bool,
+    /// The internal force densities (bonds and contact, before the external, body and
+    /// damping terms) of the last Verlet closing pass that ended an advance, kept where they
+    /// depend on u alone (no pair damping) and no bond broke in that pass (allocated on
+    /// first use).
+    pub(crate) f_int: [Vec<f64>; 3],
+    /// `f_int` holds the internal forces of the state as it is: only the external forces
+    /// changed since (`Solid::set_external_forces`), so the next advance's first forces are
+    /// `f_int` plus the other terms, without a pass over the bonds.
+    pub(crate) int_fresh: bool,
+    /// Never reuse `f_int` (tests: both give the same bits).
+    pub(crate) no_int_reuse: bool,
+    /// Advances that began from `f_int`.
+    pub(crate) int_reused: u64,
+}
+
+impl Work {
+    /// The state changed (u, v, the bonds, the kernel): the next force evaluation is a full
+    /// one.
+    pub(crate) fn state_changed(&mut self) {
+        self.forces_stale = true;
+        self.int_fresh = false;
+    }
+
+    /// Only the external force densities changed: the internal forces kept in `f_int`, if
+    /// fresh, still hold.
+    pub(crate) fn external_changed(&mut self) {
+        self.forces_stale = true;
+    }
 }

@@ -909,6 +909,89 @@ fn one_pass_between_two_verlet_sub_steps_gives_the_bits_of_two() {
     }
 }
 
+/// Advances the two solids (`s[1]` never reusing kept internal forces) `steps` times by four
+/// sub-steps, a fluid's load on every third particle that changes each advance, and asserts
+/// that they keep the same bits (positions, velocities, forces) and that `s[0]` reused the
+/// kept forces (`reuse`) or never did.
+fn advance_from_kept_and_full(s: &mut [Solid; 2], steps: usize, reuse: bool, what: &str) {
+    s[1].never_reuse_kept_forces();
+    let dt = 4.0 * s[0].stable_dt();
+    for step in 0..steps {
+        let f = 1e-3 * (1.0 + 0.3 * (step as f64).sin());
+        let loads: Vec<_> = (0..s[0].len() as u64)
+            .step_by(3)
+            .map(|id| coupler_proto::messages::Traction {
+                force: [f, -2.0 * f, 0.5 * f],
+                traction: [0.0; 3],
+                pressure: 0.0,
+                id,
+            })
+            .collect();
+        for k in s.iter_mut() {
+            k.set_external_forces(&loads);
+            assert_eq!(k.advance(dt).unwrap().substeps, 4);
+        }
+    }
+    assert_eq!(s[0].kept_force_reuses() > 0, reuse, "{what}: reused?");
+    assert_eq!(s[1].kept_force_reuses(), 0, "{what}");
+    assert_eq!(s[0].broken_total(), s[1].broken_total(), "{what}");
+    for c in 0..s[0].len() {
+        let a = [s[0].position(c), s[0].velocity(c), s[0].force_density(c)];
+        let b = [s[1].position(c), s[1].velocity(c), s[1].force_density(c)];
+        for (q, (a, b)) in a.iter().zip(&b).enumerate() {
+            for d in 0..3 {
+                assert_eq!(a[d].to_bits(), b[d].to_bits(), "{what} c={c} q={q} d={d}");
+            }
+        }
+    }
+}
+
+/// An advance that starts where only the fluid's load changed since the last one ended takes
+/// its first forces from the internal forces that advance kept (no pass over the bonds), with
+/// the bits of a full evaluation, under a load that changes every advance as a coupled run's
+/// does: the breaking fibre block of the test above (a ramped boundary layer, a body force and
+/// global damping) with each PMB kernel, and two blocks that run into each other (contact).
+/// It fails when the kept forces leave out contact or are kept under pair damping (tried both).
+#[test]
+fn an_advance_from_the_kept_internal_forces_gives_the_bits_of_a_full_evaluation() {
+    use solid_solver::PmbKernel;
+    let sec = breaking_fibres(
+        "[solid.damping]\nglobal = 0.05\n[solid.loads]\nbody_force = [0.0, 0.0, -0.01]\n",
+    );
+    for kernel in [PmbKernel::Compact, PmbKernel::Half, PmbKernel::Full] {
+        let mut s = [Solid::new(&sec).unwrap(), Solid::new(&sec).unwrap()];
+        for k in &mut s {
+            k.set_pmb_kernel(kernel);
+        }
+        advance_from_kept_and_full(&mut s, 20, true, &format!("{kernel:?}"));
+        assert!(s[0].broken_total() > 0, "{kernel:?}: no bond broke");
+    }
+    // Pair damping makes the internal forces depend on v, which the closing kick changes:
+    // nothing is kept.
+    let sec = breaking_fibres("[solid.damping]\npair = 0.05\n");
+    let mut s = [Solid::new(&sec).unwrap(), Solid::new(&sec).unwrap()];
+    advance_from_kept_and_full(&mut s, 20, false, "pair damping");
+    // The second block 1.8 from the first, closing at 0.2: in contact within the run.
+    let mut s = [two_blocks([4.0, 4.0, 4.0]), two_blocks([4.0, 4.0, 4.0])];
+    for k in &mut s {
+        for c in 0..k.len() {
+            if k.reference_position(c)[0] > 6.0 {
+                k.set_state(c, [-3.2, 0.0, 0.0], [-0.2, 0.0, 0.0]);
+            }
+        }
+    }
+    advance_from_kept_and_full(&mut s, 30, true, "contact");
+    let gap = (0..s[0].len())
+        .filter(|&c| s[0].reference_position(c)[0] > 6.0)
+        .map(|c| s[0].position(c)[0])
+        .fold(f64::INFINITY, f64::min)
+        - (0..s[0].len())
+            .filter(|&c| s[0].reference_position(c)[0] < 6.0)
+            .map(|c| s[0].position(c)[0])
+            .fold(f64::NEG_INFINITY, f64::max);
+    assert!(gap < 1.0, "the blocks should have met: gap {gap}");
+}
+
 /// The largest damage an advance reports, taken over the particles with a broken bond only,
 /// is the largest over every particle's family, at every advance while bonds break (the list
 /// of those particles must be caught up with each advance's breaks first: the test failed
