@@ -15,7 +15,8 @@
 # (T = $THREADS, default 2, the case's threads on a 2-core machine; R = the free phase's
 # sub-steps a fluid step, before the first run the bench's default, the case's R). Per phase
 # it prints the median coupled step (`wall_s` of the run's coupling-steps.csv, the first step,
-# the set-up, left out) and the ratio
+# the set-up, left out) with the medians of its split there (fluid_s, solid_s, exchange_s) and
+# the ratio
 #
 #   coupled step / (fluid bench step + R x solid bench ns per bond x the case's bonds)
 #
@@ -81,8 +82,14 @@ for r in $(seq "$rounds"); do
     wall=$(column "$csv" wall_s "$a" "$b" | median)
     rr=$(column "$csv" substeps "$a" "$b" | median)
     ratio=$(awk -v w="$wall" -v f="$fl" -v R="$rr" -v s="$sl" -v n="$bonds" 'BEGIN {printf "%.3f", w / (f + R * s * 1e-9 * n)}')
-    line+=" | $name $(printf %.3f "$wall") s, ratio $ratio"
-    echo "$name $wall $ratio" >>"$summary"
+    # The step's split as coupling-steps.csv has it (medians of the phase's steps).
+    split=""
+    for part in fluid_s solid_s exchange_s; do
+      split+=" $(column "$csv" "$part" "$a" "$b" | median)"
+    done
+    read -r pf ps px <<<"$split"
+    line+=" | $name $(printf %.3f "$wall") s ($(printf 'fluid %.3f + solid %.3f + exchange %.4f' "$pf" "$ps" "$px")), ratio $ratio"
+    echo "$name $wall $ratio $pf $ps $px" >>"$summary"
   done
   echo "$line"
   grep -h "immersed boundary per step" "$out/fluid.log" | sed 's/.*INFO /   fluid: /'
@@ -92,5 +99,8 @@ echo "medians of $rounds rounds:"
 for name in fixed free fracture; do
   w=$(awk -v n="$name" '$1 == n {print $2}' "$summary" | median)
   q=$(awk -v n="$name" '$1 == n {print $3}' "$summary" | median)
-  printf '  %-8s coupled step %.3f s, ratio %.3f\n' "$name" "$w" "$q"
+  pf=$(awk -v n="$name" '$1 == n {print $4}' "$summary" | median)
+  ps=$(awk -v n="$name" '$1 == n {print $5}' "$summary" | median)
+  px=$(awk -v n="$name" '$1 == n {print $6}' "$summary" | median)
+  printf '  %-8s coupled step %.3f s (fluid %.3f + solid %.3f + exchange %.4f), ratio %.3f\n' "$name" "$w" "$pf" "$ps" "$px" "$q"
 done
