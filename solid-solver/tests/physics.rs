@@ -892,18 +892,20 @@ fn one_pass_between_two_verlet_sub_steps_gives_the_bits_of_two() {
             }
         }
         assert!(s[0].broken_total() > 0, "{kernel:?}: no bond broke");
-        assert_eq!(s[0].broken_total(), s[1].broken_total(), "{kernel:?}");
-        for c in 0..s[0].len() {
-            let a = [s[0].position(c), s[0].velocity(c), s[0].force_density(c)];
-            let b = [s[1].position(c), s[1].velocity(c), s[1].force_density(c)];
-            for (q, (a, b)) in a.iter().zip(&b).enumerate() {
-                for d in 0..3 {
-                    assert_eq!(
-                        a[d].to_bits(),
-                        b[d].to_bits(),
-                        "{kernel:?} c={c} q={q} d={d}"
-                    );
-                }
+        assert_same_bits(&s, &format!("{kernel:?}"));
+    }
+}
+
+/// The two solids have broken the same bonds and have the same bits in every particle's
+/// position, velocity and force density.
+fn assert_same_bits(s: &[Solid; 2], what: &str) {
+    assert_eq!(s[0].broken_total(), s[1].broken_total(), "{what}");
+    for c in 0..s[0].len() {
+        let a = [s[0].position(c), s[0].velocity(c), s[0].force_density(c)];
+        let b = [s[1].position(c), s[1].velocity(c), s[1].force_density(c)];
+        for (q, (a, b)) in a.iter().zip(&b).enumerate() {
+            for d in 0..3 {
+                assert_eq!(a[d].to_bits(), b[d].to_bits(), "{what} c={c} q={q} d={d}");
             }
         }
     }
@@ -934,16 +936,7 @@ fn advance_from_kept_and_full(s: &mut [Solid; 2], steps: usize, reuse: bool, wha
     }
     assert_eq!(s[0].kept_force_reuses() > 0, reuse, "{what}: reused?");
     assert_eq!(s[1].kept_force_reuses(), 0, "{what}");
-    assert_eq!(s[0].broken_total(), s[1].broken_total(), "{what}");
-    for c in 0..s[0].len() {
-        let a = [s[0].position(c), s[0].velocity(c), s[0].force_density(c)];
-        let b = [s[1].position(c), s[1].velocity(c), s[1].force_density(c)];
-        for (q, (a, b)) in a.iter().zip(&b).enumerate() {
-            for d in 0..3 {
-                assert_eq!(a[d].to_bits(), b[d].to_bits(), "{what} c={c} q={q} d={d}");
-            }
-        }
-    }
+    assert_same_bits(s, what);
 }
 
 /// An advance that starts where only the fluid's load changed since the last one ended takes
