@@ -129,8 +129,10 @@ pub(crate) fn compute_forces(
     };
     // A closing pass that ends an advance keeps the internal forces, where they are the
     // state's alone (u's: no pair damping) and no bond broke in the pass (whose forces are
-    // then those of a pass at the same u, bit for bit).
+    // then those of a pass at the same u, bit for bit), once external forces were set
+    // (`Solid::set_external_forces` allocates the arrays: a standalone run never keeps).
     let keep = !work.no_int_reuse
+        && work.f_int[0].len() == state.u[0].len()
         && model.terms.pair_damping == 0.0
         && broken == 0
         && kick.is_some()
@@ -236,10 +238,6 @@ fn finish_accelerations(
         .as_ref()
         .filter(|_| contact)
         .map(|cl| cl.forces());
-    let n_particles = work.force[0].len();
-    if keep && work.f_int[0].len() != n_particles {
-        work.f_int = std::array::from_fn(|_| vec![0.0; n_particles]);
-    }
     // Where the internal forces are kept: each chunk's sums, contact added, go there too.
     let kept = keep.then(|| SendF3(work.f_int.each_mut().map(|v| v.as_mut_ptr())));
     let [fx, fy, fz] = &mut work.force;

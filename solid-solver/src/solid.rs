@@ -349,6 +349,11 @@ impl Solid {
             }
         }
         self.ext = ext;
+        if self.work.f_int[0].len() != self.len() {
+            // Once: where the advances keep their internal forces for the next one's start.
+            let n = self.len();
+            self.work.f_int = std::array::from_fn(|_| vec![0.0; n]);
+        }
         let inv_dv = 1.0 / self.model.dv;
         for t in tractions {
             let c = t.id as usize;

@@ -65,8 +65,8 @@ pub(crate) struct Work {
     pub(crate) forces_stale: bool,
     /// The internal force densities (bonds and contact, before the external, body and
     /// damping terms) of the last Verlet closing pass that ended an advance, kept where they
-    /// depend on u alone (no pair damping) and no bond broke in that pass (allocated on
-    /// first use).
+    /// depend on u alone (no pair damping) and no bond broke in that pass (allocated by the
+    /// first `Solid::set_external_forces`; empty, nothing kept, before).
     pub(crate) f_int: [Vec<f64>; 3],
     /// `f_int` holds the internal forces of the state as it is: only the external forces
     /// changed since (`Solid::set_external_forces`), so the next advance's first forces are

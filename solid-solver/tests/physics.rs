@@ -914,11 +914,21 @@ fn assert_same_bits(s: &[Solid; 2], what: &str) {
 /// Advances the two solids (`s[1]` never reusing kept internal forces) `steps` times by four
 /// sub-steps, a fluid's load on every third particle that changes each advance, and asserts
 /// that they keep the same bits (positions, velocities, forces) and that `s[0]` reused the
-/// kept forces (`reuse`) or never did.
-fn advance_from_kept_and_full(s: &mut [Solid; 2], steps: usize, reuse: bool, what: &str) {
+/// kept forces at least `reuses` times (never, where 0). `between` acts on both before each
+/// advance.
+fn advance_from_kept_and_full(
+    s: &mut [Solid; 2],
+    steps: usize,
+    reuses: u64,
+    what: &str,
+    between: impl Fn(usize, &mut Solid),
+) {
     s[1].never_reuse_kept_forces();
     let dt = 4.0 * s[0].stable_dt();
     for step in 0..steps {
+        for k in s.iter_mut() {
+            between(step, k);
+        }
         let f = 1e-3 * (1.0 + 0.3 * (step as f64).sin());
         let loads: Vec<_> = (0..s[0].len() as u64)
             .step_by(3)
@@ -934,7 +944,12 @@ fn advance_from_kept_and_full(s: &mut [Solid; 2], steps: usize, reuse: bool, wha
             assert_eq!(k.advance(dt).unwrap().substeps, 4);
         }
     }
-    assert_eq!(s[0].kept_force_reuses() > 0, reuse, "{what}: reused?");
+    let n = s[0].kept_force_reuses();
+    if reuses == 0 {
+        assert_eq!(n, 0, "{what}: reused");
+    } else {
+        assert!(n >= reuses, "{what}: reused {n} times");
+    }
     assert_eq!(s[1].kept_force_reuses(), 0, "{what}");
     assert_same_bits(s, what);
 }
@@ -943,8 +958,10 @@ fn advance_from_kept_and_full(s: &mut [Solid; 2], steps: usize, reuse: bool, wha
 /// its first forces from the internal forces that advance kept (no pass over the bonds), with
 /// the bits of a full evaluation, under a load that changes every advance as a coupled run's
 /// does: the breaking fibre block of the test above (a ramped boundary layer, a body force and
-/// global damping) with each PMB kernel, and two blocks that run into each other (contact).
-/// It fails when the kept forces leave out contact or are kept under pair damping (tried both).
+/// global damping) with each PMB kernel, the same block without fracture (nearly every
+/// advance then reuses) with a cut and a particle moved between advances (the next advance a
+/// full one), and two blocks that run into each other (contact). It fails when the kept forces
+/// leave out contact, are kept under pair damping or survive a cut (tried all three).
 #[test]
 fn an_advance_from_the_kept_internal_forces_gives_the_bits_of_a_full_evaluation() {
     use solid_solver::PmbKernel;
@@ -956,14 +973,27 @@ fn an_advance_from_the_kept_internal_forces_gives_the_bits_of_a_full_evaluation(
         for k in &mut s {
             k.set_pmb_kernel(kernel);
         }
-        advance_from_kept_and_full(&mut s, 20, true, &format!("{kernel:?}"));
+        advance_from_kept_and_full(&mut s, 20, 1, &format!("{kernel:?}"), |_, _| {});
         assert!(s[0].broken_total() > 0, "{kernel:?}: no bond broke");
+        // No fracture: every advance but the first and the two after a change of the state
+        // starts from the kept forces.
+        let mut s = [Solid::new(&sec).unwrap(), Solid::new(&sec).unwrap()];
+        for k in &mut s {
+            k.set_pmb_kernel(kernel);
+            k.set_fracture(false);
+        }
+        let what = format!("{kernel:?}, no fracture");
+        advance_from_kept_and_full(&mut s, 20, 17, &what, |step, k| match step {
+            8 => assert!(k.cut(0, 12.0) > 0, "the cut should break bonds"),
+            14 => k.set_state(0, k.displacement(0), [0.01, 0.0, 0.0]),
+            _ => {}
+        });
     }
     // Pair damping makes the internal forces depend on v, which the closing kick changes:
     // nothing is kept.
     let sec = breaking_fibres("[solid.damping]\npair = 0.05\n");
     let mut s = [Solid::new(&sec).unwrap(), Solid::new(&sec).unwrap()];
-    advance_from_kept_and_full(&mut s, 20, false, "pair damping");
+    advance_from_kept_and_full(&mut s, 20, 0, "pair damping", |_, _| {});
     // The second block 1.8 from the first, closing at 0.2: in contact within the run.
     let mut s = [two_blocks([4.0, 4.0, 4.0]), two_blocks([4.0, 4.0, 4.0])];
     for k in &mut s {
@@ -973,7 +1003,7 @@ fn an_advance_from_the_kept_internal_forces_gives_the_bits_of_a_full_evaluation(
             }
         }
     }
-    advance_from_kept_and_full(&mut s, 30, true, "contact");
+    advance_from_kept_and_full(&mut s, 30, 1, "contact", |_, _| {});
     let gap = (0..s[0].len())
         .filter(|&c| s[0].reference_position(c)[0] > 6.0)
         .map(|c| s[0].position(c)[0])
