@@ -83,11 +83,9 @@ for r in $(seq "$rounds"); do
     rr=$(column "$csv" substeps "$a" "$b" | median)
     ratio=$(awk -v w="$wall" -v f="$fl" -v R="$rr" -v s="$sl" -v n="$bonds" 'BEGIN {printf "%.3f", w / (f + R * s * 1e-9 * n)}')
     # The step's split as coupling-steps.csv has it (medians of the phase's steps).
-    split=""
-    for part in fluid_s solid_s exchange_s; do
-      split+=" $(column "$csv" "$part" "$a" "$b" | median)"
-    done
-    read -r pf ps px <<<"$split"
+    pf=$(column "$csv" fluid_s "$a" "$b" | median)
+    ps=$(column "$csv" solid_s "$a" "$b" | median)
+    px=$(column "$csv" exchange_s "$a" "$b" | median)
     line+=" | $name $(printf %.3f "$wall") s ($(printf 'fluid %.3f + solid %.3f + exchange %.4f' "$pf" "$ps" "$px")), ratio $ratio"
     echo "$name $wall $ratio $pf $ps $px" >>"$summary"
   done
@@ -96,11 +94,13 @@ for r in $(seq "$rounds"); do
   grep -h "solid per step" "$out/solid.log" | sed 's/.*INFO /   solid: /'
 done
 echo "medians of $rounds rounds:"
+# the median over the rounds of field $2 of phase $1's summary lines
+rounds_median() { awk -v n="$1" -v f="$2" '$1 == n {print $f}' "$summary" | median; }
 for name in fixed free fracture; do
-  w=$(awk -v n="$name" '$1 == n {print $2}' "$summary" | median)
-  q=$(awk -v n="$name" '$1 == n {print $3}' "$summary" | median)
-  pf=$(awk -v n="$name" '$1 == n {print $4}' "$summary" | median)
-  ps=$(awk -v n="$name" '$1 == n {print $5}' "$summary" | median)
-  px=$(awk -v n="$name" '$1 == n {print $6}' "$summary" | median)
+  w=$(rounds_median "$name" 2)
+  q=$(rounds_median "$name" 3)
+  pf=$(rounds_median "$name" 4)
+  ps=$(rounds_median "$name" 5)
+  px=$(rounds_median "$name" 6)
   printf '  %-8s coupled step %.3f s (fluid %.3f + solid %.3f + exchange %.4f), ratio %.3f\n' "$name" "$w" "$pf" "$ps" "$px" "$q"
 done

@@ -158,7 +158,8 @@ pub(crate) fn forces_from_kept(
     ext: &[Vec<f64>; 3],
     pool: &ThreadPool,
 ) -> bool {
-    if !work.int_fresh || work.no_int_reuse {
+    // (`no_int_reuse` keeps nothing: `int_fresh` is never set.)
+    if !work.int_fresh {
         return false;
     }
     debug_assert!(!work.sums_in_uf, "a closing pass took the sums");
@@ -677,14 +678,14 @@ struct SendState(*mut u8);
 
 /// The compact kernel's lines, for the closing pass's chunks.
 pub(crate) struct SendUf(pub(crate) *mut crate::material::pmb_compact::UF);
+// SAFETY: the closing pass's tasks touch disjoint chunks.
+unsafe impl Send for SendUf {}
+unsafe impl Sync for SendUf {}
 /// The kept internal forces' three arrays, for the closing pass's chunks.
 struct SendF3([*mut f64; 3]);
 // SAFETY: the closing pass's tasks touch disjoint chunks.
 unsafe impl Send for SendF3 {}
 unsafe impl Sync for SendF3 {}
-// SAFETY: the closing pass's tasks touch disjoint chunks.
-unsafe impl Send for SendUf {}
-unsafe impl Sync for SendUf {}
 // SAFETY: the mirror tasks write disjoint entries (see `pmb_half::mirror`).
 unsafe impl Send for SendState {}
 unsafe impl Sync for SendState {}
