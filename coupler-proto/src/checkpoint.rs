@@ -318,6 +318,11 @@ pub fn write_manifest(
     Ok(m)
 }
 
+/// The coupler protocols whose checkpoints this build resumes: version 5 added a message
+/// (the markers again, `kind::MARKERS_AGAIN`) and left every state a checkpoint holds as it
+/// was, so version 4's resume.
+const RESUMED_PROTOCOLS: [u32; 2] = [4, crate::messages::PROTOCOL_VERSION];
+
 /// Reads the manifest of the checkpoint in `dir` and checks that it is of this format and
 /// protocol and case and that every file it names is there, whole.
 pub fn verify(dir: &Path, case_hash: u64) -> Result<Manifest, CheckpointError> {
@@ -356,7 +361,7 @@ pub fn verify(dir: &Path, case_hash: u64) -> Result<Manifest, CheckpointError> {
             ),
         ));
     }
-    if raw.protocol != crate::messages::PROTOCOL_VERSION {
+    if !RESUMED_PROTOCOLS.contains(&raw.protocol) {
         return Err(refused(
             &path,
             format!(
@@ -521,6 +526,22 @@ mod tests {
             skipped[1].1
         );
         // Another case finds nothing, and says why.
+        // A manifest of protocol 4 (before the markers-again message) is resumed; one of a
+        // protocol this build does not know is refused by name.
+        let manifest = step_dir(&root, 10).join(MANIFEST);
+        let text = std::fs::read_to_string(&manifest).unwrap();
+        let now = format!("protocol = {}\n", crate::messages::PROTOCOL_VERSION);
+        for (p, ok) in [(4, true), (3, false), (99, false)] {
+            std::fs::write(&manifest, text.replace(&now, &format!("protocol = {p}\n"))).unwrap();
+            match verify(&step_dir(&root, 10), 5) {
+                Ok(m) => assert!(ok && m.step == 10, "protocol {p} resumed"),
+                Err(e) => assert!(
+                    !ok && e.to_string().contains(&format!("coupler protocol {p},")),
+                    "protocol {p}: {e}"
+                ),
+            }
+        }
+        std::fs::write(&manifest, &text).unwrap();
         let (none, why) = latest(&root, 6);
         assert!(none.is_none() && why.len() == 3);
         assert!(why[1].1.contains("another case") && why[2].1.contains("another case"));

@@ -104,14 +104,34 @@ pub enum CouplingError {
     Transport(String),
 }
 
+/// What [`Coupling::recv_markers`] received.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MarkersIn {
+    /// The step's markers, now in `out`.
+    New,
+    /// The solid's word that its markers are those of the last markers it sent, bit for bit
+    /// ([`Coupling::send_markers_again`]): `out` still holds them, untouched.
+    Again,
+}
+
 /// The coupling edge: markers out and tractions in (solid), markers in and tractions out
-/// (fluid). Calls of one step come in the order of SPEC §3: `send_markers`, `recv_markers`,
-/// `send_tractions`, `recv_tractions`.
+/// (fluid). Calls of one step come in the order of SPEC §3: `send_markers` (or
+/// `send_markers_again`), `recv_markers`, `send_tractions`, `recv_tractions`.
 pub trait Coupling {
     /// Solid: publishes the interface markers at t_n of step `s.step`.
     fn send_markers(&mut self, s: &StepInfo, markers: &[Marker]) -> Result<(), CouplingError>;
-    /// Fluid: receives the markers of step `s.step` into `out` (cleared first).
-    fn recv_markers(&mut self, s: &StepInfo, out: &mut Vec<Marker>) -> Result<(), CouplingError>;
+    /// Solid: says that the markers of step `s.step` are the `count` markers it sent last, bit
+    /// for bit (a solid held fixed), without sending them. Never a solver's obligation: sending
+    /// the markers in full is always right.
+    fn send_markers_again(&mut self, s: &StepInfo, count: usize) -> Result<(), CouplingError>;
+    /// Fluid: receives the markers of step `s.step` into `out` (cleared first), or the word that
+    /// they are those `out` holds from the last receive ([`MarkersIn::Again`]: `out` is left as
+    /// it is; a count other than `out`'s is an error).
+    fn recv_markers(
+        &mut self,
+        s: &StepInfo,
+        out: &mut Vec<Marker>,
+    ) -> Result<MarkersIn, CouplingError>;
     /// Fluid: publishes the tractions of step `s.step`, one per marker, in the markers' order.
     fn send_tractions(&mut self, s: &StepInfo, tractions: &[Traction])
     -> Result<(), CouplingError>;
@@ -136,9 +156,16 @@ impl Coupling for NoCoupling {
         self.last_ids.extend(markers.iter().map(|m| m.id));
         Ok(())
     }
-    fn recv_markers(&mut self, _s: &StepInfo, out: &mut Vec<Marker>) -> Result<(), CouplingError> {
+    fn send_markers_again(&mut self, _s: &StepInfo, count: usize) -> Result<(), CouplingError> {
+        check_again("markers", count, self.last_ids.len())
+    }
+    fn recv_markers(
+        &mut self,
+        _s: &StepInfo,
+        out: &mut Vec<Marker>,
+    ) -> Result<MarkersIn, CouplingError> {
         out.clear();
-        Ok(())
+        Ok(MarkersIn::New)
     }
     fn send_tractions(&mut self, _s: &StepInfo, _t: &[Traction]) -> Result<(), CouplingError> {
         Ok(())
@@ -163,6 +190,8 @@ type Slot<T> = Option<(StepInfo, Vec<T>)>;
 #[derive(Debug, Default)]
 struct Mailbox {
     markers: Slot<Marker>,
+    /// The markers in `markers` are a repeat ([`Coupling::send_markers_again`]).
+    markers_again: bool,
     tractions: Slot<Traction>,
 }
 
@@ -204,26 +233,26 @@ impl InProcess {
     }
 
     /// Waits until `slot` holds a message of step `s.step` or later (or the wait is over),
-    /// then copies it out.
+    /// then copies it out, unless `again` says it repeats the last one (then `out` holds it).
     fn take<T: Copy>(
         &self,
         what: &str,
         s: &StepInfo,
-        slot: fn(&Mailbox) -> &Slot<T>,
+        slot: fn(&Mailbox) -> (&Slot<T>, bool),
         out: &mut Vec<T>,
-    ) -> Result<(), CouplingError> {
+    ) -> Result<MarkersIn, CouplingError> {
         let (lock, bell) = &*self.mailbox;
         let t0 = Instant::now();
         let mut m = lock.lock().expect("the mailbox lock");
         loop {
-            let ready = slot(&m).as_ref().is_some_and(|(i, _)| i.step >= s.step);
+            let ready = slot(&m).0.as_ref().is_some_and(|(i, _)| i.step >= s.step);
             let left = self.wait.saturating_sub(t0.elapsed());
             if ready || left.is_zero() {
                 break;
             }
             m = bell.wait_timeout(m, left).expect("the mailbox lock").0;
         }
-        let Some((info, buf)) = slot(&m) else {
+        let (Some((info, buf)), again) = slot(&m) else {
             return Err(if self.wait.is_zero() {
                 CouplingError::Missing {
                     what: what.into(),
@@ -237,10 +266,24 @@ impl InProcess {
             });
         };
         check_step(what, s, info)?;
+        if again {
+            check_again(what, buf.len(), out.len())?;
+            return Ok(MarkersIn::Again);
+        }
         out.clear();
         out.extend_from_slice(buf);
-        Ok(())
+        Ok(MarkersIn::New)
     }
+}
+
+/// A repeat of `count` records where the receiver holds `held`: the same count or an error.
+pub(crate) fn check_again(what: &str, count: usize, held: usize) -> Result<(), CouplingError> {
+    if count != held {
+        return Err(CouplingError::Protocol(format!(
+            "{what} again: {count} of them, but the last {what} were {held}"
+        )));
+    }
+    Ok(())
 }
 
 fn check_step(what: &str, s: &StepInfo, got: &StepInfo) -> Result<(), CouplingError> {
@@ -261,11 +304,33 @@ impl Coupling for InProcess {
             *info = *s;
             buf.clear();
             buf.extend_from_slice(markers);
+            m.markers_again = false;
         });
         Ok(())
     }
-    fn recv_markers(&mut self, s: &StepInfo, out: &mut Vec<Marker>) -> Result<(), CouplingError> {
-        self.take("markers", s, |m| &m.markers, out)
+    fn send_markers_again(&mut self, s: &StepInfo, count: usize) -> Result<(), CouplingError> {
+        let (lock, _) = &*self.mailbox;
+        let held = lock
+            .lock()
+            .expect("the mailbox lock")
+            .markers
+            .as_ref()
+            .map(|(_, b)| b.len());
+        check_again("markers", count, held.unwrap_or(0))?;
+        self.put(|m| {
+            if let Some((info, _)) = &mut m.markers {
+                *info = *s;
+            }
+            m.markers_again = true;
+        });
+        Ok(())
+    }
+    fn recv_markers(
+        &mut self,
+        s: &StepInfo,
+        out: &mut Vec<Marker>,
+    ) -> Result<MarkersIn, CouplingError> {
+        self.take("markers", s, |m| (&m.markers, m.markers_again), out)
     }
     fn send_tractions(&mut self, s: &StepInfo, t: &[Traction]) -> Result<(), CouplingError> {
         self.put(|m| {
@@ -281,7 +346,8 @@ impl Coupling for InProcess {
         s: &StepInfo,
         out: &mut Vec<Traction>,
     ) -> Result<(), CouplingError> {
-        self.take("tractions", s, |m| &m.tractions, out)
+        self.take("tractions", s, |m| (&m.tractions, false), out)
+            .map(|_| ())
     }
 }
 
@@ -321,6 +387,50 @@ mod tests {
             err.to_string(),
             "markers for step 0 arrived while step 1 was expected"
         );
+    }
+
+    #[test]
+    fn markers_again_leave_the_receivers_copy_and_a_wrong_count_is_refused() {
+        let (mut s, mut f) = InProcess::pair();
+        let m: Vec<Marker> = (0..3)
+            .map(|i| Marker {
+                id: 10 + i,
+                ..Default::default()
+            })
+            .collect();
+        let mut out = Vec::new();
+        s.send_markers(&step(0), &m).unwrap();
+        assert_eq!(f.recv_markers(&step(0), &mut out).unwrap(), MarkersIn::New);
+        assert_eq!(out, m);
+        // Step 1: the same markers again; the receiver's copy is left as it is.
+        s.send_markers_again(&step(1), 3).unwrap();
+        out[1].id = 99;
+        assert_eq!(
+            f.recv_markers(&step(1), &mut out).unwrap(),
+            MarkersIn::Again
+        );
+        assert_eq!(out.iter().map(|m| m.id).collect::<Vec<_>>(), [10, 99, 12]);
+        // A repeat is of a step too, and of the count sent last, on both ends.
+        assert!(matches!(
+            f.recv_markers(&step(2), &mut out),
+            Err(CouplingError::StepMismatch {
+                expected: 2,
+                got: 1,
+                ..
+            })
+        ));
+        let err = s.send_markers_again(&step(2), 4).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "protocol mismatch: markers again: 4 of them, but the last markers were 3"
+        );
+        s.send_markers_again(&step(2), 3).unwrap();
+        out.pop();
+        assert!(f.recv_markers(&step(2), &mut out).is_err());
+        // New markers after a repeat are copied again.
+        s.send_markers(&step(3), &m[..2]).unwrap();
+        assert_eq!(f.recv_markers(&step(3), &mut out).unwrap(), MarkersIn::New);
+        assert_eq!(out, m[..2]);
     }
 
     #[test]

@@ -13,7 +13,7 @@
 //!
 //! ```toml
 //! role = "solid"                       # "fluid" or "solid"
-//! protocol = 4                         # the coupler protocol the program speaks
+//! protocol = 5                         # the coupler protocol the program speaks
 //! spacing = 0.1                        # fluid: its smallest cell size dx; solid: its lattice spacing
 //! bounds = [[0.2, 0.2, 0.2], [0.6, 0.6, 0.6]]  # fluid: its box; solid: its particles' (optional)
 //! dt_stable = 1.2e-5                   # solid: dt_s; fluid: its largest step (optional)
@@ -225,7 +225,7 @@ mod tests {
     fn fluid() -> Facts {
         Facts {
             role: "fluid".into(),
-            protocol: 4,
+            protocol: 5,
             spacing: 0.1,
             bounds: Some([[0.0; 3], [1.0, 0.5, 1.0]]),
             dt_stable: Some(1e-3),

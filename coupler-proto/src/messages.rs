@@ -10,7 +10,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// The coupling protocol version. Every message carries it in [`Header::protocol`]; a program
 /// that meets another version refuses to go on.
-pub const PROTOCOL_VERSION: u32 = 4;
+pub const PROTOCOL_VERSION: u32 = 5;
 
 /// Marker flag: the marker receives a fluid force (a fresh crack face whose gap is still below
 /// 3 Δf does not; SPEC §3).
@@ -94,6 +94,9 @@ pub mod kind {
     pub const CONTROL: u32 = 3;
     /// A report, solver -> launcher.
     pub const STATUS: u32 = 4;
+    /// Markers, solid -> fluid, on the markers service: those of the last markers message
+    /// again, bit for bit (a solid held fixed). No records; the header's count is theirs.
+    pub const MARKERS_AGAIN: u32 = 5;
 }
 
 /// The header in front of every message: the user header of the marker and traction samples,

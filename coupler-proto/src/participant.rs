@@ -205,7 +205,9 @@ pub fn run_in_process(
         output(solid, fluid, 0, time, out_index)?;
         out_index += 1;
     }
-    let wait = Duration::from_secs(600);
+    // One edge for the run, as the two programs' ports are: a solid may say its markers are
+    // the last ones it sent (`send_markers_again`).
+    let (mut solid_end, mut fluid_end) = InProcess::threaded_pair(Duration::from_secs(600));
     for n in first..plan.steps() {
         let fluid_limits = crate::plan::FluidLimits::of(&last[1]);
         let ps = plan.step(n, time, &fluid_limits, last[0].dt_limit)?;
@@ -214,7 +216,6 @@ pub fn run_in_process(
             flags: ps.flags,
             index: 0,
         };
-        let (mut solid_end, mut fluid_end) = InProcess::threaded_pair(wait);
         let (s, f) = std::thread::scope(|sc| {
             let h = sc.spawn(|| solid.step(&c, &mut solid_end));
             let f = fluid.step(&c, &mut fluid_end);

@@ -41,7 +41,7 @@
 //! Every wait has a deadline, and a solver also notices its launcher's death (its parent pid
 //! changes) within [`POLL`].
 
-use crate::coupling::{Coupling, CouplingError, StepInfo};
+use crate::coupling::{Coupling, CouplingError, MarkersIn, StepInfo, check_again};
 use crate::messages::{
     Control, Header, Marker, PROTOCOL_VERSION, Status, Traction, command, kind, report, role,
     role_name,
@@ -804,6 +804,8 @@ struct Flow {
     name: &'static str,
     /// The header kind.
     kind: u32,
+    /// The kind of a repeat of the last records, where the flow has one.
+    again: Option<u32>,
     /// Who receives it: "fluid" / "solid".
     receiver: &'static str,
     /// The calls, for wrong-role errors.
@@ -817,6 +819,7 @@ struct Flow {
 const MARKERS: Flow = Flow {
     name: "markers",
     kind: kind::MARKERS,
+    again: Some(kind::MARKERS_AGAIN),
     receiver: "fluid",
     send_call: "send markers",
     recv_call: "receive markers",
@@ -827,6 +830,7 @@ const MARKERS: Flow = Flow {
 const TRACTIONS: Flow = Flow {
     name: "tractions",
     kind: kind::TRACTIONS,
+    again: None,
     receiver: "solid",
     send_call: "send tractions",
     recv_call: "receive tractions",
@@ -843,7 +847,21 @@ impl Endpoint {
         s: &StepInfo,
         records: &[T],
     ) -> Result<(), CouplingError> {
-        let h = self.header(flow.kind, s, records.len() as u64);
+        self.publish_as(flow, flow.kind, records.len(), publisher, s, records)
+    }
+
+    /// Publishes `records` behind a header of `kind` and `count` (a repeat: no records, the
+    /// count repeated).
+    fn publish_as<T: fmt::Debug + Copy + ZeroCopySend + 'static>(
+        &self,
+        flow: &Flow,
+        kind: u32,
+        count: usize,
+        publisher: Option<&Publisher<Ipc, [T], Header>>,
+        s: &StepInfo,
+        records: &[T],
+    ) -> Result<(), CouplingError> {
+        let h = self.header(kind, s, count as u64);
         let p = publisher.ok_or_else(|| self.wrong(flow.send_call))?;
         let mut sample = p
             .loan_slice_uninit(records.len())
@@ -865,14 +883,15 @@ impl Endpoint {
         Ok(())
     }
 
-    /// Waits (no spinning) for step `s`'s records, checks their header and copies them to `out`.
+    /// Waits (no spinning) for step `s`'s records, checks their header and copies them to `out`
+    /// (a repeat of the last records, where the flow has one, leaves `out` as it is).
     fn receive<T: fmt::Debug + Copy + ZeroCopySend + 'static>(
         &mut self,
         flow: &Flow,
         subscriber: SubscriberOf<T>,
         s: &StepInfo,
         out: &mut Vec<T>,
-    ) -> Result<(), CouplingError> {
+    ) -> Result<MarkersIn, CouplingError> {
         if subscriber(self).is_none() {
             return Err(self.wrong(flow.recv_call));
         }
@@ -886,7 +905,9 @@ impl Endpoint {
                 .map_err(|e| terr(&format!("{} receive", flow.name), e))?
             {
                 let h = *sample.user_header();
-                check_header(&h, self.opts.run, flow.kind, flow.name)?;
+                let again = flow.again.is_some_and(|k| k == h.kind);
+                let expect = if again { h.kind } else { flow.kind };
+                check_header(&h, self.opts.run, expect, flow.name)?;
                 if h.step != s.step || h.iteration != 0 {
                     return Err(CouplingError::StepMismatch {
                         what: flow.name.into(),
@@ -895,6 +916,18 @@ impl Endpoint {
                     });
                 }
                 let payload = sample.payload();
+                if again {
+                    if !payload.is_empty() {
+                        return Err(CouplingError::Protocol(format!(
+                            "{} again of step {}: {} records where none were expected",
+                            flow.name,
+                            h.step,
+                            payload.len()
+                        )));
+                    }
+                    check_again(flow.name, h.count as usize, out.len())?;
+                    return Ok(MarkersIn::Again);
+                }
                 if payload.len() as u64 != h.count {
                     return Err(CouplingError::Protocol(format!(
                         "{} of step {}: header count {} but {} records",
@@ -906,7 +939,7 @@ impl Endpoint {
                 }
                 out.clear();
                 out.extend_from_slice(payload);
-                return Ok(());
+                return Ok(MarkersIn::New);
             }
             self.stop_pending(flow.the)?;
             let mut left = self.deadline_left(t0, flow.awaited)?;
@@ -968,7 +1001,19 @@ impl Coupling for Endpoint {
         }
     }
 
-    fn recv_markers(&mut self, s: &StepInfo, out: &mut Vec<Marker>) -> Result<(), CouplingError> {
+    fn send_markers_again(&mut self, s: &StepInfo, count: usize) -> Result<(), CouplingError> {
+        let p = self.markers_pub.as_ref();
+        match self.publish_as(&MARKERS, kind::MARKERS_AGAIN, count, p, s, &[]) {
+            Err(e @ CouplingError::Transport(_)) => self.send_failed_or_stopped("markers", e),
+            other => other,
+        }
+    }
+
+    fn recv_markers(
+        &mut self,
+        s: &StepInfo,
+        out: &mut Vec<Marker>,
+    ) -> Result<MarkersIn, CouplingError> {
         self.receive(&MARKERS, |e| e.markers_sub.as_ref(), s, out)
     }
 
@@ -985,6 +1030,7 @@ impl Coupling for Endpoint {
         out: &mut Vec<Traction>,
     ) -> Result<(), CouplingError> {
         self.receive(&TRACTIONS, |e| e.tractions_sub.as_ref(), s, out)
+            .map(|_| ())
     }
 }
 

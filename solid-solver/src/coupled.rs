@@ -125,9 +125,12 @@ pub struct CoupledSolid {
     /// The phase applied so far (None before the first step).
     fixed: Option<bool>,
     /// `markers` are those of the solid as it is now held fixed: a held solid does not change,
-    /// so the next fixed step sends them again without building them (the thesis block's
-    /// 117,739 markers take about 50 ms to build at 2 threads).
+    /// so the next fixed step neither builds them (the thesis block's 117,739 markers take
+    /// about 13 ms to build at 2 threads) nor sends them: it tells the fluid they are the last
+    /// ones again (`send_markers_again`).
     markers_held: bool,
+    /// The largest marker speed of `markers` (a health figure of the status).
+    markers_vmax: f64,
     case_hash: u64,
     /// Time spent per part of the steps (logged at the end of the run).
     timing: StepTiming,
@@ -180,6 +183,7 @@ impl CoupledSolid {
             ),
             fixed: None,
             markers_held: false,
+            markers_vmax: 0.0,
             case_hash: checkpoint::case_hash(case),
             timing: StepTiming::default(),
         };
@@ -258,13 +262,22 @@ impl Participant for CoupledSolid {
             tracing::info!(step = s.step, fracture, "fracture switched");
         }
         let t0 = std::time::Instant::now();
-        if !(want_fixed && self.markers_held) {
+        if want_fixed && self.markers_held {
+            // The held solid's markers are the last ones sent, bit for bit: the fluid keeps
+            // its copy (a copy of 27 MB each side on the thesis case).
+            edge.send_markers_again(&s, self.markers.len())?;
+        } else {
             self.solid.interface_markers(&mut self.markers);
             self.markers_held = want_fixed;
+            self.markers_vmax = self
+                .markers
+                .iter()
+                .map(|m| m.velocity.iter().map(|v| v * v).sum::<f64>().sqrt())
+                .fold(0.0, f64::max);
             self.timing.builds += 1;
             self.timing.markers += t0.elapsed().as_secs_f64();
+            edge.send_markers(&s, &self.markers)?;
         }
-        edge.send_markers(&s, &self.markers)?;
         edge.recv_tractions(&s, &mut self.tractions)?;
         if self.tractions.len() != self.markers.len() {
             bail!(
@@ -298,11 +311,7 @@ impl Participant for CoupledSolid {
             xc[1],
             xc[2]
         );
-        let vmax = self
-            .markers
-            .iter()
-            .map(|m| m.velocity.iter().map(|v| v * v).sum::<f64>().sqrt())
-            .fold(0.0, f64::max);
+        let vmax = self.markers_vmax;
         let tm = &mut self.timing;
         tm.steps += 1;
         tm.advance += (t2 - t1).as_secs_f64();

@@ -30,6 +30,7 @@ use crate::grid::{Grid, Location};
 use crate::probe;
 use crate::schema::ibm::{IbmSection, LoadRule, ProbeGradient, ProbePressure};
 use body::{BodyError, Motion, RigidBody, Shape};
+use coupler_proto::coupling::MarkersIn;
 use coupler_proto::messages::{MARKER_FORCED, Marker, Traction};
 use kernel::{Compact, Stencil, Strides};
 use rayon::prelude::*;
@@ -430,24 +431,31 @@ impl Ibm {
         let filled: Result<(), std::convert::Infallible> = self.fill_markers(grid, |m| {
             m.clear();
             m.extend_from_slice(markers);
-            Ok(())
+            Ok(MarkersIn::New)
         });
         let Ok(()) = filled;
     }
 
     /// [`Ibm::set_markers`] with the markers written in place by `fill` (a coupled run
     /// receives them straight into the forcing's list); on an error from `fill` the forcing is
-    /// left with no markers and the error is returned.
+    /// left with no markers and the error is returned. `fill` answering
+    /// [`MarkersIn::Again`] says it left the markers as they were: nothing is rebuilt or
+    /// compared (the stencils are those of these markers).
     pub fn fill_markers<E>(
         &mut self,
         grid: &Grid,
-        fill: impl FnOnce(&mut Vec<Marker>) -> Result<(), E>,
+        fill: impl FnOnce(&mut Vec<Marker>) -> Result<MarkersIn, E>,
     ) -> Result<(), E> {
-        let filled = fill(&mut self.markers);
-        if filled.is_err() {
-            // Whatever `fill` left is not a marker list: none, consistently.
-            self.markers.clear();
-        }
+        let built = Some((self.markers.len(), self.retraction.to_bits()));
+        let filled = match fill(&mut self.markers) {
+            Ok(MarkersIn::Again) if self.built_for == built => return Ok(()),
+            Ok(_) => Ok(()),
+            Err(e) => {
+                // Whatever `fill` left is not a marker list: none, consistently.
+                self.markers.clear();
+                Err(e)
+            }
+        };
         let n = self.markers.len();
         assert!(
             n < u32::MAX as usize - 1,
@@ -1151,6 +1159,30 @@ mod tests {
                 "change {change}, the same again"
             );
         }
+        // The solid's word that the markers are the last ones (`MarkersIn::Again`): nothing is
+        // built, and the forcing is still that of a fresh build ...
+        let again = |ibm: &mut Ibm| {
+            let filled: Result<(), std::convert::Infallible> =
+                ibm.fill_markers(&g, |_| Ok(MarkersIn::Again));
+            let Ok(()) = filled;
+        };
+        again(&mut ibm);
+        assert_eq!(ibm.timing.builds, builds, "markers again");
+        assert!(run(&mut ibm) == fresh(&markers, r), "markers again");
+        // ... unless the stencils are not those of the markers (another retraction): then they
+        // are built.
+        r = 0.3;
+        ibm.retraction = Ibm::with_markers(&g, &markers, 2, r, 2.0, 0.01).retraction;
+        again(&mut ibm);
+        assert_eq!(
+            ibm.timing.builds,
+            builds + 1,
+            "markers again, retraction changed"
+        );
+        assert!(
+            run(&mut ibm) == fresh(&markers, r),
+            "markers again, retraction changed"
+        );
     }
 
     /// The spreading takes a slab's markers in groups, component by component; each field
