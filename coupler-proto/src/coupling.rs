@@ -193,6 +193,8 @@ struct Mailbox {
     /// The markers in `markers` are a repeat ([`Coupling::send_markers_again`]).
     markers_again: bool,
     tractions: Slot<Traction>,
+    /// An end has failed ([`InProcess::close`]): a receive with nothing to take fails at once.
+    closed: bool,
 }
 
 /// In-process coupling: two ends sharing one mailbox, for a coupled loop that calls both
@@ -226,6 +228,12 @@ impl InProcess {
         (a, b)
     }
 
+    /// Says that this end's solver failed: the peer's receives that find nothing fail at once
+    /// ([`CouplingError::PeerDied`]) instead of waiting out their deadline.
+    pub fn close(&self) {
+        self.put(|m| m.closed = true);
+    }
+
     fn put(&self, f: impl FnOnce(&mut Mailbox)) {
         let (lock, bell) = &*self.mailbox;
         f(&mut lock.lock().expect("the mailbox lock"));
@@ -246,6 +254,9 @@ impl InProcess {
         let mut m = lock.lock().expect("the mailbox lock");
         loop {
             let ready = slot(&m).0.as_ref().is_some_and(|(i, _)| i.step >= s.step);
+            if !ready && m.closed {
+                return Err(CouplingError::PeerDied { what: what.into() });
+            }
             let left = self.wait.saturating_sub(t0.elapsed());
             if ready || left.is_zero() {
                 break;

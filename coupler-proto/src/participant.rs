@@ -216,12 +216,27 @@ pub fn run_in_process(
             flags: ps.flags,
             index: 0,
         };
+        // A solver that fails closes its end, so that its peer's wait ends at once (not at
+        // the deadline); the first failure is the one reported.
         let (s, f) = std::thread::scope(|sc| {
-            let h = sc.spawn(|| solid.step(&c, &mut solid_end));
+            let h = sc.spawn(|| {
+                let s = solid.step(&c, &mut solid_end);
+                if s.is_err() {
+                    solid_end.close();
+                }
+                s
+            });
             let f = fluid.step(&c, &mut fluid_end);
+            if f.is_err() {
+                fluid_end.close();
+            }
             (h.join().expect("the solid's thread panicked"), f)
         });
-        last = [s?, f?];
+        last = match (s, f) {
+            (Ok(s), Ok(f)) => [s, f],
+            (Err(e), Ok(_)) | (Ok(_), Err(e)) => return Err(e),
+            (Err(s), Err(f)) => return Err(if peer_died(&s) { f } else { s }),
+        };
         time += ps.info.dt;
         if plan.output_after(n) {
             output(solid, fluid, n + 1, time, out_index)?;
@@ -245,4 +260,103 @@ pub fn run_in_process(
     solid.finish()?;
     fluid.finish()?;
     Ok(last)
+}
+
+/// Whether `e` is a wait ended by the peer's failure.
+fn peer_died(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        matches!(
+            c.downcast_ref::<CouplingError>(),
+            Some(CouplingError::PeerDied { .. })
+        )
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::case::coupling::CouplingSection;
+    use crate::case::run::RunSection;
+    use crate::messages::{Marker, Traction};
+
+    /// A solver of either role that fails at step `fail_at` before it sends anything.
+    struct Fake {
+        role: u32,
+        fail_at: u64,
+        markers: Vec<Marker>,
+        tractions: Vec<Traction>,
+    }
+
+    impl Participant for Fake {
+        fn role(&self) -> u32 {
+            self.role
+        }
+        fn time(&self) -> f64 {
+            0.0
+        }
+        fn ready(&mut self) -> Result<Status> {
+            Ok(Status {
+                dt_limit: 0.1,
+                ..Default::default()
+            })
+        }
+        fn step(&mut self, c: &Command, edge: &mut dyn Coupling) -> Result<Status> {
+            if c.info.step == self.fail_at {
+                bail!("the {} fails at step {}", self.role, self.fail_at);
+            }
+            if self.role == role::SOLID {
+                edge.send_markers(&c.info, &[Marker::default(); 2])?;
+                edge.recv_tractions(&c.info, &mut self.tractions)?;
+            } else {
+                edge.recv_markers(&c.info, &mut self.markers)?;
+                edge.send_tractions(&c.info, &[Traction::default(); 2])?;
+            }
+            self.ready()
+        }
+        fn output(&mut self, _c: &Command) -> Result<Status> {
+            self.ready()
+        }
+        fn checkpoint(&mut self, _c: &Command, _file: &Path) -> Result<Status> {
+            self.ready()
+        }
+        fn restore(&mut self, _file: &Path) -> Result<u64> {
+            Ok(0)
+        }
+        fn finish(&mut self) -> Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_solver_that_fails_in_process_ends_the_run_at_once_with_its_own_error() {
+        let plan = Plan::new(
+            &CouplingSection::default(),
+            &RunSection {
+                steps: 4,
+                ..Default::default()
+            },
+        );
+        let out = std::env::temp_dir().join(format!("fsi-in-process-{}", std::process::id()));
+        for (failing, other) in [(role::SOLID, role::FLUID), (role::FLUID, role::SOLID)] {
+            let fake = |role, fail_at| Fake {
+                role,
+                fail_at,
+                markers: Vec::new(),
+                tractions: Vec::new(),
+            };
+            let mut a = fake(failing, 2);
+            let mut b = fake(other, u64::MAX);
+            let (solid, fluid) = if failing == role::SOLID {
+                (&mut a, &mut b)
+            } else {
+                (&mut b, &mut a)
+            };
+            let t0 = Instant::now();
+            let err = run_in_process(&plan, solid, fluid, &out, None).unwrap_err();
+            // Not the 600 s deadline of the peer's wait.
+            assert!(t0.elapsed().as_secs_f64() < 5.0, "{:?}", t0.elapsed());
+            assert_eq!(err.to_string(), format!("the {failing} fails at step 2"));
+        }
+        let _ = std::fs::remove_dir_all(&out);
+    }
 }
