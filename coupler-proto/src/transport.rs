@@ -975,6 +975,15 @@ impl Endpoint {
 }
 
 impl Endpoint {
+    /// The result of sending the `what`: a transport failure is looked at again
+    /// ([`Endpoint::send_failed_or_stopped`]).
+    fn sent(&mut self, what: &str, r: Result<(), CouplingError>) -> Result<(), CouplingError> {
+        match r {
+            Err(e @ CouplingError::Transport(_)) => self.send_failed_or_stopped(what, e),
+            other => other,
+        }
+    }
+
     /// A failed send: when the peer left on the launcher's STOP (a stop in the middle of a
     /// step), this solver's STOP follows within the grace and the stop is a clean one.
     fn send_failed_or_stopped(
@@ -995,18 +1004,14 @@ impl Endpoint {
 
 impl Coupling for Endpoint {
     fn send_markers(&mut self, s: &StepInfo, markers: &[Marker]) -> Result<(), CouplingError> {
-        match self.publish(&MARKERS, self.markers_pub.as_ref(), s, markers) {
-            Err(e @ CouplingError::Transport(_)) => self.send_failed_or_stopped("markers", e),
-            other => other,
-        }
+        let sent = self.publish(&MARKERS, self.markers_pub.as_ref(), s, markers);
+        self.sent("markers", sent)
     }
 
     fn send_markers_again(&mut self, s: &StepInfo, count: usize) -> Result<(), CouplingError> {
         let p = self.markers_pub.as_ref();
-        match self.publish_as(&MARKERS, kind::MARKERS_AGAIN, count, p, s, &[]) {
-            Err(e @ CouplingError::Transport(_)) => self.send_failed_or_stopped("markers", e),
-            other => other,
-        }
+        let sent = self.publish_as(&MARKERS, kind::MARKERS_AGAIN, count, p, s, &[]);
+        self.sent("markers", sent)
     }
 
     fn recv_markers(
@@ -1018,10 +1023,8 @@ impl Coupling for Endpoint {
     }
 
     fn send_tractions(&mut self, s: &StepInfo, t: &[Traction]) -> Result<(), CouplingError> {
-        match self.publish(&TRACTIONS, self.tractions_pub.as_ref(), s, t) {
-            Err(e @ CouplingError::Transport(_)) => self.send_failed_or_stopped("tractions", e),
-            other => other,
-        }
+        let sent = self.publish(&TRACTIONS, self.tractions_pub.as_ref(), s, t);
+        self.sent("tractions", sent)
     }
 
     fn recv_tractions(
