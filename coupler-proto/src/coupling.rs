@@ -327,7 +327,12 @@ impl Coupling for InProcess {
             .markers
             .as_ref()
             .map(|(_, b)| b.len());
-        check_again("markers", count, held.unwrap_or(0))?;
+        let Some(held) = held else {
+            return Err(CouplingError::Protocol(
+                "markers again, but no markers were sent before".into(),
+            ));
+        };
+        check_again("markers", count, held)?;
         self.put(|m| {
             if let Some((info, _)) = &mut m.markers {
                 *info = *s;
@@ -403,6 +408,10 @@ mod tests {
     #[test]
     fn markers_again_leave_the_receivers_copy_and_a_wrong_count_is_refused() {
         let (mut s, mut f) = InProcess::pair();
+        assert!(
+            s.send_markers_again(&step(0), 0).is_err(),
+            "a repeat before any markers"
+        );
         let m: Vec<Marker> = (0..3)
             .map(|i| Marker {
                 id: 10 + i,

@@ -451,8 +451,10 @@ impl Ibm {
             Ok(MarkersIn::Again) if self.built_for == built => return Ok(()),
             Ok(_) => Ok(()),
             Err(e) => {
-                // Whatever `fill` left is not a marker list: none, consistently.
+                // Whatever `fill` left is not a marker list: none, consistently, and no
+                // stencils of earlier markers to keep.
                 self.markers.clear();
+                self.built_for = None;
                 Err(e)
             }
         };
@@ -1166,8 +1168,10 @@ mod tests {
                 ibm.fill_markers(&g, |_| Ok(MarkersIn::Again));
             let Ok(()) = filled;
         };
+        let compared = ibm.timing.stencils;
         again(&mut ibm);
         assert_eq!(ibm.timing.builds, builds, "markers again");
+        assert_eq!(ibm.timing.stencils, compared, "markers again, compared");
         assert!(run(&mut ibm) == fresh(&markers, r), "markers again");
         // ... unless the stencils are not those of the markers (another retraction): then they
         // are built.
