@@ -189,15 +189,31 @@ pub fn owner_file(run: RunId) -> PathBuf {
     PathBuf::from(format!("{IOX_ROOT}/{run}.owner"))
 }
 
-/// Whether process `pid` exists (signal 0).
+/// Whether process `pid` runs: it exists (signal 0) and is not a zombie (an exited process
+/// its parent has not reaped, as a solver of a killed launcher may stay a while).
 pub fn pid_alive(pid: i32) -> bool {
     // SAFETY: kill(2) with signal 0 only checks that the process exists.
-    pid > 0 && unsafe { libc::kill(pid, 0) } == 0
+    let exists = pid > 0 && unsafe { libc::kill(pid, 0) } == 0;
+    exists
+        && std::fs::read_to_string(format!("/proc/{pid}/stat"))
+            .map(|st| !st.rsplit(") ").next().unwrap_or("").starts_with('Z'))
+            .unwrap_or(true)
+}
+
+/// Adds a solver's pid to the owner file of `run` (after the launcher's own): a run is stale
+/// only once its launcher and every solver it started are gone.
+pub fn record_child(run: RunId, pid: u32) -> std::io::Result<()> {
+    use std::io::Write;
+    let mut f = std::fs::OpenOptions::new()
+        .append(true)
+        .open(owner_file(run))?;
+    write!(f, " {pid}")
 }
 
 /// Removes the files of every run whose launcher is dead (killed with -9, so it could not clean
-/// up): found by the pid in its owner file. Returns those runs with their launchers' pids.
-/// Their solvers stop on their own (they watch their parent), so nothing live is touched.
+/// up) and whose solvers are gone too: found by the pids in its owner file (a solver outlives
+/// its killed launcher by up to a poll, 250 ms, and may write its run's files meanwhile).
+/// Returns those runs with their launchers' pids.
 pub fn remove_stale_runs() -> Vec<(RunId, i32)> {
     let mut removed = Vec::new();
     for e in std::fs::read_dir(IOX_ROOT).into_iter().flatten().flatten() {
@@ -208,13 +224,14 @@ pub fn remove_stale_runs() -> Vec<(RunId, i32)> {
         let Ok(run) = RunId::parse(id) else {
             continue;
         };
-        let pid: i32 = std::fs::read_to_string(e.path())
-            .ok()
-            .and_then(|t| t.trim().parse().ok())
-            .unwrap_or(0);
-        if !pid_alive(pid) {
+        let pids: Vec<i32> = std::fs::read_to_string(e.path())
+            .unwrap_or_default()
+            .split_whitespace()
+            .map(|t| t.parse().unwrap_or(0))
+            .collect();
+        if !pids.iter().any(|&p| pid_alive(p)) {
             remove_run_files(run);
-            removed.push((run, pid));
+            removed.push((run, pids.first().copied().unwrap_or(0)));
         }
     }
     removed
@@ -1205,6 +1222,25 @@ mod tests {
         assert_eq!(RunId::parse(&a.to_string()).unwrap(), a);
         assert!(RunId::parse("xyz").unwrap_err().contains("16 hexadecimal"));
         assert_eq!(RunId(0xab).service_prefix(), "fsi/00000000000000ab");
+    }
+
+    #[test]
+    fn a_run_is_stale_only_once_its_launcher_and_solvers_are_gone() {
+        let mut done = std::process::Command::new("true").spawn().unwrap();
+        let _ = done.wait();
+        let dead = done.id();
+        std::fs::create_dir_all(IOX_ROOT).unwrap();
+        let run = RunId::new_unique();
+        // A dead launcher whose solver (this process) still runs: kept.
+        std::fs::write(owner_file(run), dead.to_string()).unwrap();
+        record_child(run, std::process::id()).unwrap();
+        assert!(!remove_stale_runs().iter().any(|(r, _)| *r == run));
+        assert!(owner_file(run).exists());
+        // All of them gone: removed, named by the launcher's pid.
+        std::fs::write(owner_file(run), format!("{dead} {dead}")).unwrap();
+        let removed = remove_stale_runs();
+        assert!(removed.contains(&(run, dead as i32)), "{removed:?}");
+        assert!(!owner_file(run).exists());
     }
 
     #[test]

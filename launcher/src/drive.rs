@@ -710,6 +710,12 @@ pub fn start(c: Checked, opts: StartOptions) -> Result<(), RunFailure> {
         };
         match spawn(program, args, &c.case_dir, run, restore, &log, env) {
             Ok(child) => {
+                // A later launcher removes this run's files only once this solver is gone too.
+                if let Err(e) = transport::record_child(run, child.id()) {
+                    eprintln!(
+                        "launcher: cannot record the solver's pid in the run's owner file: {e}"
+                    );
+                }
                 println!(
                     "launcher: started the {} {} (pid {}), log {}",
                     role_name(r),
