@@ -234,10 +234,11 @@ impl InProcess {
         self.put(|m| m.closed = true);
     }
 
-    fn put(&self, f: impl FnOnce(&mut Mailbox)) {
+    fn put<R>(&self, f: impl FnOnce(&mut Mailbox) -> R) -> R {
         let (lock, bell) = &*self.mailbox;
-        f(&mut lock.lock().expect("the mailbox lock"));
+        let r = f(&mut lock.lock().expect("the mailbox lock"));
         bell.notify_all();
+        r
     }
 
     /// Waits until `slot` holds a message of step `s.step` or later (or the wait is over),
@@ -320,26 +321,17 @@ impl Coupling for InProcess {
         Ok(())
     }
     fn send_markers_again(&mut self, s: &StepInfo, count: usize) -> Result<(), CouplingError> {
-        let (lock, _) = &*self.mailbox;
-        let held = lock
-            .lock()
-            .expect("the mailbox lock")
-            .markers
-            .as_ref()
-            .map(|(_, b)| b.len());
-        let Some(held) = held else {
-            return Err(CouplingError::Protocol(
-                "markers again, but no markers were sent before".into(),
-            ));
-        };
-        check_again("markers", count, held)?;
         self.put(|m| {
-            if let Some((info, _)) = &mut m.markers {
-                *info = *s;
-            }
+            let Some((info, buf)) = &mut m.markers else {
+                return Err(CouplingError::Protocol(
+                    "markers again, but no markers were sent before".into(),
+                ));
+            };
+            check_again("markers", count, buf.len())?;
+            *info = *s;
             m.markers_again = true;
-        });
-        Ok(())
+            Ok(())
+        })
     }
     fn recv_markers(
         &mut self,

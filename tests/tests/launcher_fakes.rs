@@ -503,10 +503,8 @@ fn solver_pids(stdout: &str) -> Vec<i32> {
 fn wait_gone(pid: i32, limit: Duration) {
     let t0 = Instant::now();
     loop {
-        let alive = std::fs::read_to_string(format!("/proc/{pid}/stat"))
-            .map(|st| !st.rsplit(") ").next().unwrap_or("").starts_with('Z'))
-            .unwrap_or(false);
-        if !alive {
+        // Gone or a zombie (its launcher, its parent, was killed and did not reap it).
+        if !coupler_proto::transport::pid_alive(pid) {
             return;
         }
         assert!(t0.elapsed() < limit, "pid {pid} still runs");
