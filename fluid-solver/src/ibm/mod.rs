@@ -19,6 +19,7 @@
 //! implemented incrementally (u^s = u^{s-1} + spread(V_h - U_h) dV_h), which is the same sum.
 
 pub mod body;
+mod chains;
 pub mod kernel;
 /// The sphere-drag references, shared with the launcher's validations.
 pub use coupler_proto::reference;
@@ -188,11 +189,8 @@ pub struct Ibm {
     /// The spreading's plan: slab s holds the sweep positions `slab_start[s]..slab_start[s +
     /// 1]`, rebuilt with the stencils.
     slab_start: Vec<usize>,
-    /// The slabs of each colour: s % 3; along a periodic z the last two slabs (the last one
-    /// may be short) get colours 3 and 4 of their own, as the stencils wrap. A marker's
-    /// stencil reaches 2 cells beyond its slab, so slabs of one colour write disjoint points
-    /// and run in parallel; the colours run one after the other.
-    slab_colour: [Vec<usize>; 5],
+    /// The spreading's schedule over the slabs ([`chains`]), planned with the stencils.
+    chains: chains::Chains,
 }
 
 /// Markers per task of the parallel interpolation, at least.
@@ -215,7 +213,8 @@ struct SpreadPtrs {
     vel: [*mut f64; 3],
     force: *mut [f64; 3],
 }
-// SAFETY: the slabs of one colour write disjoint grid points and disjoint markers' F_h.
+// SAFETY: the slabs spread at once write disjoint grid points and disjoint markers' F_h
+// ([`chains`]).
 unsafe impl Send for SpreadPtrs {}
 unsafe impl Sync for SpreadPtrs {}
 
@@ -275,21 +274,6 @@ impl InterpPlan<'_> {
             };
         }
     }
-}
-
-/// The slabs of each colour for a grid (see `Ibm::slab_colour`).
-fn slab_colours(grid: &Grid) -> [Vec<usize>; 5] {
-    let n = grid.n[2].div_ceil(SLAB);
-    let mut c: [Vec<usize>; 5] = Default::default();
-    for s in 0..n {
-        let colour = if grid.periodic[2] && s + 2 >= n {
-            3 + (s + 2 - n)
-        } else {
-            s % 3
-        };
-        c[colour].push(s);
-    }
-    c
 }
 
 /// Why the immersed boundary could not be built.
@@ -401,7 +385,7 @@ impl Ibm {
             inside,
             momentum_prev: vec![None; nb],
             slab_start: vec![0; grid.n[2].div_ceil(SLAB) + 1],
-            slab_colour: slab_colours(grid),
+            chains: chains::Chains::new(grid.n[2], grid.periodic[2]),
         };
         ibm.move_markers(grid, 0.0);
         ibm
@@ -579,6 +563,8 @@ impl Ibm {
             starts[s] = starts[s - 1];
         }
         starts[0] = 0;
+        self.chains
+            .plan(&self.slab_start, grid.n[2] - SLAB * (n_slabs - 1));
         // The stencils, spread weights and targets in sweep order: regular markers compact
         // (in parallel), the others marked and then given their stencils in sweep order.
         const PENDING: usize = u32::MAX as usize - 1;
@@ -670,9 +656,9 @@ impl Ibm {
     /// One substep of multi-direct forcing on `vel` (u* on entry, u^ on return).
     ///
     /// On return the interior of `vel` holds u* + gamma_dt f with f the spread of the
-    /// accumulated F_h; `self.force` holds F_h (in sweep order). Spreading runs over z-slabs of markers, the
-    /// slabs of one colour in parallel, in a fixed order, so the result does not depend on the
-    /// thread count.
+    /// accumulated F_h; `self.force` holds F_h (in sweep order). Spreading runs over z-slabs
+    /// of markers, in chains of slabs in parallel ([`chains`]), in an order fixed by the
+    /// markers, so the result does not depend on the thread count.
     pub fn force_substep(&mut self, grid: &Grid, vel: &mut Velocity, gamma_dt: f64) {
         let inv_cell = 1.0 / (grid.d[0] * grid.d[1] * grid.d[2]);
         for f in self.force.iter_mut() {
@@ -728,9 +714,9 @@ impl Ibm {
                                 );
                             }
                             let v = value[p - p0][c];
-                            // SAFETY: the slabs of one colour write disjoint grid points (see
-                            // `slab_colour`), and the fields are of the grid the stencils were
-                            // built on.
+                            // SAFETY: the slabs spread at once write disjoint grid points (see
+                            // `chains`), and the fields are of the grid the stencils were built
+                            // on.
                             match compact[p].table_row() {
                                 None => unsafe {
                                     compact[p].spread_component(
@@ -747,15 +733,9 @@ impl Ibm {
                     }
                 }
             };
-            // Colour by colour, each slab's markers in sweep order: every grid point
-            // receives its contributions in the same sequence on any thread count.
-            for colour in &self.slab_colour {
-                if self.parallel {
-                    colour.par_iter().for_each(|&s| slab(s));
-                } else {
-                    colour.iter().for_each(|&s| slab(s));
-                }
-            }
+            // Chain by chain, each slab's markers in sweep order: every grid point receives its
+            // contributions in the same sequence on any thread count ([`chains`]).
+            self.chains.run(self.parallel, &slab);
             self.timing.spreading += t0.elapsed();
         }
         let t0 = Instant::now();
@@ -1190,7 +1170,8 @@ mod tests {
     }
 
     /// The spreading takes a slab's markers in groups, component by component; each field
-    /// must still receive its values in sweep order, colour by colour: the bits of the markers
+    /// must still receive its values in sweep order, slab by slab in the chains' order (as on
+    /// one thread): the bits of the markers
     /// spread one after another (all three components each), regular and irregular alike.
     #[test]
     fn spreading_in_groups_gives_the_bits_of_marker_after_marker() {
@@ -1211,8 +1192,13 @@ mod tests {
             want.0[2].data.as_mut_ptr(),
         ];
         let (mut irregular, mut largest) = (0, 0);
-        for colour in &ibm.slab_colour {
-            for &sl in colour {
+        assert_eq!(
+            ibm.chains.groups().count(),
+            chains::CHAINS,
+            "cuts between chains"
+        );
+        for sl in ibm.chains.order() {
+            {
                 let range = ibm.slab_start[sl]..ibm.slab_start[sl + 1];
                 largest = largest.max(range.len());
                 for p in range {
@@ -1247,68 +1233,91 @@ mod tests {
         }
     }
 
-    /// The slab-coloured parallel spreading gives the plain marker-order spreading to
-    /// round-off, and the same bits on one thread or many, also where the stencils wrap
-    /// across a periodic z whose last slab is short (13 cells: slabs of 4, 4, 4, 1).
+    /// The chained parallel spreading gives the plain marker-order spreading to round-off,
+    /// and the same bits on one thread or many, also where the stencils wrap across a periodic
+    /// z whose last slab is short (13 cells: slabs of 4, 4, 4, 1, one chain and the seam's
+    /// cut of two slabs; 42 cells: 11 slabs, four chains); and no two slabs that may be
+    /// spread at once write the same point.
     #[test]
     fn parallel_spreading_matches_marker_order_across_a_periodic_seam() {
-        let g = Grid::new([16, 16, 13], [1.0; 3], [true; 3]);
-        let body = || sphere(&g, [0.5, 0.45, 0.03], 0.45, [0.1, -0.2, 0.3]);
-        let run = |par: bool| {
+        for (nz, slabs, chains) in [(13, 4, 1), (42, 11, chains::CHAINS)] {
+            let g = Grid::new([16, 16, nz], [1.0; 3], [true; 3]);
+            let body = || sphere(&g, [0.5, 0.45, 0.03], 0.45, [0.1, -0.2, 0.3]);
+            let run = |par: bool| {
+                let mut ibm = Ibm::with_bodies(&g, vec![body()], 1, 0.3, 2.0, 0.01);
+                ibm.parallel = par;
+                let mut vel = random_velocity(&g, 5);
+                ibm.force_substep(&g, &mut vel, 0.02);
+                vel
+            };
+            let (par, seq) = (run(true), run(false));
+            assert!(
+                par == seq,
+                "nz {nz}: parallel and sequential spreading differ"
+            );
+            // The reference: one iteration spread marker after marker.
             let mut ibm = Ibm::with_bodies(&g, vec![body()], 1, 0.3, 2.0, 0.01);
-            ibm.parallel = par;
             let mut vel = random_velocity(&g, 5);
-            ibm.force_substep(&g, &mut vel, 0.02);
-            vel
-        };
-        let (par, seq) = (run(true), run(false));
-        assert!(par == seq, "parallel and sequential spreading differ");
-        // The reference: one iteration spread marker after marker.
-        let mut ibm = Ibm::with_bodies(&g, vec![body()], 1, 0.3, 2.0, 0.01);
-        let mut vel = random_velocity(&g, 5);
-        let before = vel.clone();
-        let inv_cell = 1.0 / (g.d[0] * g.d[1] * g.d[2]);
-        ibm.interpolate(&before);
-        let mut wraps = false;
-        for h in 0..ibm.markers.len() {
-            let (m, p) = (&ibm.markers[h], ibm.position_of[h] as usize);
-            assert_eq!(ibm.order[p] as usize, h);
-            wraps |= m.position[2] < 2.0 * g.d[2];
+            let before = vel.clone();
+            let inv_cell = 1.0 / (g.d[0] * g.d[1] * g.d[2]);
+            ibm.interpolate(&before);
+            let mut wraps = false;
+            for h in 0..ibm.markers.len() {
+                let (m, p) = (&ibm.markers[h], ibm.position_of[h] as usize);
+                assert_eq!(ibm.order[p] as usize, h);
+                wraps |= m.position[2] < 2.0 * g.d[2];
+                for c in 0..3 {
+                    let slip = m.velocity[c] - ibm.u_marker[p][c];
+                    ibm.stencils_at(&g, p)[c]
+                        .spread(slip * m.volume * inv_cell, &mut vel.0[c].data);
+                }
+            }
+            assert!(wraps, "the sphere should cross the z seam");
+            let mut worst = 0.0f64;
             for c in 0..3 {
-                let slip = m.velocity[c] - ibm.u_marker[p][c];
-                ibm.stencils_at(&g, p)[c].spread(slip * m.volume * inv_cell, &mut vel.0[c].data);
+                for (a, b) in par.0[c].data.iter().zip(&vel.0[c].data) {
+                    worst = worst.max((a - b).abs());
+                }
             }
-        }
-        assert!(wraps, "the sphere should cross the z seam");
-        let mut worst = 0.0f64;
-        for c in 0..3 {
-            for (a, b) in par.0[c].data.iter().zip(&vel.0[c].data) {
-                worst = worst.max((a - b).abs());
-            }
-        }
-        assert!(worst < 1e-13, "against marker order: {worst:e}");
-        let n = ibm.slab_start.len() - 1;
-        assert_eq!(n, 4);
-        assert_eq!(ibm.slab_start[n], ibm.markers.len());
-        // The invariant itself: within a colour, no two slabs write the same point.
-        for colour in &ibm.slab_colour {
-            let mut owner = std::collections::HashMap::new();
-            for &sl in colour {
+            assert!(worst < 1e-13, "nz {nz}: against marker order: {worst:e}");
+            let n = ibm.slab_start.len() - 1;
+            assert_eq!(n, slabs);
+            assert_eq!(ibm.slab_start[n], ibm.markers.len());
+            assert_eq!(ibm.chains.groups().count(), chains, "nz {nz}");
+            // The invariant itself: two slabs that write one point are spread one after the
+            // other in every run (`Chains::ordered`).
+            let mut writers = std::collections::HashMap::<_, Vec<usize>>::new();
+            for sl in 0..n {
                 for p in ibm.slab_start[sl]..ibm.slab_start[sl + 1] {
                     for c in 0..3 {
                         let st = &ibm.stencils_at(&g, p)[c];
                         for q in 0..kernel::POINTS {
                             if st.unknown & (1 << q) != 0 {
-                                let prev = owner.insert((c, st.index(q)), sl);
-                                assert!(
-                                    prev.is_none() || prev == Some(sl),
-                                    "slabs {prev:?} and {sl} of one colour share a point"
-                                );
+                                let w = writers.entry((c, st.index(q))).or_default();
+                                if !w.contains(&sl) {
+                                    w.push(sl);
+                                }
                             }
                         }
                     }
                 }
             }
+            let mut shared = 0;
+            for w in writers.values() {
+                for (i, &a) in w.iter().enumerate() {
+                    for &b in &w[i + 1..] {
+                        shared += 1;
+                        assert!(
+                            ibm.chains.ordered(a, b),
+                            "nz {nz}: slabs {a} and {b} may run at once and share a point"
+                        );
+                    }
+                }
+            }
+            assert!(
+                shared > 0,
+                "nz {nz}: no point shared by two slabs: nothing tested"
+            );
         }
     }
 }
