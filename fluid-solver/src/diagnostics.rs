@@ -37,18 +37,19 @@ pub fn max_rate(grid: &Grid, vel: &Velocity) -> [f64; 3] {
                 }
                 acc.value()
             })
-            .reduce(
-                || 0.0,
-                |a, b| {
-                    if a.is_nan() || b.is_nan() {
-                        f64::NAN
-                    } else {
-                        a.max(b)
-                    }
-                },
-            );
+            .reduce(|| 0.0, max_or_nan);
         m * grid.inv_d[c]
     })
+}
+
+/// max(a, b), NaN when either is: how [`max_rate`] combines its slabs.
+#[inline]
+pub(crate) fn max_or_nan(a: f64, b: f64) -> f64 {
+    if a.is_nan() || b.is_nan() {
+        f64::NAN
+    } else {
+        a.max(b)
+    }
 }
 
 /// Lanes of [`MaxAbs`].
@@ -57,15 +58,37 @@ const LANES: usize = 8;
 /// A running max |x| over slices, in lanes the compiler turns into vector maxima, with a lane
 /// sum of x * 0 beside it that is 0 for finite values and NaN once any is NaN or infinite.
 /// (A scalar loop with a NaN test per value cost 8 % of the thesis case's fluid step.)
-#[derive(Default)]
-struct MaxAbs {
+#[derive(Default, Clone, Copy)]
+pub(crate) struct MaxAbs {
     max: [f64; LANES],
     zero: [f64; LANES],
 }
 
 impl MaxAbs {
+    /// Takes in the values of `x`, in AVX2 lanes where the CPU has them (the build assumes
+    /// SSE2 only; the same maxima either way).
     #[inline]
-    fn add(&mut self, x: &[f64]) {
+    pub(crate) fn add(&mut self, x: &[f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2.
+            return unsafe { self.add_avx2(x) };
+        }
+        self.add_lanes(x)
+    }
+
+    /// [`MaxAbs::add`] compiled for AVX2.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn add_avx2(&mut self, x: &[f64]) {
+        self.add_lanes(x)
+    }
+
+    #[inline(always)]
+    fn add_lanes(&mut self, x: &[f64]) {
         let mut chunks = x.chunks_exact(LANES);
         for ch in &mut chunks {
             for i in 0..LANES {
@@ -82,7 +105,7 @@ impl MaxAbs {
     }
 
     /// The maximum, or NaN when a value was not finite.
-    fn value(&self) -> f64 {
+    pub(crate) fn value(&self) -> f64 {
         if self.zero.iter().any(|z| z.is_nan()) {
             f64::NAN
         } else {
@@ -97,7 +120,12 @@ pub fn all_finite(grid: &Grid, vel: &Velocity, p: &Field) -> bool {
     if !r.iter().all(|x| x.is_finite()) {
         return false;
     }
-    p.data.par_iter().all(|x| x.is_finite())
+    finite(p)
+}
+
+/// Whether every stored value of `f` is finite.
+pub fn finite(f: &Field) -> bool {
+    f.data.par_iter().all(|x| x.is_finite())
 }
 
 #[cfg(test)]

@@ -1,5 +1,6 @@
 //! The divergence, the projection and the pressure update (SPEC §1), as per-slab kernels.
 
+use crate::diagnostics::{MaxAbs, max_or_nan};
 use crate::field::{Field, Velocity};
 use crate::grid::Grid;
 use rayon::prelude::*;
@@ -67,6 +68,15 @@ pub fn divergence_max(grid: &Grid, vel: &Velocity) -> f64 {
 /// The projection and the pressure update, fused:
 /// `u += shift - gamma_r dt grad phi` on the interior faces `0..n` and `p += phi`.
 /// `phi` must have its ghosts filled. `shift` is the uniform bulk-velocity correction.
+///
+/// With `scan`, also returns per component c the largest |u_c| over the interior points
+/// `0..n` that [`crate::diagnostics::max_rate`] scans (NaN when a value is not finite): each
+/// slab read again right after it is corrected, while it is still in the caches, in place of a
+/// scan of the whole grid after the step. The boundary conditions filled afterwards change none
+/// of those points' values: they write ghosts, and the boundary faces of walls, free slip and
+/// inflow, which the correction leaves at their values (phi has a zero gradient across them),
+/// so the maxima are those of the filled field (test
+/// `the_limit_taken_in_the_correction_is_the_scans_on_every_boundary`).
 pub fn correct(
     grid: &Grid,
     vel: &mut Velocity,
@@ -74,8 +84,9 @@ pub fn correct(
     phi: &Field,
     gamma_dt: f64,
     shift: [f64; 3],
-) {
-    correct_impl(grid, vel, p, phi, gamma_dt, shift, false)
+    scan: bool,
+) -> Option<[f64; 3]> {
+    correct_impl(grid, vel, p, phi, gamma_dt, shift, false, scan)
 }
 
 /// [`correct`] swept over each slab as one contiguous run from (0, 0) to (nx-1, ny-1), so
@@ -89,10 +100,16 @@ pub fn correct_sweep(
     phi: &Field,
     gamma_dt: f64,
     shift: [f64; 3],
-) {
-    correct_impl(grid, vel, p, phi, gamma_dt, shift, true)
+    scan: bool,
+) -> Option<[f64; 3]> {
+    correct_impl(grid, vel, p, phi, gamma_dt, shift, true, scan)
 }
 
+/// Rows a run of the correction that scans the velocity: 8 rows of 3 components of the
+/// thesis grid's 256 cells are 49 kB, read again while in the first two caches.
+const SCAN_ROWS: usize = 8;
+
+#[allow(clippy::too_many_arguments)]
 fn correct_impl(
     grid: &Grid,
     vel: &mut Velocity,
@@ -101,7 +118,8 @@ fn correct_impl(
     gamma_dt: f64,
     shift: [f64; 3],
     sweep: bool,
-) {
+    scan: bool,
+) -> Option<[f64; 3]> {
     let [nx, ny, nz] = grid.n;
     let st = grid.strides();
     let (sy, sz) = (st[1], st[2]);
@@ -110,17 +128,15 @@ fn correct_impl(
     let ph = &phi.data[..];
     let [u, v, w] = &mut vel.0;
     // Runs (start within the slab, length): the rows, or one run over rows and x ghosts.
-    let run0 = grid.idx(0, 0, -1);
-    let (runs, step, len) = if sweep {
-        (
-            1,
-            0,
-            grid.idx(nx as isize - 1, ny as isize - 1, -1) + 1 - run0,
-        )
-    } else {
-        (ny, sy, nx)
+    // Runs of rows: all of a slab's in one where `sweep` (the x ghosts between them too), or
+    // row by row; while scanning, `SCAN_ROWS` rows a run, each run's rows read again right
+    // after it is corrected (from the nearest caches).
+    let rows = match (sweep, scan) {
+        (false, _) => 1,
+        (true, false) => ny,
+        (true, true) => SCAN_ROWS,
     };
-    (
+    let maxima = (
         u.data[slab..(nz + 1) * slab].par_chunks_mut(slab),
         v.data[slab..(nz + 1) * slab].par_chunks_mut(slab),
         w.data[slab..(nz + 1) * slab].par_chunks_mut(slab),
@@ -128,10 +144,14 @@ fn correct_impl(
     )
         .into_par_iter()
         .enumerate()
-        .for_each(|(k, (us, vs, ws, ps))| {
+        .map(|(k, (us, vs, ws, ps))| {
             let k0 = (k + 1) * slab;
-            for j in 0..runs {
-                let l0 = run0 + j * step;
+            let mut acc = [MaxAbs::default(); 3];
+            for j0 in (0..ny).step_by(rows) {
+                let j1 = (j0 + rows).min(ny);
+                // From (0, j0) to (nx - 1, j1 - 1) within the slab.
+                let l0 = grid.idx(0, j0 as isize, -1);
+                let len = grid.idx(nx as isize - 1, j1 as isize - 1, -1) + 1 - l0;
                 let m0 = k0 + l0;
                 let (c0, ce, cn, ct) = (
                     &ph[m0..][..len],
@@ -150,8 +170,23 @@ fn correct_impl(
                     ws[i] += shift[2] - gz * (ct[i] - c);
                     ps[i] += c;
                 }
+                if scan {
+                    // The run's interior rows again, as max_rate reads them.
+                    for j in 0..j1 - j0 {
+                        let r = j * sy;
+                        for (a, f) in acc.iter_mut().zip([&*us, &*vs, &*ws]) {
+                            a.add(&f[r..r + nx]);
+                        }
+                    }
+                }
             }
-        });
+            acc.map(|a| a.value())
+        })
+        .reduce(
+            || [0.0; 3],
+            |a, b| std::array::from_fn(|c| max_or_nan(a[c], b[c])),
+        );
+    scan.then_some(maxima)
 }
 
 /// At a lower outflow face along `axis` the normal velocity (index -1) is part of the

@@ -335,7 +335,7 @@ impl Solver {
             poisson.solve_div(grid, vel, 1.0, phi, None);
             bc.fill_pressure(grid, phi);
             let mut dummy = Field::zeros(grid, Location::Center);
-            operators::correct(grid, vel, &mut dummy, phi, 1.0, [0.0; 3]);
+            operators::correct(grid, vel, &mut dummy, phi, 1.0, [0.0; 3], false);
             for a in 0..3 {
                 if bc.faces[a][0] == FaceBc::Outflow {
                     operators::correct_lower_face(grid, &mut vel.0[a], phi, a, 1.0);
@@ -391,13 +391,12 @@ impl Solver {
         let rates = self
             .pool
             .install(|| diagnostics::max_rate(&self.grid, &self.vel));
-        let rate = rates.iter().cloned().fold(0.0, |a: f64, b| {
-            if a.is_nan() || b.is_nan() {
-                f64::NAN
-            } else {
-                a.max(b)
-            }
-        });
+        self.stability_of(rates)
+    }
+
+    /// [`Solver::stability`] from the per-component rates max|u_c| / dx_c.
+    fn stability_of(&self, rates: [f64; 3]) -> (f64, f64) {
+        let rate = rates.into_iter().fold(0.0, diagnostics::max_or_nan);
         let s2: f64 = self.grid.inv_d.iter().map(|v| v * v).sum();
         let visc = if self.params.implicit {
             f64::INFINITY
@@ -464,6 +463,9 @@ impl Solver {
         self.stability_memo = None;
         let dt = self.dt;
         let mut drive_force = [0.0; 3];
+        // The last substep's correction also takes the new velocity's largest |u_c|: the
+        // stability limit of the next step without a scan of the grid of its own.
+        let mut maxima = None;
         for r in 0..3 {
             let gamma_dt = GAMMA[r] * dt;
             let force = match self.params.drive {
@@ -545,11 +547,12 @@ impl Solver {
                 }
                 bc.fill_pressure(grid, phi);
                 // The x ghosts of u* and p are all refilled below unless x_lo is an outflow.
-                if bc.faces[0][0] == FaceBc::Outflow {
-                    operators::correct(grid, ustar, p, phi, gamma_dt, shift);
+                let scan = r == 2;
+                maxima = if bc.faces[0][0] == FaceBc::Outflow {
+                    operators::correct(grid, ustar, p, phi, gamma_dt, shift, scan)
                 } else {
-                    operators::correct_sweep(grid, ustar, p, phi, gamma_dt, shift);
-                }
+                    operators::correct_sweep(grid, ustar, p, phi, gamma_dt, shift, scan)
+                };
                 if self.params.implicit {
                     operators::add_laplacian(grid, p, phi, -cn);
                 }
@@ -563,6 +566,10 @@ impl Solver {
             bc.fill_velocity(grid, vel, Stage::Projected);
             bc.fill_pressure(grid, p);
         }
+        if let Some(m) = maxima {
+            let rates = std::array::from_fn(|c| m[c] * self.grid.inv_d[c]);
+            self.stability_memo = Some(self.stability_of(rates));
+        }
         self.time += dt;
         self.step += 1;
         let mut report = StepReport {
@@ -574,9 +581,15 @@ impl Solver {
             drive_force,
         };
         if self.step.is_multiple_of(self.params.check_every) {
-            let finite = self
-                .pool
-                .install(|| diagnostics::all_finite(&self.grid, &self.vel, &self.p));
+            // The velocity's part from the limit the correction took, where it did.
+            let finite = match self.stability_memo {
+                Some((rate, _)) => {
+                    rate.is_finite() && self.pool.install(|| diagnostics::finite(&self.p))
+                }
+                None => self
+                    .pool
+                    .install(|| diagnostics::all_finite(&self.grid, &self.vel, &self.p)),
+            };
             if !finite {
                 return Err(StepError::NonFinite {
                     step: self.step,
