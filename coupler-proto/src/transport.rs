@@ -1243,6 +1243,91 @@ mod tests {
         assert!(!owner_file(run).exists());
     }
 
+    /// Markers again (kind 5) over iceoryx2 itself, two endpoints of one run in two threads:
+    /// the receiver keeps its copy, a repeat of another count than the receiver holds is
+    /// refused by name, a repeat of another step too, and new markers after a repeat are copied
+    /// again (the in-process edge's test, `coupling::tests`, over the shared memory).
+    #[test]
+    fn markers_again_cross_iceoryx2_and_a_wrong_count_is_refused() {
+        use std::sync::{Arc, Barrier};
+        std::fs::create_dir_all(IOX_ROOT).unwrap();
+        let run = RunId::new_unique();
+        // Owned by this process, so that no launcher beside it takes the run for stale.
+        std::fs::write(owner_file(run), std::process::id().to_string()).unwrap();
+        let opts = move |role| EndpointOptions {
+            run,
+            role,
+            deadline: Duration::from_secs(20),
+            expected_markers: 4,
+            protocol: PROTOCOL_VERSION,
+        };
+        let step = |n: u64| StepInfo {
+            step: n,
+            time: n as f64,
+            dt: 1.0,
+        };
+        let m: Vec<Marker> = (0..3)
+            .map(|i| Marker {
+                id: 10 + i,
+                ..Default::default()
+            })
+            .collect();
+        // One wait after both ends exist and after each step's receive.
+        let turn = Arc::new(Barrier::new(2));
+        let solid = {
+            let (turn, m) = (turn.clone(), m.clone());
+            std::thread::spawn(move || {
+                let mut s = Endpoint::connect(opts(role::SOLID)).unwrap();
+                turn.wait();
+                s.send_markers(&step(0), &m).unwrap();
+                turn.wait();
+                s.send_markers_again(&step(1), 3).unwrap();
+                turn.wait();
+                // The sender keeps no count: the receiver refuses.
+                s.send_markers_again(&step(2), 4).unwrap();
+                turn.wait();
+                s.send_markers_again(&step(4), 3).unwrap();
+                turn.wait();
+                s.send_markers(&step(5), &m[..2]).unwrap();
+                turn.wait();
+            })
+        };
+        let mut f = Endpoint::connect(opts(role::FLUID)).unwrap();
+        turn.wait();
+        let mut out = Vec::new();
+        assert_eq!(f.recv_markers(&step(0), &mut out).unwrap(), MarkersIn::New);
+        assert_eq!(out, m);
+        turn.wait();
+        out[1].id = 99;
+        assert_eq!(
+            f.recv_markers(&step(1), &mut out).unwrap(),
+            MarkersIn::Again
+        );
+        assert_eq!(out.iter().map(|m| m.id).collect::<Vec<_>>(), [10, 99, 12]);
+        turn.wait();
+        let err = f.recv_markers(&step(2), &mut out).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "protocol mismatch: markers again: 4 of them, but the last markers were 3"
+        );
+        turn.wait();
+        assert!(matches!(
+            f.recv_markers(&step(3), &mut out),
+            Err(CouplingError::StepMismatch {
+                expected: 3,
+                got: 4,
+                ..
+            })
+        ));
+        turn.wait();
+        assert_eq!(f.recv_markers(&step(5), &mut out).unwrap(), MarkersIn::New);
+        assert_eq!(out, m[..2]);
+        turn.wait();
+        solid.join().unwrap();
+        drop(f);
+        remove_run_files(run);
+    }
+
     #[test]
     fn shm_estimate_is_checked_against_free_space() {
         assert!(check_shm(1).is_ok());
