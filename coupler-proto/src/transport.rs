@@ -1249,7 +1249,6 @@ mod tests {
     /// again (the in-process edge's test, `coupling::tests`, over the shared memory).
     #[test]
     fn markers_again_cross_iceoryx2_and_a_wrong_count_is_refused() {
-        use std::sync::{Arc, Barrier};
         std::fs::create_dir_all(IOX_ROOT).unwrap();
         let run = RunId::new_unique();
         // Owned by this process, so that no launcher beside it takes the run for stale.
@@ -1272,45 +1271,46 @@ mod tests {
                 ..Default::default()
             })
             .collect();
-        // One wait after both ends exist and after each step's receive.
-        let turn = Arc::new(Barrier::new(2));
+        // The fluid's end first (its subscriber exists before the solid sends); the solid
+        // sends one step, then waits for the fluid's word that it was received. A panic on
+        // either side drops its channel end and ends the other's wait: no hang.
+        let mut f = Endpoint::connect(opts(role::FLUID)).unwrap();
+        let (received, next) = std::sync::mpsc::channel::<()>();
         let solid = {
-            let (turn, m) = (turn.clone(), m.clone());
+            let m = m.clone();
             std::thread::spawn(move || {
                 let mut s = Endpoint::connect(opts(role::SOLID)).unwrap();
-                turn.wait();
+                let wait = || next.recv_timeout(Duration::from_secs(20)).is_ok();
                 s.send_markers(&step(0), &m).unwrap();
-                turn.wait();
+                assert!(wait());
                 s.send_markers_again(&step(1), 3).unwrap();
-                turn.wait();
+                assert!(wait());
                 // The sender keeps no count: the receiver refuses.
                 s.send_markers_again(&step(2), 4).unwrap();
-                turn.wait();
+                assert!(wait());
                 s.send_markers_again(&step(4), 3).unwrap();
-                turn.wait();
+                assert!(wait());
                 s.send_markers(&step(5), &m[..2]).unwrap();
-                turn.wait();
+                assert!(wait());
             })
         };
-        let mut f = Endpoint::connect(opts(role::FLUID)).unwrap();
-        turn.wait();
         let mut out = Vec::new();
         assert_eq!(f.recv_markers(&step(0), &mut out).unwrap(), MarkersIn::New);
         assert_eq!(out, m);
-        turn.wait();
+        received.send(()).unwrap();
         out[1].id = 99;
         assert_eq!(
             f.recv_markers(&step(1), &mut out).unwrap(),
             MarkersIn::Again
         );
         assert_eq!(out.iter().map(|m| m.id).collect::<Vec<_>>(), [10, 99, 12]);
-        turn.wait();
+        received.send(()).unwrap();
         let err = f.recv_markers(&step(2), &mut out).unwrap_err();
         assert_eq!(
             err.to_string(),
             "protocol mismatch: markers again: 4 of them, but the last markers were 3"
         );
-        turn.wait();
+        received.send(()).unwrap();
         assert!(matches!(
             f.recv_markers(&step(3), &mut out),
             Err(CouplingError::StepMismatch {
@@ -1319,10 +1319,10 @@ mod tests {
                 ..
             })
         ));
-        turn.wait();
+        received.send(()).unwrap();
         assert_eq!(f.recv_markers(&step(5), &mut out).unwrap(), MarkersIn::New);
         assert_eq!(out, m[..2]);
-        turn.wait();
+        received.send(()).unwrap();
         solid.join().unwrap();
         drop(f);
         remove_run_files(run);

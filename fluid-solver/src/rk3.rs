@@ -167,6 +167,13 @@ pub enum SetupError {
     /// Implicit diffusion cannot take the case's conditions.
     #[error(transparent)]
     Diffusion(#[from] crate::diffusion::DiffusionError),
+    /// A bulk-velocity drive along an axis that is not periodic (the case schema refuses it
+    /// too): its shift would move that axis's boundary faces.
+    #[error("a bulk-velocity drive along axis {axis}, which is not periodic")]
+    DriveAxis {
+        /// The drive's axis.
+        axis: usize,
+    },
 }
 
 /// The fluid solver: grid, boundary conditions, state and workspace. Build it with
@@ -196,6 +203,11 @@ pub struct Solver {
 impl Solver {
     /// A solver at rest (u = 0, p = 0, t = 0).
     pub fn new(grid: Grid, bc: Boundary, params: Params) -> Result<Solver, SetupError> {
+        if let Drive::BulkVelocity { axis, .. } = params.drive
+            && !grid.periodic[axis]
+        {
+            return Err(SetupError::DriveAxis { axis });
+        }
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(params.threads)
             .build()

@@ -37,8 +37,9 @@ fn the_limit_taken_in_the_correction_is_the_scans_on_every_boundary() {
     use fluid_solver::boundary::FaceBc;
     use fluid_solver::schema::fluid::{BcSpec, FluidSection, GridSpec, InitSpec};
     let section = |faces: [[FaceBc; 2]; 3]| FluidSection {
+        // 19 rows: runs of 8, 8 and 3 rows in the correction's scan.
         grid: GridSpec {
-            n: [9, 8, 7],
+            n: [9, 19, 7],
             l: [1.0, 1.0, 1.0],
         },
         re: Some(50.0),
@@ -73,9 +74,35 @@ fn the_limit_taken_in_the_correction_is_the_scans_on_every_boundary() {
             cases.push((format!("axis {axis} sign {sign}"), faces));
         }
     }
-    cases.push(("periodic".into(), [[FaceBc::Periodic; 2]; 3]));
-    for (name, faces) in cases {
-        let mut s = solver_from_section(&section(faces), 1).unwrap();
+    // Without an outflow (which implicit diffusion cannot take), also with implicit diffusion
+    // (its own ghost rules after the predictor).
+    let closed = [
+        ("periodic".to_string(), [[FaceBc::Periodic; 2]; 3]),
+        (
+            "walls".to_string(),
+            [
+                [FaceBc::Periodic; 2],
+                [FaceBc::FreeSlip; 2],
+                [
+                    FaceBc::Wall { velocity: [0.0; 3] },
+                    FaceBc::Wall {
+                        velocity: [0.5, -0.3, 0.0],
+                    },
+                ],
+            ],
+        ),
+    ];
+    cases.extend(closed.iter().cloned());
+    for (name, faces, implicit) in cases
+        .into_iter()
+        .map(|(n, f)| (n, f, false))
+        .chain(closed.into_iter().map(|(n, f)| (n + ", implicit", f, true)))
+    {
+        let mut f = section(faces);
+        if implicit {
+            f.time.diffusion = fluid_solver::schema::fluid::Diffusion::Implicit;
+        }
+        let mut s = solver_from_section(&f, 1).unwrap();
         for step in 0..4 {
             let memo = s.stability_memo();
             let dt = 0.5 * Solver::dt_at_cfl(0.5, memo.0, memo.1);
@@ -92,7 +119,8 @@ fn the_limit_taken_in_the_correction_is_the_scans_on_every_boundary() {
 
 /// A state that goes non-finite within a step is caught by the step's own check, which reads
 /// the velocity's part from the limit the correction took: one NaN in the pressure (the
-/// velocity finite, so the step starts) fills the flow with NaN by the projection.
+/// velocity finite, so the step starts) fills the flow with NaN by the projection, and the
+/// limit the correction took says so (NaN) without a scan of its own.
 #[test]
 fn a_step_that_goes_non_finite_is_refused_by_its_check() {
     let f = channel_section([16, 8, 12], 1);
@@ -107,5 +135,35 @@ fn a_step_that_goes_non_finite_is_refused_by_its_check() {
     match s.step(&mut NoForcing) {
         Err(fluid_solver::StepError::NonFinite { step, .. }) => assert_eq!(step, 2),
         other => panic!("expected the non-finite state to be refused, got {other:?}"),
+    }
+    assert!(
+        s.stability_memo().0.is_nan(),
+        "the limit from the correction should be NaN"
+    );
+}
+
+/// A bulk-velocity drive must run along a periodic axis (its uniform shift would move a wall's
+/// faces, and the limit the correction takes with them): the library refuses it as the case
+/// schema does.
+#[test]
+fn a_bulk_drive_across_walls_is_refused() {
+    use fluid_solver::boundary::Boundary;
+    use fluid_solver::case::{grid_of, params_of};
+    use fluid_solver::rk3::{Drive, SetupError};
+    let f = channel_section([8, 8, 8], 1);
+    let (grid, bc) = (grid_of(&f), Boundary::new(f.bc.faces()));
+    let mut params = params_of(&f, 1);
+    assert!(Solver::new(grid.clone(), bc.clone(), params.clone()).is_ok());
+    // The channel's walls are along z.
+    params.drive = Drive::BulkVelocity {
+        axis: 2,
+        velocity: 1.0,
+    };
+    match Solver::new(grid, bc, params) {
+        Err(e @ SetupError::DriveAxis { axis: 2 }) => {
+            assert!(e.to_string().contains("axis 2"), "{e}")
+        }
+        Err(e) => panic!("another refusal: {e}"),
+        Ok(_) => panic!("a bulk drive across the walls was accepted"),
     }
 }

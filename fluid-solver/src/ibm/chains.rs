@@ -2,10 +2,12 @@
 //! parallel, each slab of a chain after the one before it, with one slab (the *cut*) between
 //! chains that runs once both its neighbours have been spread.
 //!
-//! A marker's stencils reach 2 cells beyond its slab (slabs of `SLAB` = 4 cells, so a grid
-//! point receives from at most two consecutive slabs), and the spreading writes the grid
+//! A marker's stencils reach at most 2 cells beyond its slab (2 below, 1 above: a face's index
+//! is that of the cell below it; slabs of `SLAB` = 4 cells), and the spreading writes the grid
 //! points of its stencils in place. Two slabs may therefore run at once only when at least one
-//! whole slab lies between them. The chains keep that: slab group k is slabs
+//! whole slab lies between them (a grid point receives from two consecutive slabs at most,
+//! and from three only across a periodic seam whose last slab is short, whose two last slabs
+//! are one cut spread by one task). The chains keep that: slab group k is slabs
 //! `bounds[k]..bounds[k + 1]`; its *block* (all of it but the last `cut[k]` slabs) is spread in
 //! order by one task; its cut (those last slabs: one, or along a periodic z whose last slab is
 //! short, the two last slabs of the grid, at least 5 cells) separates the block from the next
