@@ -127,7 +127,6 @@ fn correct_impl(
     let [gx, gy, gz] = grid.inv_d.map(|d| d * gamma_dt);
     let ph = &phi.data[..];
     let [u, v, w] = &mut vel.0;
-    // Runs (start within the slab, length): the rows, or one run over rows and x ghosts.
     // Runs of rows: all of a slab's in one where `sweep` (the x ghosts between them too), or
     // row by row; while scanning, `SCAN_ROWS` rows a run, each run's rows read again right
     // after it is corrected (from the nearest caches).

@@ -578,10 +578,9 @@ impl Solver {
             bc.fill_velocity(grid, vel, Stage::Projected);
             bc.fill_pressure(grid, p);
         }
-        if let Some(m) = maxima {
-            let rates = std::array::from_fn(|c| m[c] * self.grid.inv_d[c]);
-            self.stability_memo = Some(self.stability_of(rates));
-        }
+        let m = maxima.expect("the third substep's correction takes the maxima");
+        let limit = self.stability_of(std::array::from_fn(|c| m[c] * self.grid.inv_d[c]));
+        self.stability_memo = Some(limit);
         self.time += dt;
         self.step += 1;
         let mut report = StepReport {
@@ -593,15 +592,9 @@ impl Solver {
             drive_force,
         };
         if self.step.is_multiple_of(self.params.check_every) {
-            // The velocity's part from the limit the correction took, where it did.
-            let finite = match self.stability_memo {
-                Some((rate, _)) => {
-                    rate.is_finite() && self.pool.install(|| diagnostics::finite(&self.p))
-                }
-                None => self
-                    .pool
-                    .install(|| diagnostics::all_finite(&self.grid, &self.vel, &self.p)),
-            };
+            // The velocity's part from the limit the correction took (NaN or infinite where a
+            // value is not finite).
+            let finite = limit.0.is_finite() && self.pool.install(|| diagnostics::finite(&self.p));
             if !finite {
                 return Err(StepError::NonFinite {
                     step: self.step,

@@ -84,7 +84,7 @@ impl Chains {
         };
         let groups = (1..=CHAINS).rev().find(|&g| need(g) <= n);
         let Some(groups) = groups else {
-            // Too few slabs to separate any two (a periodic z of 8 cells or fewer): one
+            // Too few slabs to separate any two (a periodic z of 7 cells or fewer): one
             // task, every slab in order.
             self.bounds.extend([0, n]);
             self.cut.push(0);
