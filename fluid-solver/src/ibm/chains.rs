@@ -41,6 +41,8 @@ pub struct Chains {
     /// Whether z is periodic: then the last group's cut separates it from the first group
     /// across the seam.
     periodic: bool,
+    /// The cells of the last slab (`SLAB` but where the grid's cells are not a multiple of it).
+    last_cells: usize,
 }
 
 impl Chains {
@@ -52,15 +54,15 @@ impl Chains {
             cut: Vec::with_capacity(CHAINS),
             arrived: (0..CHAINS).map(|_| AtomicU8::new(0)).collect(),
             periodic,
+            last_cells: cells - SLAB_CELLS * (n - 1),
         };
-        c.plan(&vec![0; n + 1], cells - SLAB_CELLS * (n - 1));
+        c.plan(&vec![0; n + 1]);
         c
     }
 
     /// Plans the chains for the slabs' marker counts, `starts` their starts in sweep order
-    /// (slab s holds `starts[s]..starts[s + 1]`) and `last_cells` the cells of the last slab
-    /// (`SLAB` but where the grid's cells are not a multiple of it).
-    pub fn plan(&mut self, starts: &[usize], last_cells: usize) {
+    /// (slab s holds `starts[s]..starts[s + 1]`).
+    pub fn plan(&mut self, starts: &[usize]) {
         let n = starts.len() - 1;
         self.bounds.clear();
         self.cut.clear();
@@ -68,7 +70,7 @@ impl Chains {
         // two where the last is short (so that the cut is at least 4 cells thick).
         let seam = if !self.periodic {
             0
-        } else if last_cells >= SLAB_CELLS {
+        } else if self.last_cells >= SLAB_CELLS {
             1
         } else {
             2
@@ -233,7 +235,7 @@ mod tests {
                         })
                         .collect();
                     let mut c = Chains::new(SLAB_CELLS * (n - 1) + last, periodic);
-                    c.plan(&starts, last);
+                    c.plan(&starts);
                     let mut seq = c.order();
                     let par = Mutex::new(Vec::new());
                     c.run(true, &|s| par.lock().unwrap().push(s));

@@ -563,8 +563,7 @@ impl Ibm {
             starts[s] = starts[s - 1];
         }
         starts[0] = 0;
-        self.chains
-            .plan(&self.slab_start, grid.n[2] - SLAB * (n_slabs - 1));
+        self.chains.plan(&self.slab_start);
         // The stencils, spread weights and targets in sweep order: regular markers compact
         // (in parallel), the others marked and then given their stencils in sweep order.
         const PENDING: usize = u32::MAX as usize - 1;
@@ -1198,20 +1197,18 @@ mod tests {
             "cuts between chains"
         );
         for sl in ibm.chains.order() {
-            {
-                let range = ibm.slab_start[sl]..ibm.slab_start[sl + 1];
-                largest = largest.max(range.len());
-                for p in range {
-                    let t = ibm.target[p];
-                    let value: [f64; 3] =
-                        std::array::from_fn(|c| (t[c] - ibm.u_marker[p][c]) * (t[3] * inv_cell));
-                    match ibm.compact[p].table_row() {
-                        None => unsafe { ibm.compact[p].spread(value, vel, ibm.strides) },
-                        Some(r) => {
-                            irregular += 1;
-                            for c in 0..3 {
-                                unsafe { ibm.irregular[r][c].spread_raw(value[c], vel[c]) };
-                            }
+            let range = ibm.slab_start[sl]..ibm.slab_start[sl + 1];
+            largest = largest.max(range.len());
+            for p in range {
+                let t = ibm.target[p];
+                let value: [f64; 3] =
+                    std::array::from_fn(|c| (t[c] - ibm.u_marker[p][c]) * (t[3] * inv_cell));
+                match ibm.compact[p].table_row() {
+                    None => unsafe { ibm.compact[p].spread(value, vel, ibm.strides) },
+                    Some(r) => {
+                        irregular += 1;
+                        for c in 0..3 {
+                            unsafe { ibm.irregular[r][c].spread_raw(value[c], vel[c]) };
                         }
                     }
                 }
